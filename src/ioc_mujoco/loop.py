@@ -1,0 +1,96 @@
+"""The 1 kHz closed loop: measure -> identify -> control -> hold u for n physics substeps.
+
+This is the hot path. It does no I/O: each step writes one row into a preallocated array, and
+observers (sinks, a progress bar) are handed whole blocks of rows between blocks of steps. Sinks
+are passive: they read the rows, never the plant or the controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+BLOCK = 1000  # steps between observer calls: 1 s of simulated time at 1 kHz
+
+Observer = Callable[[np.ndarray, int, int], None]  # (rows, start, stop): rows[start:stop] are new
+
+
+@dataclass
+class Record:
+    rows: np.ndarray  # (steps_done + 1, columns); see ``columns``
+    columns: list[str]
+    diverged_at: int | None  # step whose state broke the bound, its row is the last one
+    interrupted: bool
+    wall_time_s: float
+
+
+class Stop(Exception):
+    """Raised by a signal handler (SIGTERM) to end a run early, keeping what was computed."""
+
+
+def run(
+    plant,
+    controller,
+    q_ref: np.ndarray,
+    dq_ref: np.ndarray,
+    steps: int,
+    max_speed: float,
+    observers: tuple[Observer, ...] = (),
+    block: int = BLOCK,
+) -> Record:
+    """Run ``steps`` control periods; row k holds the state at step k and what was done in it.
+
+    Row layout: q (n), dq (n), the controller's diagnostics, u (n). Row ``steps`` is the final
+    state, with no control (NaN). A state whose speed leaves [-max_speed, max_speed] or is not
+    finite ends the run at that step: its row is written (with NaN controls) and kept.
+    """
+    n = len(plant.joint_names)
+    from .neural_controller import column_names
+
+    columns = (
+        [f"q[{i}]" for i in range(n)]
+        + [f"dq[{i}]" for i in range(n)]
+        + column_names(n)
+        + [f"u[{i}]" for i in range(n)]
+    )
+    rows = np.full((steps + 1, len(columns)), math.nan)
+    rq, rdq = q_ref.tolist(), dq_ref.tolist()
+    nan_u = [math.nan] * n
+    inf = math.inf
+    plant.reset()
+    controller.reset()
+    diverged_at, interrupted, done, handed = None, False, 0, 0
+    start = time.perf_counter()
+    try:
+        for k in range(steps + 1):
+            q, dq = plant.state()
+            row = q + dq
+            bad = any(not abs(v) <= max_speed for v in dq) or any(not abs(v) < inf for v in q)
+            if bad or k == steps:
+                controller.observe(q, dq, row)
+                rows[k] = row + nan_u
+                done = k + 1
+                diverged_at = k if bad else None
+                break
+            u = controller.step(q, dq, (rq[k], rdq[k]), (rq[k + 1], rdq[k + 1]), row)
+            rows[k] = row + u
+            done = k + 1
+            if any(not abs(v) < inf for v in u):
+                diverged_at = k
+                break
+            plant.step(u)
+            if done - handed >= block:
+                for obs in observers:
+                    obs(rows, handed, done)
+                handed = done
+    except (KeyboardInterrupt, Stop):
+        interrupted = True
+    wall = time.perf_counter() - start
+    if done > handed:
+        for obs in observers:
+            obs(rows, handed, done)
+    return Record(rows[:done], columns, diverged_at, interrupted, wall)

@@ -1,0 +1,84 @@
+"""The paper's own plant: the explicit-Euler two-link model of eq. (36).
+
+Its physical parameters are read from the same compiled MJCF as the MuJoCo plant, so both plants
+always describe the same robot (and the same perturbations).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..errors import ScenarioError
+from ..scenario import Scenario
+from .mujoco_arm import MujocoArm
+
+
+def two_link_parameters(model: mujoco.MjModel) -> dict[str, float]:
+    """m1, m2, l1, lc1, lc2, I1, I2 (about the centre of mass, joint axis), mu1, mu2."""
+    if model.njnt != 2 or model.nbody != 3 or list(model.body_parentid) != [0, 0, 1]:
+        raise ScenarioError("plant.kind: 'euler' needs a serial two-link arm (eq. 36)")
+    z = np.array([0.0, 0.0, 1.0])
+    for j in range(2):
+        axis = model.jnt_axis[j]
+        if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or not np.allclose(axis, z):
+            raise ScenarioError("plant.kind: 'euler' needs hinge joints about z (eq. 36)")
+    inertia_z = []
+    for b in (1, 2):
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.body_iquat[b])
+        rot = rot.reshape(3, 3)
+        inertia_z.append(float(z @ rot @ np.diag(model.body_inertia[b]) @ rot.T @ z))
+    return {
+        "m1": float(model.body_mass[1]),
+        "m2": float(model.body_mass[2]),
+        "l1": float(np.linalg.norm(model.body_pos[2])),
+        "lc1": float(np.linalg.norm(model.body_ipos[1])),
+        "lc2": float(np.linalg.norm(model.body_ipos[2])),
+        "I1": inertia_z[0],
+        "I2": inertia_z[1],
+        "mu1": float(model.dof_damping[0]),
+        "mu2": float(model.dof_damping[1]),
+    }
+
+
+class EulerArm:
+    """q_{k+1} = q_k + T dq_k;  dq_{k+1} = dq_k + T D(q_k)^-1 (u_k - V(q_k, dq_k) - F(dq_k))."""
+
+    def __init__(self, scenario: Scenario, arm: MujocoArm):
+        self.params = two_link_parameters(arm.model)
+        self.xml = arm.xml
+        self.joint_names = arm.joint_names
+        self.torque_limit = arm.torque_limit
+        self.T = scenario.control.period
+        self._x0 = (*scenario.plant.initial_q, *scenario.plant.initial_dq)
+        p = self.params
+        # Constant parts of D(q), eq. (36).
+        self._a = p["m1"] * p["lc1"] ** 2 + p["m2"] * (p["l1"] ** 2 + p["lc2"] ** 2)
+        self._a += p["I1"] + p["I2"]
+        self._b = p["m2"] * p["l1"] * p["lc2"]
+        self._d22 = p["m2"] * p["lc2"] ** 2 + p["I2"]
+        self.reset()
+
+    def reset(self) -> None:
+        self._q1, self._q2, self._dq1, self._dq2 = self._x0
+
+    def state(self) -> tuple[list[float], list[float]]:
+        return [self._q1, self._q2], [self._dq1, self._dq2]
+
+    def step(self, u: list[float]) -> None:
+        q1, q2, dq1, dq2, T = self._q1, self._q2, self._dq1, self._dq2, self.T
+        c2, s2, b, d22 = math.cos(q2), math.sin(q2), self._b, self._d22
+        d11 = self._a + 2.0 * b * c2
+        d12 = d22 + b * c2
+        v1 = -b * s2 * (2.0 * dq1 * dq2 + dq2 * dq2)
+        v2 = b * s2 * dq1 * dq1
+        r1 = u[0] - v1 - self.params["mu1"] * dq1
+        r2 = u[1] - v2 - self.params["mu2"] * dq2
+        det = d11 * d22 - d12 * d12
+        self._q1 = q1 + T * dq1
+        self._q2 = q2 + T * dq2
+        self._dq1 = dq1 + T * (d22 * r1 - d12 * r2) / det
+        self._dq2 = dq2 + T * (-d12 * r1 + d11 * r2) / det

@@ -1,0 +1,66 @@
+"""Reference trajectories with analytic time derivatives.
+
+The paper's references (section VI-D) are chi1_ref = 1.4 sin(0.25 t) and 1.4 sin(0.34 t); the
+velocity reference chi2_ref is read as their analytic derivative. Each shape maps a time array to
+(position, velocity) arrays; the loop evaluates the whole run at once, before it starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Sine:
+    """offset + amplitude sin(omega t + phase); omega in rad/s."""
+
+    amplitude: float = 1.0
+    omega: float = 1.0
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        arg = self.omega * t + self.phase
+        return (
+            self.offset + self.amplitude * np.sin(arg),
+            self.amplitude * self.omega * np.cos(arg),
+        )
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A constant position, zero velocity."""
+
+    value: float = 0.0
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.full_like(t, self.value, dtype=float), np.zeros_like(t, dtype=float)
+
+
+@dataclass(frozen=True)
+class SmoothStep:
+    """From ``start`` to ``end`` over [t0, t0 + duration] along a quintic with zero end slopes
+    and curvatures (C2), so the velocity reference is continuous."""
+
+    start: float = 0.0
+    end: float = 1.0
+    t0: float = 1.0
+    duration: float = 1.0
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
+        shape = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        slope = 30.0 * s * s * (1.0 - s) ** 2 / self.duration
+        span = self.end - self.start
+        return self.start + span * shape, span * slope
+
+
+SHAPES = {"sine": Sine, "constant": Constant, "smooth_step": SmoothStep}
+
+
+def sample(shapes: list, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluate one shape per joint on times t: arrays (len(t), n_joints) of q_ref, dq_ref."""
+    pairs = [shape(np.asarray(t, dtype=float)) for shape in shapes]
+    return np.stack([p for p, _ in pairs], axis=1), np.stack([v for _, v in pairs], axis=1)

@@ -1,0 +1,25 @@
+"""Where the shipped models and scenarios are, in a wheel and in a source checkout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def models_dir() -> Path:
+    """The MJCF folder: inside the package in a wheel, the repo's top-level models/ otherwise."""
+    inside = _PACKAGE / "models"
+    return inside if inside.is_dir() else _PACKAGE.parents[1] / "models"
+
+
+def scenarios_dir() -> Path:
+    return _PACKAGE / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
+
+
+def shipped_models() -> list[str]:
+    return sorted(p.stem for p in models_dir().glob("*.xml"))

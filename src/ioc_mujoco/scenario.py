@@ -1,0 +1,407 @@
+"""Scenario schema: frozen dataclasses, TOML loading, overrides and validation.
+
+A scenario file is TOML. It may name a ``base`` scenario (a shipped name or a path) and give only
+what differs; tables merge recursively. Every field is validated, and every error names the source
+and the dotted field path, e.g. ``scenario default.toml: control.K[1]: must be positive definite``.
+
+Per-joint arrays have a leading dimension N, the number of joints, taken from
+``plant.initial_q``; the plant checks N against its model when it is built.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import reference as ref
+from .errors import ScenarioError
+from .resources import scenarios_dir, shipped_scenarios
+
+PLANTS = ("mujoco", "euler")
+INTEGRATORS = ("Euler", "implicit", "implicitfast", "RK4")
+CONTROLLERS = ("inverse_optimal",)
+LAWS = ("eq9", "hamiltonian_min")
+
+
+def _meta(**kw: Any) -> dict:
+    return {"metadata": kw}
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    kind: str = field(**_meta(choices=PLANTS))
+    model: str = field()
+    integrator: str = field(**_meta(choices=INTEGRATORS))
+    timestep: float = field(**_meta(positive=True))
+    initial_q: tuple = field(**_meta(shape=("N",)))
+    initial_dq: tuple = field(**_meta(shape=("N",)))
+    torque_limit: tuple = field(**_meta(shape=("N",), positive=True, allow_inf=True))
+    max_speed: float = field(**_meta(positive=True))
+
+
+@dataclass(frozen=True)
+class IdentifierSpec:
+    alpha: float = field(**_meta(positive=True))
+    beta: float = field(**_meta(positive=True))
+    gamma: float = field()
+    w_fixed: tuple = field(**_meta(shape=("N", 2)))
+    eta: tuple = field(**_meta(shape=("N", 2), unit_interval=True))
+    initial_state: tuple = field(**_meta(shape=("N", 2)))
+    initial_weights: tuple = field(**_meta(shape=("N", 2, 2)))
+    P0: float = field(**_meta(positive=True))
+    Q: float = field(**_meta(nonnegative=True))
+    R: float = field(**_meta(positive=True))
+    trace_max: float = field(**_meta(positive=True, allow_inf=True))
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    kind: str = field(**_meta(choices=CONTROLLERS))
+    period: float = field(**_meta(positive=True))
+    law: str = field(**_meta(choices=LAWS))
+    P: tuple = field(**_meta(shape=("N", 2, 2), pd=True))
+    K: tuple = field(**_meta(shape=("N", 2, 2), nonsingular=True))
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    window: tuple = field(**_meta(shape=(2,), nonnegative=True, allow_inf=True))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration: float = field(**_meta(positive=True))
+    seed: int = field(**_meta(nonnegative=True))
+    plant: PlantSpec = field()
+    identifier: IdentifierSpec = field()
+    control: ControlSpec = field()
+    reference: tuple = field()  # one reference shape per joint
+    evaluation: EvaluationSpec = field()
+    source: str = field(default="<dict>", compare=False)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.plant.initial_q)
+
+    @property
+    def steps(self) -> int:
+        """Number of control periods in the run."""
+        return int(round(self.duration / self.control.period))
+
+    def to_dict(self) -> dict:
+        """The resolved scenario as plain TOML-able data (``load`` accepts it back)."""
+        out = _plain(self)
+        out.pop("source")
+        out["reference"] = [{"kind": _shape_kind(s), **_plain(s)} for s in self.reference]
+        return out
+
+
+def _shape_kind(shape: Any) -> str:
+    return next(k for k, cls in ref.SHAPES.items() if isinstance(shape, cls))
+
+
+def _plain(obj: Any) -> Any:
+    if hasattr(obj, "__dataclass_fields__"):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def load(
+    source: str | Path | dict = "default",
+    overrides: list[str] | dict[str, Any] | None = None,
+) -> Scenario:
+    """Load a scenario: a shipped name, a TOML path, or a dict; then apply dotted overrides.
+
+    ``overrides`` is a list of ``"path=value"`` strings (value in TOML syntax, bare words taken
+    as strings) or a dict of path -> value.
+    """
+    if isinstance(source, dict):
+        data, label = copy.deepcopy(source), "<dict>"
+        data = _resolve_base(data, label, depth=0)
+    else:
+        data, label = _read(source, depth=0)
+    for path, value in _parse_overrides(overrides, label):
+        _set_path(data, path, value, label)
+    return _build(data, label)
+
+
+def _locate(source: str | Path) -> Path:
+    text = str(source)
+    if text in shipped_scenarios():
+        return scenarios_dir() / f"{text}.toml"
+    path = Path(text)
+    if path.suffix == "" and not path.exists():
+        raise ScenarioError(
+            f"scenario '{text}': no such shipped scenario (shipped: "
+            f"{', '.join(shipped_scenarios())}) and no such file"
+        )
+    return path
+
+
+def _read(source: str | Path, depth: int) -> tuple[dict, str]:
+    path = _locate(source)
+    label = path.name if path.parent == scenarios_dir() else str(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario '{label}': file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario '{label}': cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario '{label}': not valid TOML: {exc}") from None
+    return _resolve_base(data, label, depth), label
+
+
+def _resolve_base(data: dict, label: str, depth: int) -> dict:
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError(f"scenario {label}: base: must be a scenario name or path")
+    if depth > 8:
+        raise ScenarioError(f"scenario {label}: base: chain of bases too deep (a cycle?)")
+    base_data, _ = _read(base, depth + 1)
+    return _merge(base_data, data)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
+    if not overrides:
+        return []
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    parsed = []
+    for item in overrides:
+        path, sep, text = item.partition("=")
+        if not sep or not path.strip():
+            raise ScenarioError(f"override '{item}': expected PATH=VALUE")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string such as an integrator name
+        parsed.append((path.strip(), value))
+    return parsed
+
+
+def _set_path(data: dict, path: str, value: Any, label: str) -> None:
+    """Set data[a][b][i]... from 'a.b.i'; integer parts index lists (reference.0.omega)."""
+    parts = path.split(".")
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(f"override '{path}': {where}: no such list index")
+            key: Any = int(part)
+        elif isinstance(node, dict):
+            key = part
+            if not last and key not in node:
+                raise ScenarioError(f"override '{path}': {where}: no such table")
+        else:
+            raise ScenarioError(f"override '{path}': {where}: not a table")
+        if last:
+            node[key] = value
+        else:
+            node = node[key]
+
+
+# -------------------------------------------------------------------------- validation
+
+
+def _build(data: dict, label: str) -> Scenario:
+    def fail(path: str, msg: str) -> None:
+        raise ScenarioError(f"scenario {label}: {path}: {msg}")
+
+    if not isinstance(data, dict):
+        fail("<top>", "must be a table")
+    plant = data.get("plant")
+    if not isinstance(plant, dict) or "initial_q" not in plant:
+        fail("plant.initial_q", "missing (it sets the number of joints)")
+    q0 = plant["initial_q"]
+    if not isinstance(q0, list) or not q0:
+        fail("plant.initial_q", "must be a non-empty array of numbers")
+    n = len(q0)
+
+    values: dict[str, Any] = {}
+    for f in fields(Scenario):
+        if f.name == "source":
+            continue
+        if f.name not in data:
+            fail(f.name, "missing")
+        raw = data[f.name]
+        if f.name == "reference":
+            values[f.name] = _references(raw, n, fail)
+        elif f.type in ("PlantSpec", "IdentifierSpec", "ControlSpec", "EvaluationSpec"):
+            cls = globals()[f.type]
+            values[f.name] = _section(cls, raw, f.name, n, fail)
+        else:
+            values[f.name] = _value(raw, f, f.name, n, fail)
+    unknown = sorted(set(data) - {f.name for f in fields(Scenario)})
+    if unknown:
+        fail(unknown[0], "unknown key")
+    scenario = Scenario(**values, source=label)
+    _check_consistency(scenario, fail)
+    return scenario
+
+
+def _section(cls, raw: Any, path: str, n: int, fail) -> Any:
+    if not isinstance(raw, dict):
+        fail(path, "must be a table")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        fail(f"{path}.{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(names))})")
+    out = {}
+    for f in fields(cls):
+        if f.name not in raw:
+            fail(f"{path}.{f.name}", "missing")
+        out[f.name] = _value(raw[f.name], f, f"{path}.{f.name}", n, fail)
+    return cls(**out)
+
+
+def _references(raw: Any, n: int, fail) -> tuple:
+    if not isinstance(raw, list) or not all(isinstance(r, dict) for r in raw):
+        fail("reference", "must be an array of tables ([[reference]]), one per joint")
+    if len(raw) != n:
+        fail("reference", f"must have {n} entries (one per joint), got {len(raw)}")
+    shapes = []
+    for i, item in enumerate(raw):
+        path = f"reference[{i}]"
+        kind = item.get("kind")
+        if kind not in ref.SHAPES:
+            fail(f"{path}.kind", f"must be one of {', '.join(ref.SHAPES)}, got {kind!r}")
+        cls = ref.SHAPES[kind]
+        allowed = {f.name for f in fields(cls)}
+        params = {k: v for k, v in item.items() if k != "kind"}
+        unknown = sorted(set(params) - allowed)
+        if unknown:
+            fail(f"{path}.{unknown[0]}", f"unknown key for {kind} (allowed: {sorted(allowed)})")
+        for key, value in params.items():
+            params[key] = _number(value, f"{path}.{key}", fail)
+        if kind == "smooth_step" and params.get("duration", 1.0) <= 0:
+            fail(f"{path}.duration", "must be > 0")
+        shapes.append(cls(**params))
+    return tuple(shapes)
+
+
+def _number(value: Any, path: str, fail, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        fail(path, f"must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        fail(path, f"must be finite, got {value}")
+    return value
+
+
+def _value(raw: Any, f, path: str, n: int, fail) -> Any:
+    meta = f.metadata
+    allow_inf = meta.get("allow_inf", False)
+    if f.type == "str":
+        if not isinstance(raw, str):
+            fail(path, f"must be a string, got {type(raw).__name__}")
+        if "choices" in meta and raw not in meta["choices"]:
+            fail(path, f"must be one of {', '.join(meta['choices'])}, got {raw!r}")
+        return raw
+    if f.type == "int":
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            fail(path, f"must be an integer, got {type(raw).__name__} {raw!r}")
+        if meta.get("nonnegative") and raw < 0:
+            fail(path, "must be >= 0")
+        return raw
+    if f.type == "float":
+        value = _number(raw, path, fail, allow_inf)
+        _check_sign(np.array(value), meta, path, fail)
+        return value
+    shape = tuple(n if d == "N" else d for d in meta["shape"])
+    arr = _array(raw, shape, path, fail, allow_inf)
+    _check_sign(arr, meta, path, fail)
+    for i, mat in enumerate(arr if arr.ndim == 3 else []):
+        if meta.get("pd"):
+            if not np.allclose(mat, mat.T, rtol=1e-12, atol=0.0):
+                fail(f"{path}[{i}]", "must be symmetric")
+            if np.linalg.eigvalsh(mat).min() <= 0:
+                fail(f"{path}[{i}]", "must be positive definite")
+        if meta.get("nonsingular") and abs(np.linalg.det(mat)) <= 1e-300:
+            fail(f"{path}[{i}]", "must be nonsingular (Pbar = K'PK must be positive definite)")
+    return _tuple(arr)
+
+
+def _array(raw: Any, shape: tuple, path: str, fail, allow_inf: bool) -> np.ndarray:
+    def walk(node, dims, where):
+        if not dims:
+            return _number(node, where, fail, allow_inf)
+        if not isinstance(node, list):
+            fail(where, f"must be an array of length {dims[0]}, got {type(node).__name__}")
+        if len(node) != dims[0]:
+            fail(where, f"must have length {dims[0]}, got {len(node)}")
+        return [walk(v, dims[1:], f"{where}[{i}]") for i, v in enumerate(node)]
+
+    return np.array(walk(raw, shape, path), dtype=float)
+
+
+def _check_sign(arr: np.ndarray, meta: dict, path: str, fail) -> None:
+    if meta.get("positive") and not np.all(arr > 0):
+        fail(path, "must be > 0")
+    if meta.get("nonnegative") and not np.all(arr >= 0):
+        fail(path, "must be >= 0")
+    if meta.get("unit_interval") and not np.all((arr >= 0) & (arr <= 1)):
+        fail(path, "must lie in [0, 1] (the paper's 0 <= eta <= 1)")
+
+
+def _tuple(arr: np.ndarray) -> Any:
+    return tuple(_tuple(a) for a in arr) if arr.ndim else float(arr)
+
+
+def _check_consistency(s: Scenario, fail) -> None:
+    ratio = s.control.period / s.plant.timestep
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        fail(
+            "control.period",
+            f"{s.control.period} s is not an integer multiple of plant.timestep "
+            f"{s.plant.timestep} s",
+        )
+    steps = s.duration / s.control.period
+    if abs(steps - round(steps)) > 1e-6 * max(steps, 1.0):
+        fail("duration", f"{s.duration} s is not a whole number of control periods")
+    start, end = s.evaluation.window
+    if not start < end:
+        fail("evaluation.window", f"start {start} must be before end {end}")
+    if start >= s.duration:
+        fail(
+            "evaluation.window",
+            f"starts at {start} s, after the run ends ({s.duration} s); "
+            "set e.g. evaluation.window=[0.0, inf]",
+        )
+    if s.plant.kind == "euler" and s.control.period != s.plant.timestep:
+        fail("plant.timestep", "the Euler plant of eq. (36) steps once per control period")
+
+
+def with_changes(s: Scenario, **changes: Any) -> Scenario:
+    """A new validated scenario with dotted-path changes, e.g. duration=5.0."""
+    data = s.to_dict()
+    for path, value in changes.items():
+        _set_path(data, path.replace("__", "."), value, s.source)
+    return _build(data, s.source)
