@@ -14,9 +14,11 @@ from .scenario import Scenario
 class Result:
     """Arrays share the first axis with ``t``; u and the cost terms are NaN on the last row.
 
-    Shapes, for N joints and S rows: q, dq, q_ref, dq_ref, u: (S, N); xhat and ident_error:
-    (S, N, 2) for the two neurons; weights: (S, N, 2, 2), [joint, neuron, weight]; ptrace: (S, N, 2);
-    V, dV, yu, l: (S, N), Theorem 1's terms on the identifier model.
+    Shapes, for N joints and S rows:
+    - q, dq, q_ref, dq_ref, u: (S, N);
+    - xhat, ident_error, ptrace: (S, N, 2), per neuron;
+    - weights: (S, N, 2, 2), [joint, neuron, weight];
+    - V, dV, yu, l: (S, N), Theorem 1's terms on the identifier model.
     """
 
     scenario: Scenario
