@@ -82,8 +82,8 @@ def test_paper_joint1_condition_explains_divergence():
 
     for name, expect in (("paper", (12.8, 1.62)), ("default", (1.0, 1.62))):
         s = ioc_mujoco.load(name)
-        x = [wf[1] ** 2 * pbar(np.array(P), np.array(K))[1, 1]
-             for wf, P, K in zip(s.identifier.w_fixed, s.control.P, s.control.K)]  # fmt: skip
+        triples = zip(s.identifier.w_fixed, s.control.P, s.control.K, strict=True)
+        x = [wf[1] ** 2 * pbar(np.array(P), np.array(K))[1, 1] for wf, P, K in triples]
         np.testing.assert_allclose(x, expect)
 
 
