@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -10,6 +11,8 @@ import numpy as np
 
 from . import loop, reference
 from . import scenario as scn
+from .logs import rerun_log
+from .logs.mcap_sink import McapSink
 from .metrics import json_safe, summarize
 from .neural_controller import InverseOptimalNeural
 from .plants import make_plant
@@ -41,10 +44,17 @@ def simulate(
     out: str | Path | None = None,
     overrides: list[str] | dict | None = None,
     observers: tuple[Callable, ...] = (),
+    mcap: bool = True,
+    rrd: bool = True,
+    spawn: bool = False,
+    connect: str | None = None,
+    stop: loop.StopFlag | None = None,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
-    ``out=None`` writes nothing; ``out=DIR`` writes what the CLI writes (summary.json, ...).
+    ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
+    DIR/run.mcap and DIR/run.rrd. ``spawn``/``connect`` stream to a Rerun viewer. Sinks are
+    passive: they read the loop's rows and change no number of the run.
     """
     s = resolve(scenario, duration, seed, overrides)
     plant = make_plant(s)
@@ -52,13 +62,51 @@ def simulate(
     steps = s.steps
     t = np.arange(steps + 1) * s.control.period
     q_ref, dq_ref = reference.sample(list(s.reference), t)
-    rec = loop.run(plant, controller, q_ref, dq_ref, steps, s.plant.max_speed, observers)
-    resets = np.array(controller.resets).reshape(s.n_joints, 2)
-    result = Result.from_record(s, plant.joint_names, rec, q_ref, dq_ref, resets)
-    result.summary = summarize(result)
+    out = Path(out) if out is not None else None
+    sinks = _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect)
+    summary = None
+    try:
+        rec = loop.run(
+            plant, controller, q_ref, dq_ref, steps, s.plant.max_speed,
+            tuple(observers) + tuple(sinks), stop=stop,
+        )  # fmt: skip
+        resets = np.array(controller.resets).reshape(s.n_joints, 2)
+        result = Result.from_record(s, plant.joint_names, rec, q_ref, dq_ref, resets)
+        result.summary = summary = summarize(result)
+    finally:
+        for sink in sinks:  # even after an exception: the files stay readable up to it
+            sink.close(summary) if isinstance(sink, McapSink) else sink.close()
     if out is not None:
-        write_summary(result, Path(out))
+        write_summary(result, out)
     return result
+
+
+def _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect) -> list:
+    sinks: list = []
+    recording_id = str(uuid.uuid4())
+    try:
+        if out is not None and mcap:
+            sinks.append(
+                McapSink(out / "run.mcap", s, plant.joint_names, plant.model, plant.xml,
+                         q_ref, dq_ref, recording_id=recording_id)
+            )  # fmt: skip
+        if (out is not None and rrd) or spawn or connect:
+            stream = rerun_log.open_stream(
+                recording_id,
+                plant.joint_names,
+                rrd=out / "run.rrd" if out is not None and rrd else None,
+                spawn=spawn,
+                connect=connect,
+            )
+            sinks.append(
+                rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
+                                    q_ref, dq_ref)
+            )  # fmt: skip
+    except BaseException:
+        for sink in sinks:
+            sink.close()
+        raise
+    return sinks
 
 
 def write_summary(result: Result, out: Path) -> Path:

@@ -1,4 +1,4 @@
-"""Command line: ``ioc-mujoco run | check ...``. Thin front end over the API.
+"""Command line: ``ioc-mujoco run | replay | plot``. Thin front end over the API.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -75,36 +75,97 @@ def print_summary(summary: dict, out: Path | None) -> None:
         print(f"  {key:<{width}}  {value}")
 
 
+class _Signals:
+    """SIGINT/SIGTERM set the loop's stop flag; the run ends at the next step, files intact.
+
+    A second signal while the run winds down raises KeyboardInterrupt (a hard stop).
+    """
+
+    def __init__(self, flag):
+        self.flag, self.code, self._old = flag, None, {}
+
+    def _handle(self, signum, frame):
+        if self.flag.set:
+            raise KeyboardInterrupt
+        self.flag.set = True
+        self.code = EXIT_SIGINT if signum == signal.SIGINT else EXIT_SIGTERM
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
 def cmd_run(args) -> int:
     from . import api
+    from .loop import StopFlag
 
     scenario = api.resolve(args.scenario, args.duration, args.seed, args.set)
     out = Path(args.out) if args.out else None
     if out is None:
         out = Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
-    stopped: dict[str, int] = {}
-
-    def on_term(signum, frame):
-        from .loop import Stop
-
-        stopped["code"] = EXIT_SIGTERM
-        raise Stop()
-
-    previous = signal.signal(signal.SIGTERM, on_term)
-    try:
-        result = api.simulate(scenario, out=out, observers=observers)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    flag = StopFlag()
+    with _Signals(flag) as signals:
+        result = api.simulate(
+            scenario,
+            out=out,
+            observers=observers,
+            mcap=not args.no_mcap,
+            rrd=not args.no_rrd,
+            spawn=args.spawn,
+            connect=args.connect,
+            stop=flag,
+        )
     print_summary(result.summary, out)
     if result.interrupted:
-        return stopped.get("code", EXIT_SIGINT)
+        print("ioc-mujoco: interrupted; logs kept up to the last step", file=sys.stderr)
+        return signals.code or EXIT_SIGINT
     if result.summary["diverged"]:
         print(
             f"ioc-mujoco: run diverged at step {result.diverged_at}; logs kept up to it",
             file=sys.stderr,
         )
         return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _warn_recovered(log) -> None:
+    if log.recovered:
+        print(
+            f"ioc-mujoco: warning: {log.path} is truncated ({log.problem}); recovered "
+            f"{len(log.steps)} states, up to step {int(log.steps[-1])}",
+            file=sys.stderr,
+        )
+
+
+def cmd_replay(args) -> int:
+    from .logs.replay import replay
+
+    path = Path(args.log)
+    rrd = Path(args.rrd) if args.rrd else None
+    if rrd is None and not args.spawn and not args.connect:
+        rrd = path.with_name(path.stem + "-replay.rrd")
+    log, seconds = replay(path, rrd=rrd, spawn=args.spawn, connect=args.connect)
+    _warn_recovered(log)
+    where = f" -> {rrd}" if rrd else ""
+    print(f"replayed {len(log.steps)} states of {path} in {seconds:.2f} s{where}")
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from .logs.mcap_read import read_log
+    from .plot import plot_log
+
+    path = Path(args.log)
+    log = read_log(path)
+    _warn_recovered(log)
+    out = plot_log(log, Path(args.output) if args.output else path.with_suffix(".png"))
+    print(f"wrote {out}")
     return EXIT_OK
 
 
@@ -121,7 +182,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--set", action="append", metavar="PATH=VALUE", help="override a scenario field"
     )
+    run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
+    run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
+    run.add_argument("--spawn", action="store_true", help="open a Rerun viewer, stream live")
+    run.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
     run.set_defaults(func=cmd_run)
+
+    rep = sub.add_parser("replay", help="rebuild the Rerun recording of a run from its MCAP")
+    rep.add_argument("log", metavar="RUN.mcap")
+    rep.add_argument("--rrd", metavar="OUT.rrd", help="write here (default: RUN-replay.rrd)")
+    rep.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead")
+    rep.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
+    rep.set_defaults(func=cmd_replay)
+
+    plot = sub.add_parser("plot", help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log")
+    plot.add_argument("log", metavar="RUN.mcap")
+    plot.add_argument("-o", "--output", metavar="FIG.png", help="default: RUN.png")
+    plot.set_defaults(func=cmd_plot)
     return parser
 
 

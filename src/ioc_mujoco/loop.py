@@ -28,8 +28,17 @@ class Record:
     wall_time_s: float
 
 
-class Stop(Exception):
-    """Raised by a signal handler (SIGTERM) to end a run early, keeping what was computed."""
+class StopFlag:
+    """Set by a signal handler to end a run at the next step, keeping what was computed.
+
+    A flag rather than an exception: an exception raised inside a signal handler can land in
+    the middle of a sink's write; the flag is looked at only between steps.
+    """
+
+    __slots__ = ("set",)
+
+    def __init__(self) -> None:
+        self.set = False
 
 
 def run(
@@ -41,6 +50,7 @@ def run(
     max_speed: float,
     observers: tuple[Observer, ...] = (),
     block: int = BLOCK,
+    stop: StopFlag | None = None,
 ) -> Record:
     """Run ``steps`` control periods; row k holds the state at step k and what was done in it.
 
@@ -64,9 +74,13 @@ def run(
     plant.reset()
     controller.reset()
     diverged_at, interrupted, done, handed = None, False, 0, 0
+    flag = stop if stop is not None else StopFlag()
     start = time.perf_counter()
     try:
         for k in range(steps + 1):
+            if flag.set:
+                interrupted = True
+                break
             q, dq = plant.state()
             row = q + dq
             bad = any(not abs(v) <= max_speed for v in dq) or any(not abs(v) < inf for v in q)
@@ -87,7 +101,7 @@ def run(
                 for obs in observers:
                     obs(rows, handed, done)
                 handed = done
-    except (KeyboardInterrupt, Stop):
+    except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - start
     if done > handed:

@@ -58,29 +58,36 @@ class Result:
         dq_ref: np.ndarray,
         ekf_resets: np.ndarray,
     ) -> Result:
-        n, rows = len(joint_names), rec.rows
-        s = len(rows)
-        ident = rows[:, 2 * n : 12 * n].reshape(s, n, 10)
-        cost = rows[:, 12 * n : 16 * n].reshape(s, n, 4)
+        s = len(rec.rows)
         return cls(
             scenario=scenario,
             joint_names=joint_names,
             t=np.arange(s) * scenario.control.period,
-            q=rows[:, :n],
-            dq=rows[:, n : 2 * n],
             q_ref=q_ref[:s],
             dq_ref=dq_ref[:s],
-            u=rows[:, 16 * n : 17 * n],
-            xhat=ident[:, :, 0:2],
-            ident_error=ident[:, :, 2:4],
-            weights=ident[:, :, 4:8].reshape(s, n, 2, 2),
-            ptrace=ident[:, :, 8:10],
-            V=cost[:, :, 0],
-            dV=cost[:, :, 1],
-            yu=cost[:, :, 2],
-            l=cost[:, :, 3],
+            **split_rows(rec.rows, len(joint_names)),
             diverged_at=rec.diverged_at,
             interrupted=rec.interrupted,
             wall_time_s=rec.wall_time_s,
             ekf_resets=ekf_resets,
         )
+
+
+def split_rows(rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    """Views of the loop's rows (see ``loop.run``) as the named arrays of a Result."""
+    s = len(rows)
+    ident = rows[:, 2 * n : 12 * n].reshape(s, n, 10)
+    cost = rows[:, 12 * n : 16 * n].reshape(s, n, 4)
+    return {
+        "q": rows[:, :n],
+        "dq": rows[:, n : 2 * n],
+        "u": rows[:, 16 * n : 17 * n],
+        "xhat": ident[:, :, 0:2],
+        "ident_error": ident[:, :, 2:4],
+        "weights": ident[:, :, 4:8].reshape(s, n, 2, 2),
+        "ptrace": ident[:, :, 8:10],
+        "V": cost[:, :, 0],
+        "dV": cost[:, :, 1],
+        "yu": cost[:, :, 2],
+        "l": cost[:, :, 3],
+    }

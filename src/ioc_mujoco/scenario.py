@@ -154,6 +154,10 @@ def _locate(source: str | Path) -> Path:
 def _read(source: str | Path, depth: int) -> tuple[dict, str]:
     path = _locate(source)
     label = path.name if path.parent == scenarios_dir() else str(path)
+    if path.suffix == ".mcap":  # a run's log: its resolved scenario and its simulated MJCF
+        from .logs.mcap_read import scenario_from_log
+
+        return scenario_from_log(path), label
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:

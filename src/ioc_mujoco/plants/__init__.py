@@ -15,6 +15,7 @@ class Plant(Protocol):
     joint_names: tuple[str, ...]
     torque_limit: tuple[float, ...]
     xml: str  # the exact MJCF simulated (overrides and timestep applied)
+    model: object  # its compiled mujoco.MjModel (for drawing and logs)
 
     def reset(self) -> None: ...
 

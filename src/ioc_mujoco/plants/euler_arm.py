@@ -50,6 +50,7 @@ class EulerArm:
     def __init__(self, scenario: Scenario, arm: MujocoArm):
         self.params = two_link_parameters(arm.model)
         self.xml = arm.xml
+        self.model = arm.model  # for drawing only: the log's poses come from its kinematics
         self.joint_names = arm.joint_names
         self.torque_limit = arm.torque_limit
         self.T = scenario.control.period

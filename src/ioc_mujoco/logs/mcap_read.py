@@ -1,0 +1,265 @@
+"""Read a run back from its MCAP file alone: scenario, model, and every topic as arrays.
+
+The file is read sequentially with the ``mcap`` package's StreamReader, so a file whose writer
+was killed (no summary, no footer, a torn last chunk) still yields every complete chunk; the
+caller is told that it was recovered. Chunks written by ioc-mujoco hold one channel's
+fixed-size messages and are decoded with numpy in one go; any other chunk falls back to the
+record-by-record path and protobuf decoding.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+import zlib
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zstandard
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from ..errors import LogError
+from . import schema
+from .mcap_sink import MODEL_ATTACHMENT, SCENARIO_METADATA, SUMMARY_METADATA
+from .mcap_writer import message_dtype
+from .topics import MEASUREMENT, TF_TOPIC, TOPICS, Topic
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class RunLog:
+    """A run as its log tells it. ``arrays`` has the names and shapes of a Result's arrays."""
+
+    path: Path
+    scenario: dict
+    scenario_toml: str
+    metadata: dict[str, str]
+    model_xml: str
+    joint_names: tuple[str, ...]
+    period: float
+    steps: np.ndarray  # the step of each row
+    arrays: dict[str, np.ndarray]
+    summary: dict | None
+    recovered: bool
+    problem: str | None = None  # what was wrong with a recovered file
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.steps * self.period
+
+
+class _Channels:
+    """Messages gathered per topic: sequences and raw payloads, in file order."""
+
+    def __init__(self):
+        self.topic: dict[int, str] = {}
+        self.seq: dict[str, list[np.ndarray]] = defaultdict(list)
+        self.payload: dict[str, list] = defaultdict(list)  # np (m, size) arrays or bytes lists
+
+    def add_chunk(self, chunk: Chunk) -> bool:
+        """The vectorized path; False when the chunk is not one channel of fixed-size records."""
+        if chunk.compression == "zstd":
+            raw = zstandard.ZstdDecompressor().decompress(
+                chunk.data, max_output_size=chunk.uncompressed_size
+            )
+        elif chunk.compression == "":
+            raw = chunk.data
+        else:
+            return False
+        if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
+            raise McapError("chunk CRC mismatch")
+        if len(raw) < 9 or raw[0] != 0x05:
+            return False
+        size = 9 + int.from_bytes(raw[1:9], "little")
+        if len(raw) % size:
+            return False
+        payload = size - 9 - 22
+        recs = np.frombuffer(raw, message_dtype(np.dtype((np.void, payload))))
+        if not (
+            np.all(recs["opcode"] == 5) and np.all(recs["channel_id"] == recs["channel_id"][0])
+        ):
+            return False
+        topic = self.topic.get(int(recs["channel_id"][0]))
+        if topic is None:
+            return False
+        data = np.frombuffer(raw, np.uint8).reshape(len(recs), size)[:, size - payload :]
+        self.seq[topic].append(recs["sequence"].astype(np.int64))
+        self.payload[topic].append(data)
+        return True
+
+    def add_message(self, msg: Message) -> None:
+        topic = self.topic.get(msg.channel_id)
+        if topic is not None:
+            self.seq[topic].append(np.array([msg.sequence], np.int64))
+            self.payload[topic].append([msg.data])
+
+
+def _scan(path: Path) -> tuple[dict, dict, _Channels, bool, str | None]:
+    """All records of the file; returns metadata, attachments, messages, complete?, problem."""
+    metadata, attachments = {}, {}
+    channels = _Channels()
+    complete, problem = False, None
+    with open(path, "rb") as f:
+        reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    continue
+                if isinstance(record, Channel):
+                    channels.topic[record.id] = record.topic
+                elif isinstance(record, Chunk):
+                    if not channels.add_chunk(record):
+                        for inner in breakup_chunk(record, validate_crc=True):
+                            if isinstance(inner, Channel):
+                                channels.topic[inner.id] = inner.topic
+                            elif isinstance(inner, Message):
+                                channels.add_message(inner)
+                elif isinstance(record, Message):
+                    channels.add_message(record)
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Attachment):
+                    attachments[record.name] = record.data
+                elif isinstance(record, Footer):
+                    complete = True
+        except Exception as exc:  # a torn record: keep what came before it
+            problem = "the file ends inside a record" if isinstance(exc, EndOfFile) else str(exc)
+    return metadata, attachments, channels, complete, problem
+
+
+def _decode(topic: Topic, n: int, names: tuple[str, ...], payloads: list) -> dict[str, np.ndarray]:
+    """Field arrays (m, n) of one topic from its payloads (fixed layout, else protobuf)."""
+    layout = schema.TopicLayout(topic.message, n, names)
+    blocks = []
+    for part in payloads:
+        if isinstance(part, np.ndarray) and part.shape[1] == layout.size:
+            arr = np.ascontiguousarray(part).reshape(-1).view(layout.dtype)
+            ref = np.zeros(1, layout.dtype)
+            layout.fill_constants(ref)
+            if all(np.array_equal(arr[k], np.broadcast_to(ref[k], arr[k].shape))
+                   for k in layout.dtype.names if k.startswith("_")):  # fmt: skip
+                blocks.append({f: arr[f].astype(float) for f in topic.fields})
+                continue
+        blocks.append(_decode_protobuf(topic, n, part))
+    return {f: np.concatenate([b[f] for b in blocks]) for f in topic.fields}
+
+
+def _decode_protobuf(topic: Topic, n: int, part) -> dict[str, np.ndarray]:
+    cls = schema.message_class(topic.message)
+    rows = [bytes(r) for r in part] if isinstance(part, np.ndarray) else part
+    out = {f: np.full((len(rows), n), np.nan) for f in topic.fields}
+    for i, data in enumerate(rows):
+        msg = cls.FromString(data)
+        for f in topic.fields:
+            values = list(getattr(msg, f))
+            if len(values) != n:
+                raise LogError(f"{topic.name}: field {f} has {len(values)} values, not {n}")
+            out[f][i] = values
+    return out
+
+
+def read_log(path: str | Path) -> RunLog:
+    """Read an ioc-mujoco MCAP log; raises LogError (one line) for a file that is not one."""
+    path = Path(path)
+    if not path.exists():
+        raise LogError(f"{path}: no such file")
+    if path.is_dir():
+        raise LogError(f"{path}: is a folder, not an MCAP file")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+    if not head:
+        raise LogError(f"{path}: empty file")
+    if head != MAGIC:
+        raise LogError(f"{path}: not an MCAP file (bad magic bytes)")
+    metadata, attachments, channels, complete, problem = _scan(path)
+    meta = metadata.get(SCENARIO_METADATA)
+    if meta is None or "toml" not in meta:
+        raise LogError(f"{path}: an MCAP file, but not an ioc-mujoco log (no 'scenario' metadata)")
+    if MODEL_ATTACHMENT not in attachments:
+        raise LogError(f"{path}: ioc-mujoco log without its '{MODEL_ATTACHMENT}' attachment")
+    try:
+        scenario = tomllib.loads(meta["toml"])
+        names = tuple(json.loads(meta["joint_names"]))
+        period = int(meta["control_period_ns"]) * 1e-9
+    except (KeyError, ValueError) as exc:
+        raise LogError(f"{path}: corrupt 'scenario' metadata: {exc}") from None
+    n = len(names)
+    state_topic = TOPICS[0].name
+    if not channels.seq.get(state_topic):
+        raise LogError(f"{path}: holds no complete block of {state_topic} messages")
+    steps = np.concatenate(channels.seq[state_topic])
+    order = np.argsort(steps, kind="stable")
+    steps = steps[order]
+    index = {int(s): i for i, s in enumerate(steps)}
+    arrays: dict[str, np.ndarray] = {}
+    counts = {}
+    for topic in TOPICS + (MEASUREMENT,):
+        if topic.name not in channels.seq:
+            continue
+        seq = np.concatenate(channels.seq[topic.name])
+        counts[topic.name] = len(seq)
+        values = _decode(
+            topic, n, names if topic.message == "JointState" else (), channels.payload[topic.name]
+        )
+        rows = np.array([index.get(int(s), -1) for s in seq])
+        ok = rows >= 0
+        for fname, (name, idx) in topic.fields.items():
+            shape = (len(steps), n) + tuple(_TRAILING.get(name, ()))
+            arr = arrays.setdefault(name, np.full(shape, np.nan))
+            arr[(rows[ok], slice(None)) + idx] = values[fname][ok]
+    if TF_TOPIC in channels.seq:
+        counts[TF_TOPIC] = sum(len(s) for s in channels.seq[TF_TOPIC])
+    if "held" in arrays:
+        arrays["held"] = arrays["held"] > 0.5
+    summary = None
+    if SUMMARY_METADATA in metadata:
+        try:
+            summary = json.loads(metadata[SUMMARY_METADATA]["json"])
+        except (KeyError, ValueError):
+            summary = None
+    return RunLog(
+        path=path,
+        scenario=scenario,
+        scenario_toml=meta["toml"],
+        metadata=meta,
+        model_xml=attachments[MODEL_ATTACHMENT].decode(),
+        joint_names=names,
+        period=period,
+        steps=steps,
+        arrays=arrays,
+        summary=summary,
+        recovered=not complete,
+        problem=problem if not complete else None,
+        counts=counts,
+    )
+
+
+_TRAILING = {"xhat": (2,), "ident_error": (2,), "ptrace": (2,), "weights": (2, 2)}
+
+
+def scenario_from_log(path: str | Path) -> dict:
+    """The scenario a log was run with, its plant model pointing at the attached MJCF.
+
+    The MJCF goes to a temporary folder that lives as long as the process.
+    """
+    import atexit
+    import shutil
+    import tempfile
+
+    log = read_log(path)
+    folder = Path(tempfile.mkdtemp(prefix="ioc_mujoco-"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    model = folder / MODEL_ATTACHMENT
+    model.write_text(log.model_xml)
+    data = dict(log.scenario)
+    data["plant"] = {**data["plant"], "model": str(model)}
+    return data

@@ -1,0 +1,141 @@
+"""The MCAP sink: a passive observer of the loop that writes ``run.mcap`` block by block."""
+
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import tomli_w
+
+from ..result import split_rows
+from . import schema
+from .kinematics import ArmKinematics, wxyz_to_xyzw
+from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
+from .topics import MEASUREMENT, TF_EVERY, TF_TOPIC, TOPICS, Topic, field_values
+
+PROFILE = ""  # no well-known profile fits; the `scenario` metadata marks an ioc log
+SCENARIO_METADATA = "scenario"
+SUMMARY_METADATA = "summary"
+MODEL_ATTACHMENT = "model.xml"
+
+
+def versions() -> dict[str, str]:
+    from .. import __version__
+
+    return {
+        "ioc_mujoco": __version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+    }
+
+
+class McapSink:
+    """Writes every topic of ``topics.TOPICS`` plus /tf, the scenario and the simulated MJCF.
+
+    Called with (rows, lo, hi) after each block of steps; ``close`` writes the summary metadata
+    and the file's index. The plant is never touched: poses come from a private MjData.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        scenario,
+        joint_names: tuple[str, ...],
+        model: mujoco.MjModel,
+        model_xml: str,
+        q_ref: np.ndarray,
+        dq_ref: np.ndarray,
+        measured: tuple[np.ndarray, np.ndarray] | None = None,
+        recording_id: str = "",
+    ):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self.w = BlockMcapWriter(self._file, profile=PROFILE)
+        self.n = len(joint_names)
+        self.period_ns = int(round(scenario.control.period * 1e9))
+        self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
+        self.measured = measured
+        self.kin = ArmKinematics(model)
+        ioc_schema = schema.file_descriptor_set()
+        ids = {
+            m: self.w.register_schema(f"{schema.PACKAGE}.{m}", ioc_schema) for m in schema.MESSAGES
+        }
+        self.topics: list[tuple[Topic, int, schema.TopicLayout]] = []
+        for topic in TOPICS + ((MEASUREMENT,) if measured is not None else ()):
+            names = joint_names if topic.message == "JointState" else ()
+            layout = schema.TopicLayout(topic.message, self.n, names)
+            self.topics.append(
+                (topic, self.w.register_channel(topic.name, ids[topic.message]), layout)
+            )
+        tf_schema = self.w.register_schema(
+            "foxglove.FrameTransform", schema.frame_transform_descriptor_set()
+        )
+        self.tf_channel = self.w.register_channel(TF_TOPIC, tf_schema)
+        pairs, _, _ = self.kin.frame_tree(np.zeros((1, model.nq)))
+        self.tf_layouts = [schema.FrameTransformLayout(p, c) for p, c in pairs]
+        self.tf_dtype = message_dtype([lay.dtype for lay in self.tf_layouts], len(pairs))
+        self.w.add_metadata(
+            SCENARIO_METADATA,
+            {
+                "toml": tomli_w.dumps(scenario.to_dict()),
+                "seed": str(scenario.seed),
+                "joint_names": json.dumps(list(joint_names)),
+                "control_period_ns": str(self.period_ns),
+                "tf_every": str(TF_EVERY),
+                "rerun_recording_id": recording_id,
+                **versions(),
+            },
+        )
+        self.w.add_attachment(MODEL_ATTACHMENT, "application/xml", model_xml.encode())
+
+    def __call__(self, rows: np.ndarray, lo: int, hi: int) -> None:
+        arrays = split_rows(rows[lo:hi], self.n)
+        arrays["held"] = arrays["l"] >= 0
+        for key, value in self.refs.items():
+            arrays[key] = value[lo:hi]
+        if self.measured is not None:
+            arrays["q_meas"], arrays["dq_meas"] = (m[lo:hi] for m in self.measured)
+        steps = np.arange(lo, hi)
+        controlled = ~np.isnan(arrays["u"][:, 0])
+        for topic, channel, layout in self.topics:
+            mask = controlled if topic.controlled_only else slice(None)
+            seq = steps[mask]
+            records = np.zeros(len(seq), message_dtype(layout.dtype))
+            layout.fill_constants(records["data"])
+            for fname, spec in topic.fields.items():
+                records["data"][fname] = field_values(arrays, spec)[mask]
+            times = fill_headers(records, channel, seq, self.period_ns)
+            self.w.write_block(channel, records, times)
+        self._write_tf(arrays["q"], steps)
+
+    def _write_tf(self, q: np.ndarray, steps: np.ndarray) -> None:
+        keep = steps % TF_EVERY == 0
+        if not keep.any():
+            return
+        seq = steps[keep]
+        _, trans, rots = self.kin.frame_tree(q[keep])
+        records = np.zeros(len(seq), self.tf_dtype)
+        per = len(self.tf_layouts)
+        times = None
+        for i, layout in enumerate(self.tf_layouts):
+            times = fill_headers(records, self.tf_channel, seq, self.period_ns, suffix=f"_{i}")
+            layout.fill(records[f"data_{i}"], times, trans[:, i], wxyz_to_xyzw(rots[:, i]))
+        self.w.write_block(self.tf_channel, records, np.repeat(times, per), per_item=per)
+
+    def close(self, summary: dict | None = None) -> None:
+        if self._file.closed:
+            return
+        try:
+            if summary is not None:
+                from ..metrics import json_safe
+
+                self.w.add_metadata(SUMMARY_METADATA, {"json": json.dumps(json_safe(summary))})
+            self.w.finish()
+        finally:
+            self._file.close()

@@ -1,0 +1,195 @@
+"""Protobuf schemas of the MCAP topics, built at run time (no protoc), and a vectorized encoder.
+
+Every ioc message is a set of per-joint arrays: packed ``repeated double`` (or ``bool``) fields,
+plus the constant joint names of JointState. For a fixed number of joints each message therefore
+has a fixed byte layout, so a whole block of steps is encoded with numpy in one go
+(``TopicLayout``). The protobuf runtime decodes what it writes; tests check the bytes against
+``SerializeToString`` of the message classes built from the same descriptors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+PACKAGE = "ioc_mujoco"
+
+# message name -> [(field name, type)], type: "double" | "bool" | "string"; all repeated.
+MESSAGES: dict[str, list[tuple[str, str]]] = {
+    "JointState": [("name", "string"), ("position", "double"), ("velocity", "double"),
+                   ("effort", "double")],
+    "JointPair": [("position", "double"), ("velocity", "double")],
+    "NeuronWeights": [("w1_1", "double"), ("w1_2", "double"), ("w2_1", "double"),
+                      ("w2_2", "double")],
+    "Covariance": [("trace1", "double"), ("trace2", "double")],
+    "CostTerms": [("V", "double"), ("dV", "double"), ("yu", "double"), ("l", "double"),
+                  ("condition10_held", "bool")],
+}  # fmt: skip
+
+_TYPES = {
+    "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
+    "bool": descriptor_pb2.FieldDescriptorProto.TYPE_BOOL,
+    "string": descriptor_pb2.FieldDescriptorProto.TYPE_STRING,
+}
+
+
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    fd = descriptor_pb2.FileDescriptorProto(
+        name="ioc_mujoco.proto", package=PACKAGE, syntax="proto3"
+    )
+    for name, flds in MESSAGES.items():
+        msg = fd.message_type.add(name=name)
+        for number, (fname, ftype) in enumerate(flds, start=1):
+            msg.field.add(
+                name=fname,
+                number=number,
+                type=_TYPES[ftype],
+                label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED,
+            )
+    return fd
+
+
+_POOL = descriptor_pool.DescriptorPool()
+_FILE = _POOL.Add(_file_descriptor())
+
+
+def message_class(name: str):
+    """The generated protobuf class of ``ioc_mujoco.<name>``."""
+    return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"{PACKAGE}.{name}"))
+
+
+def file_descriptor_set() -> bytes:
+    """The serialized FileDescriptorSet that the MCAP Schema records of ioc messages carry."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    fds.file.append(_file_descriptor())
+    return fds.SerializeToString()
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+@dataclass
+class TopicLayout:
+    """Fixed byte layout of one message type for n joints: constant headers, value slots.
+
+    ``dtype`` is a packed numpy structured dtype whose itemsize is the message length; value
+    fields are named after the protobuf fields, constant header fields start with '_'.
+    """
+
+    message: str
+    n: int
+    names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        fields, consts = [], {}
+        for number, (fname, ftype) in enumerate(MESSAGES[self.message], start=1):
+            tag = _varint((number << 3) | 2)  # wire type 2: length-delimited (packed or string)
+            if ftype == "string":
+                blob = b"".join(tag + _varint(len(s.encode())) + s.encode() for s in self.names)
+                fields.append((f"_{fname}", "u1", (len(blob),)))
+                consts[f"_{fname}"] = np.frombuffer(blob, np.uint8)
+                continue
+            width = 8 if ftype == "double" else 1
+            head = tag + _varint(width * self.n)
+            fields.append((f"_{fname}", "u1", (len(head),)))
+            consts[f"_{fname}"] = np.frombuffer(head, np.uint8)
+            fields.append((fname, "<f8" if ftype == "double" else "u1", (self.n,)))
+        self.dtype = np.dtype(fields)
+        self.size = self.dtype.itemsize
+        self._consts = consts
+
+    def fill_constants(self, arr: np.ndarray) -> None:
+        for key, value in self._consts.items():
+            arr[key] = value
+
+    def encode(self, **values: np.ndarray) -> np.ndarray:
+        """Messages for a block: each value (B, n); returns a (B,) array of this dtype."""
+        count = len(next(iter(values.values())))
+        arr = np.zeros(count, self.dtype)
+        self.fill_constants(arr)
+        for key, value in values.items():
+            arr[key] = value
+        return arr
+
+
+def padded_varint(values: np.ndarray, width: int = 5) -> np.ndarray:
+    """Non-negative integers as fixed-width protobuf varints, (len, width) uint8.
+
+    Protobuf decoders accept redundant continuation bytes, so a fixed width keeps a message's
+    layout fixed while its timestamp grows. Five bytes hold 35 bits.
+    """
+    v = np.asarray(values, np.uint64)
+    out = np.empty((len(v), width), np.uint8)
+    for i in range(width):
+        byte = (v >> np.uint64(7 * i)) & np.uint64(0x7F)
+        out[:, i] = byte | (np.uint64(0x80) if i < width - 1 else np.uint64(0))
+    return out
+
+
+@dataclass
+class FrameTransformLayout:
+    """Fixed byte layout of a ``foxglove.FrameTransform`` between two named frames.
+
+    Every field is written, zeros included, so all messages of one frame pair have one length.
+    """
+
+    parent: str
+    child: str
+
+    def __post_init__(self) -> None:
+        def const(name: str, blob: bytes):
+            self._consts[name] = np.frombuffer(blob, np.uint8)
+            return (name, "u1", (len(blob),))
+
+        self._consts: dict[str, np.ndarray] = {}
+        p, c = self.parent.encode(), self.child.encode()
+        fields = [
+            const("_ts", bytes([0x0A, 12, 0x08])),  # timestamp {seconds (5 bytes), nanos (5)}
+            ("seconds", "u1", (5,)),
+            const("_nanos", bytes([0x10])),
+            ("nanos", "u1", (5,)),
+            const("_frames", b"\x12" + _varint(len(p)) + p + b"\x1a" + _varint(len(c)) + c),
+            const("_translation", bytes([0x22, 27, 0x09])),
+            ("tx", "<f8"),
+            const("_ty", bytes([0x11])),
+            ("ty", "<f8"),
+            const("_tz", bytes([0x19])),
+            ("tz", "<f8"),
+            const("_rotation", bytes([0x2A, 36, 0x09])),
+            ("qx", "<f8"),
+            const("_qy", bytes([0x11])),
+            ("qy", "<f8"),
+            const("_qz", bytes([0x19])),
+            ("qz", "<f8"),
+            const("_qw", bytes([0x21])),
+            ("qw", "<f8"),
+        ]
+        self.dtype = np.dtype(fields)
+
+    def fill(
+        self, arr: np.ndarray, time_ns: np.ndarray, translation: np.ndarray, quat_xyzw: np.ndarray
+    ) -> None:
+        for key, value in self._consts.items():
+            arr[key] = value
+        t = np.asarray(time_ns, np.uint64)
+        arr["seconds"] = padded_varint(t // np.uint64(1_000_000_000))
+        arr["nanos"] = padded_varint(t % np.uint64(1_000_000_000))
+        for i, axis in enumerate("xyz"):
+            arr[f"t{axis}"] = translation[:, i]
+        for i, axis in enumerate("xyzw"):
+            arr[f"q{axis}"] = quat_xyzw[:, i]
+
+
+def frame_transform_descriptor_set() -> bytes:
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    return build_file_descriptor_set(FrameTransform).SerializeToString()

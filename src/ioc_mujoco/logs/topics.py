@@ -1,0 +1,73 @@
+"""The MCAP topics of a run: which arrays of a Result each message field carries.
+
+One table serves the writer (arrays -> messages) and the reader (messages -> arrays), so the two
+cannot drift apart. Field values are per-joint arrays: ``(array name, trailing index)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+TF_TOPIC = "/tf"
+TF_EVERY = 10  # /tf at 100 Hz: Foxglove's 3D panel needs no more, and it is 3 messages a sample
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    message: str  # ioc_mujoco.<message>
+    fields: dict[str, tuple[str, tuple[int, ...]]]
+    controlled_only: bool = False  # only rows where a torque was applied (not the final state)
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic(
+        "/arm/joint_state",
+        "JointState",
+        {"position": ("q", ()), "velocity": ("dq", ()), "effort": ("u", ())},
+    ),
+    Topic("/arm/reference", "JointPair", {"position": ("q_ref", ()), "velocity": ("dq_ref", ())}),
+    Topic(
+        "/identifier/prediction",
+        "JointPair",
+        {"position": ("xhat", (0,)), "velocity": ("xhat", (1,))},
+    ),
+    Topic(
+        "/identifier/error",
+        "JointPair",
+        {"position": ("ident_error", (0,)), "velocity": ("ident_error", (1,))},
+    ),
+    Topic(
+        "/identifier/weights",
+        "NeuronWeights",
+        {f"w{j + 1}_{k + 1}": ("weights", (j, k)) for j in range(2) for k in range(2)},
+    ),
+    Topic(
+        "/identifier/covariance",
+        "Covariance",
+        {"trace1": ("ptrace", (0,)), "trace2": ("ptrace", (1,))},
+    ),
+    Topic(
+        "/controller/cost",
+        "CostTerms",
+        {
+            "V": ("V", ()),
+            "dV": ("dV", ()),
+            "yu": ("yu", ()),
+            "l": ("l", ()),
+            "condition10_held": ("held", ()),
+        },
+        controlled_only=True,
+    ),
+)
+
+MEASUREMENT = Topic(
+    "/arm/measurement", "JointPair", {"position": ("q_meas", ()), "velocity": ("dq_meas", ())}
+)
+
+
+def field_values(arrays: dict, spec: tuple[str, tuple[int, ...]]):
+    """The (S, n) array behind one message field."""
+    name, index = spec
+    arr = arrays[name]
+    return arr[(slice(None), slice(None)) + index] if index else arr

@@ -1,0 +1,45 @@
+"""The paper's figures from a log: Fig. 1 (tracking, per joint) and Fig. 2 (torques)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_log(log, out: Path) -> Path:
+    """Fig. 1 (q_ref, q and the neural state x̂1 per joint) over Fig. 2 (u per joint), as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a, t, names = log.arrays, log.t, log.joint_names
+    n = len(names)
+    fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 6.5), sharex=True, squeeze=False)
+    for i, name in enumerate(names):
+        ax = axes[0, i]
+        ax.plot(t, a["q_ref"][:, i], color="0.55", lw=2.2, label="reference")
+        ax.plot(t, a["q"][:, i], color="tab:blue", lw=1.0, label="plant q")
+        ax.plot(t, a["xhat"][:, i, 0], color="tab:orange", lw=0.8, ls="--", label="neural x̂1")
+        ax.set_title(f"Fig. 1 — {name}")
+        ax.set_ylabel("position (rad)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax = axes[1, i]
+        u = a["u"][:, i]
+        ax.plot(t[~np.isnan(u)], u[~np.isnan(u)], color="tab:green", lw=0.8)
+        ax.set_title(f"Fig. 2 — u{i + 1} ({name})")
+        ax.set_ylabel("torque (N m)")
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    title = f"{log.scenario.get('name', '?')} — {log.path.name}"
+    if log.recovered:
+        title += " (recovered: truncated log)"
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
