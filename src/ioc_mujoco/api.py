@@ -9,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import loop, reference
+from . import kernel, loop, reference
 from . import scenario as scn
+from .errors import UserError
 from .logs import rerun_log
 from .logs.mcap_sink import McapSink
+from .logs.worker import SinkWorker
 from .metrics import json_safe, summarize
 from .neural_controller import InverseOptimalNeural
 from .plants import make_plant
@@ -49,12 +51,19 @@ def simulate(
     spawn: bool = False,
     connect: str | None = None,
     stop: loop.StopFlag | None = None,
+    engine: str = "auto",
+    background_sinks: bool = True,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
     DIR/run.mcap and DIR/run.rrd. ``spawn``/``connect`` stream to a Rerun viewer. Sinks are
     passive: they read the loop's rows and change no number of the run.
+
+    ``engine``: "c" the compiled loop (``kernel``), "python" the reference loop, "auto" the
+    compiled one where it applies (MuJoCo plant, paper's controller) and builds. Both give
+    bit-identical numbers. ``background_sinks`` writes the logs on a second thread
+    (``logs.worker``), overlapping the simulation; False writes them inline, between blocks.
     """
     s = resolve(scenario, duration, seed, overrides)
     plant = make_plant(s)
@@ -64,21 +73,40 @@ def simulate(
     q_ref, dq_ref = reference.sample(list(s.reference), t)
     out = Path(out) if out is not None else None
     sinks = _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect)
+    worker = SinkWorker(sinks) if sinks and background_sinks else None
+    feeds = (worker,) if worker is not None else tuple(sinks)
     summary = None
     try:
-        rec = loop.run(
+        rec = _engine(engine, plant, controller)(
             plant, controller, q_ref, dq_ref, steps, s.plant.max_speed,
-            tuple(observers) + tuple(sinks), stop=stop,
+            tuple(observers) + feeds, stop=stop,
         )  # fmt: skip
+        if worker is not None:
+            worker.drain()
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
         result = Result.from_record(s, plant.joint_names, rec, q_ref, dq_ref, resets)
         result.summary = summary = summarize(result)
     finally:
+        if worker is not None:
+            worker.drain()
         for sink in sinks:  # even after an exception: the files stay readable up to it
             sink.close(summary) if isinstance(sink, McapSink) else sink.close()
     if out is not None:
         write_summary(result, out)
     return result
+
+
+def _engine(engine: str, plant, controller):
+    if engine not in ("auto", "c", "python"):
+        raise UserError(f"engine: must be auto, c or python, not {engine!r}")
+    if engine == "python":
+        return loop.run
+    if kernel.applies(plant, controller):
+        return kernel.run
+    if engine == "c":
+        why = kernel.why_not() or "it runs only the MuJoCo plant with the inverse optimal law"
+        raise UserError(f"engine 'c' unavailable: {why}")
+    return loop.run
 
 
 def _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect) -> list:

@@ -1,4 +1,4 @@
-"""Command line: ``ioc-mujoco run | replay | plot``. Thin front end over the API.
+"""Command line: ``ioc-mujoco run | replay | plot | bench``. Thin front end over the API.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -169,6 +169,14 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args) -> int:
+    from .bench import main_bench
+
+    if args.repeats < 1 or args.batch < 0 or args.batch_repeats < 1:
+        raise UserError("bench: --repeats and --batch-repeats must be >= 1, --batch >= 0")
+    return main_bench(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ioc-mujoco", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -199,6 +207,16 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("log", metavar="RUN.mcap")
     plot.add_argument("-o", "--output", metavar="FIG.png", help="default: RUN.png")
     plot.set_defaults(func=cmd_plot)
+
+    bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process")
+    bench.add_argument("--scenario", default="default", help="shipped name or TOML path")
+    bench.add_argument("--duration", type=float, help="seconds per run (default: scenario's)")
+    bench.add_argument("--repeats", type=int, default=5, help="repeats of each case")
+    bench.add_argument("--batch", type=int, default=256, help="arms in the batched case (0: skip)")
+    bench.add_argument("--batch-duration", type=float, help="seconds per batched arm")
+    bench.add_argument("--batch-repeats", type=int, default=3)
+    bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -41,6 +41,18 @@ class StopFlag:
         self.set = False
 
 
+def columns(n: int) -> list[str]:
+    """Names of a row's columns: q, dq, the controller's diagnostics, u."""
+    from .neural_controller import column_names
+
+    return (
+        [f"q[{i}]" for i in range(n)]
+        + [f"dq[{i}]" for i in range(n)]
+        + column_names(n)
+        + [f"u[{i}]" for i in range(n)]
+    )
+
+
 def run(
     plant,
     controller,
@@ -59,15 +71,8 @@ def run(
     finite ends the run at that step: its row is written (with NaN controls) and kept.
     """
     n = len(plant.joint_names)
-    from .neural_controller import column_names
-
-    columns = (
-        [f"q[{i}]" for i in range(n)]
-        + [f"dq[{i}]" for i in range(n)]
-        + column_names(n)
-        + [f"u[{i}]" for i in range(n)]
-    )
-    rows = np.full((steps + 1, len(columns)), math.nan)
+    cols = columns(n)
+    rows = np.full((steps + 1, len(cols)), math.nan)
     rq, rdq = q_ref.tolist(), dq_ref.tolist()
     nan_u = [math.nan] * n
     inf = math.inf
@@ -107,4 +112,4 @@ def run(
     if done > handed:
         for obs in observers:
             obs(rows, handed, done)
-    return Record(rows[:done], columns, diverged_at, interrupted, wall)
+    return Record(rows[:done], cols, diverged_at, interrupted, wall)

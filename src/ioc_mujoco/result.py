@@ -48,6 +48,12 @@ class Result:
         """Control periods completed (rows minus the final state)."""
         return len(self.t) - 1
 
+    def drop_arrays(self) -> None:
+        """Free the per-step arrays, keeping the summary (for sweeps of many runs)."""
+        for name in ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights",
+                     "ptrace", "V", "dV", "yu", "l"):  # fmt: skip
+            setattr(self, name, None)
+
     @classmethod
     def from_record(
         cls,

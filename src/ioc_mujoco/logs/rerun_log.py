@@ -20,8 +20,8 @@ from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .topics import TF_EVERY
 
 APP_ID = "ioc_mujoco"
-TRAIL_EVERY = 50  # steps between frames of the tip's trace (20 Hz)
-TRAIL_SAMPLES = 150  # 3D samples (100 Hz) a trace frame spans: the last 1.5 s
+TRAIL_EVERY = 100  # steps between frames of the tip's trace (10 Hz)
+TRAIL_SAMPLES = 100  # 3D samples (100 Hz) a trace frame spans: the last 1 s
 GHOST_ALPHA = 0.25
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
 
@@ -158,26 +158,26 @@ class RerunLogger:
             rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]")),
         ]
 
-    def _scalars(self, entity: str, steps: np.ndarray, values: np.ndarray) -> None:
-        keep = ~np.isnan(values if values.ndim == 1 else values[:, 0])
-        if keep.any():
-            self.stream.send_columns(
-                entity,
-                indexes=self._times(steps[keep]),
-                columns=rr.Scalars.columns(scalars=values[keep]),
-            )
+    def _scalars(self, entity: str, times, values: np.ndarray, keep=None) -> None:
+        if keep is not None:
+            if not keep.any():
+                return
+            values, times = values[keep], self._times(times[keep])
+        self.stream.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=values))
 
     def log_block(self, a: dict[str, np.ndarray], steps: np.ndarray) -> None:
-        """Time series for every step, 3D poses at 100 Hz, the tip's trace at 20 Hz."""
+        """Time series for every step, 3D poses at 100 Hz, the tip's trace at 10 Hz."""
+        times = self._times(steps)  # built once, shared by every entity of the block
+        controlled = ~np.isnan(a["u"][:, 0])  # no torque nor cost on the final state
         for i, j in enumerate(self.joints):
-            self._scalars(f"tracking/{j}/q_ref", steps, a["q_ref"][:, i])
-            self._scalars(f"tracking/{j}/q", steps, a["q"][:, i])
-            self._scalars(f"tracking/{j}/xhat", steps, a["xhat"][:, i, 0])
-            self._scalars(f"torque/{j}", steps, a["u"][:, i])
-            self._scalars(f"identifier/error/{j}", steps, a["ident_error"][:, i])
-            self._scalars(f"identifier/weights/{j}", steps, a["weights"][:, i].reshape(-1, 4))
-            self._scalars(f"controller/V/{j}", steps, a["V"][:, i])
-            self._scalars(f"controller/l/{j}", steps, a["l"][:, i])
+            self._scalars(f"tracking/{j}/q_ref", times, a["q_ref"][:, i])
+            self._scalars(f"tracking/{j}/q", times, a["q"][:, i])
+            self._scalars(f"tracking/{j}/xhat", times, a["xhat"][:, i, 0])
+            self._scalars(f"identifier/error/{j}", times, a["ident_error"][:, i])
+            self._scalars(f"identifier/weights/{j}", times, a["weights"][:, i].reshape(-1, 4))
+            for entity, key in ((f"torque/{j}", "u"), (f"controller/V/{j}", "V"),
+                                (f"controller/l/{j}", "l")):  # fmt: skip
+                self._scalars(entity, steps, a[key][:, i], keep=controlled)
         keep = steps % TF_EVERY == 0
         if not keep.any():
             return
@@ -212,20 +212,39 @@ class RerunLogger:
 
 
 class RerunSink:
-    """The live Rerun sink: a passive loop observer around ``RerunLogger``."""
+    """The live Rerun sink: a passive loop observer around ``RerunLogger``.
 
-    def __init__(self, stream, model, joint_names, period, q_ref, dq_ref):
+    Blocks are gathered and sent every ``flush_steps`` steps: each ``send_columns`` call costs
+    about 0.1 ms however many rows it carries, so fewer, longer columns are cheaper per step.
+    """
+
+    def __init__(self, stream, model, joint_names, period, q_ref, dq_ref, flush_steps=5000):
         self.logger = RerunLogger(stream, model, joint_names, period)
         self.n = len(joint_names)
         self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
+        self.flush_steps = flush_steps
+        self._rows = None
+        self._lo = self._hi = 0
         self.logger.log_static()
 
     def __call__(self, rows: np.ndarray, lo: int, hi: int) -> None:
-        arrays = split_rows(rows[lo:hi], self.n)
+        if self._rows is None:
+            self._rows, self._lo = rows, lo
+        self._hi = hi
+        if self._hi - self._lo >= self.flush_steps:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._rows is None or self._hi <= self._lo:
+            return
+        lo, hi = self._lo, self._hi
+        arrays = split_rows(self._rows[lo:hi], self.n)
         for key, value in self.refs.items():
             arrays[key] = value[lo:hi]
         self.logger.log_block(arrays, np.arange(lo, hi))
+        self._lo = hi
 
     def close(self) -> None:
+        self.flush()
         self.logger.stream.flush()
         self.logger.stream.disconnect()

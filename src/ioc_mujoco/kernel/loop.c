@@ -1,0 +1,181 @@
+/* The 1 kHz closed loop in C: RHONN + EKF identifier, inverse optimal law, MuJoCo stepping.
+ *
+ * A line-by-line transcription of neural_controller.py, ekf.py, inverse_optimal.py, rhonn.py and
+ * loop.py, with the same operations in the same order, compiled without floating-point
+ * contraction (-ffp-contract=off), so that it gives the same doubles as the Python reference
+ * (tests/test_kernel.py checks bit equality). The Python modules stay the readable reference;
+ * this file is only the fast path. mj_step is reached through a function pointer handed over by
+ * the caller, so nothing here links against MuJoCo or needs its headers.
+ */
+#include <math.h>
+#include <stdint.h>
+
+typedef void (*mj_step_fn)(const void *m, void *d);
+
+typedef struct {
+    /* sizes */
+    int64_t n, substeps, steps;
+    double max_speed;
+    /* identifier parameters */
+    double alpha, beta, gamma, p0, q, r, trace_max, gain;
+    const double *w_fixed; /* (n, 2) */
+    const double *eta;     /* (n, 2) */
+    const double *pbar;    /* (n, 3): b11, b12, b22 */
+    const double *limit;   /* (n) */
+    const double *q_ref;   /* (steps + 1, n) */
+    const double *dq_ref;  /* (steps + 1, n) */
+    /* state, owned by the caller, kept between blocks */
+    double *x;       /* (n, 2) predictions */
+    double *w;       /* (2n, 2) weights per neuron */
+    double *P;       /* (2n, 3) covariances per neuron */
+    double *h_prev;  /* (2n) */
+    int64_t *has_prev;
+    int64_t *resets; /* (2n) */
+    /* MuJoCo */
+    const void *model;
+    void *data;
+    double *qpos, *qvel, *ctrl;
+    mj_step_fn mj_step;
+    /* output */
+    double *rows; /* (steps + 1, 17 n) */
+} ioc_ctx;
+
+static double sigmoid(double x, double a, double b, double g) {
+    return a * 0.5 * (1.0 + tanh(0.5 * b * x)) - g;
+}
+
+static double quad(double e1, double e2, double b11, double b12, double b22) {
+    return b11 * e1 * e1 + 2.0 * b12 * e1 * e2 + b22 * e2 * e2;
+}
+
+/* Steps 1-2 of a period for all joints (neural_controller._identify). */
+static void identify(ioc_ctx *c, const double *qv, const double *dqv, double *row, double *s_now) {
+    int64_t n = c->n;
+    for (int64_t i = 0; i < n; i++) {
+        double chi[2] = {qv[i], dqv[i]};
+        double *x = c->x + 2 * i;
+        double e[2] = {chi[0] - x[0], chi[1] - x[1]};
+        for (int j = 0; j < 2; j++) {
+            int64_t nj = 2 * i + j;
+            if (*c->has_prev) {
+                double *w = c->w + 2 * nj, *P = c->P + 3 * nj;
+                double h1 = c->h_prev[nj], h2 = 1.0;
+                double p11 = P[0], p12 = P[1], p22 = P[2];
+                double ph1 = p11 * h1 + p12 * h2;
+                double ph2 = p12 * h1 + p22 * h2;
+                double m = 1.0 / (c->r + h1 * ph1 + h2 * ph2);
+                double k1 = ph1 * m;
+                double k2 = ph2 * m;
+                double ke = c->eta[nj] * e[j];
+                double w0n = w[0] + k1 * ke;
+                double w1n = w[1] + k2 * ke;
+                double n11 = p11 - k1 * ph1 + c->q;
+                double n12 = p12 - k1 * ph2;
+                double n22 = p22 - k2 * ph2 + c->q;
+                /* bound_trace, blend form as in ekf.py */
+                double reset = (n11 + n22) > c->trace_max ? 1.0 : 0.0;
+                P[0] = n11 + reset * (c->p0 - n11);
+                P[1] = n12 - reset * n12;
+                P[2] = n22 + reset * (c->p0 - n22);
+                c->resets[nj] += reset != 0.0;
+                w[0] = w0n;
+                w[1] = w1n;
+            }
+            s_now[nj] = sigmoid(chi[j], c->alpha, c->beta, c->gamma);
+        }
+        double *w1 = c->w + 4 * i, *w2 = c->w + 4 * i + 2;
+        double *P1 = c->P + 6 * i, *P2 = c->P + 6 * i + 3;
+        double *out = row + 2 * n + 10 * i;
+        out[0] = x[0];
+        out[1] = x[1];
+        out[2] = e[0];
+        out[3] = e[1];
+        out[4] = w1[0];
+        out[5] = w1[1];
+        out[6] = w2[0];
+        out[7] = w2[1];
+        out[8] = P1[0] + P1[2];
+        out[9] = P2[0] + P2[2];
+    }
+    for (int64_t nj = 0; nj < 2 * n; nj++) c->h_prev[nj] = s_now[nj];
+    *c->has_prev = 1;
+}
+
+/* One control period after identification (neural_controller.step). */
+static void control(ioc_ctx *c, int64_t k, const double *qv, const double *dqv, const double *s,
+                    double *row) {
+    int64_t n = c->n;
+    const double *rq = c->q_ref + k * n, *rdq = c->dq_ref + k * n;
+    const double *nq = c->q_ref + (k + 1) * n, *ndq = c->dq_ref + (k + 1) * n;
+    for (int64_t i = 0; i < n; i++) {
+        double wf1 = c->w_fixed[2 * i], wf2 = c->w_fixed[2 * i + 1];
+        double b11 = c->pbar[3 * i], b12 = c->pbar[3 * i + 1], b22 = c->pbar[3 * i + 2];
+        double *w1 = c->w + 4 * i, *w2 = c->w + 4 * i + 2;
+        double f1 = w1[0] * s[2 * i] + w1[1] + wf1 * dqv[i];
+        double f2 = w2[0] * s[2 * i + 1] + w2[1];
+        double rn1 = nq[i], rn2 = ndq[i];
+        /* control(): h_and_j, then u = -gain h / (1 + J) */
+        double h = wf2 * (b12 * (f1 - rn1) + b22 * (f2 - rn2));
+        double jj = 0.5 * wf2 * wf2 * b22;
+        double u = -c->gain * h / (1.0 + jj);
+        double lim = c->limit[i];
+        u = u < -lim ? -lim : (u > lim ? lim : u);
+        c->x[2 * i] = f1;
+        c->x[2 * i + 1] = f2 + wf2 * u;
+        /* cost_terms() */
+        double ek1 = qv[i] - rq[i], ek2 = dqv[i] - rdq[i];
+        double v = 0.5 * quad(ek1, ek2, b11, b12, b22);
+        double e1 = f1 - rn1;
+        double e2 = f2 + wf2 * u - rn2;
+        double dv = 0.5 * quad(e1, e2, b11, b12, b22) - v;
+        double yu = (h + jj * u) * u;
+        double ell = 2.0 * v - quad(e1, f2 - rn2, b11, b12, b22);
+        double *cost = row + 12 * n + 4 * i;
+        cost[0] = v;
+        cost[1] = dv;
+        cost[2] = yu;
+        cost[3] = ell;
+        row[16 * n + i] = u;
+    }
+}
+
+/* Steps k0 .. k1-1 (loop.run). Returns 0 when the block ran through, 1 when the run ended at
+ * step *last (final state or divergence); *last is the last row written; *diverged is 1 when
+ * the run diverged there. */
+int64_t ioc_run_block(ioc_ctx *c, int64_t k0, int64_t k1, int64_t *last, int64_t *diverged) {
+    int64_t n = c->n, cols = 17 * n;
+    double qv[16], dqv[16], s[32];
+    if (n > 16) return -1;
+    for (int64_t k = k0; k < k1; k++) {
+        double *row = c->rows + k * cols;
+        int bad = 0;
+        for (int64_t i = 0; i < n; i++) {
+            qv[i] = c->qpos[i];
+            dqv[i] = c->qvel[i];
+            row[i] = qv[i];
+            row[n + i] = dqv[i];
+        }
+        for (int64_t i = 0; i < n; i++) bad |= !(fabs(dqv[i]) <= c->max_speed);
+        for (int64_t i = 0; i < n; i++) bad |= !(fabs(qv[i]) < INFINITY);
+        identify(c, qv, dqv, row, s);
+        if (bad || k == c->steps) {
+            for (int64_t i = 12 * n; i < cols; i++) row[i] = NAN;
+            *last = k;
+            *diverged = bad;
+            return 1;
+        }
+        control(c, k, qv, dqv, s, row);
+        int ubad = 0;
+        for (int64_t i = 0; i < n; i++) ubad |= !(fabs(row[16 * n + i]) < INFINITY);
+        if (ubad) {
+            *last = k;
+            *diverged = 1;
+            return 1;
+        }
+        for (int64_t i = 0; i < n; i++) c->ctrl[i] = row[16 * n + i];
+        for (int64_t j = 0; j < c->substeps; j++) c->mj_step(c->model, c->data);
+    }
+    *last = k1 - 1;
+    *diverged = 0;
+    return 0;
+}

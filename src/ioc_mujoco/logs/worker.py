@@ -1,0 +1,52 @@
+"""Sinks on a writer thread, so that logging overlaps the simulation instead of adding to it.
+
+The compiled loop releases the GIL while it runs a block, so the sinks' numpy, zstd and Rerun
+work proceeds on the other core. Hand-over is bounded: ``submit`` waits while a block is still
+queued, so the writer is never more than one block behind (a SIGKILL loses at most the block
+being written and the one being simulated). Rows are never copied: the loop's row array is
+preallocated and a row is never rewritten once handed over.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+
+class SinkWorker:
+    """A loop observer that forwards (rows, lo, hi) to ``sinks`` on one background thread."""
+
+    def __init__(self, sinks: list):
+        self.sinks = sinks
+        self._queue: queue.Queue = queue.Queue(maxsize=1)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="ioc-sinks", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue  # keep draining so that the loop never blocks on a dead writer
+            rows, lo, hi = item
+            try:
+                for sink in self.sinks:
+                    sink(rows, lo, hi)
+            except BaseException as exc:  # re-raised in the loop's thread
+                self._error = exc
+
+    def __call__(self, rows, lo: int, hi: int) -> None:
+        if self._error is not None:
+            raise self._error
+        self._queue.put((rows, lo, hi))
+
+    def drain(self) -> None:
+        """Wait until every submitted block is written; re-raise a sink's error."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error

@@ -1,0 +1,70 @@
+"""The compiled loop against the Python reference loop: the same doubles, bit for bit."""
+
+import numpy as np
+import pytest
+
+import ioc_mujoco
+from ioc_mujoco import kernel
+
+ARRAYS = ("q", "dq", "u", "xhat", "ident_error", "weights", "ptrace", "V", "dV", "yu", "l")
+
+pytestmark = pytest.mark.skipif(kernel.load() is None, reason=f"no kernel: {kernel.why_not()}")
+
+
+def _same(a, b):
+    assert a.steps == b.steps and a.diverged_at == b.diverged_at
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.ekf_resets, b.ekf_resets)
+    sa = {k: v for k, v in a.summary.items() if k not in ("wall_time_s", "real_time_factor")}
+    sb = {k: v for k, v in b.summary.items() if k not in ("wall_time_s", "real_time_factor")}
+    assert sa == sb
+
+
+@pytest.mark.parametrize(
+    "scenario, overrides",
+    [
+        ("default", []),
+        ("paper", []),  # diverges at step 234: the kernel must stop on the same step
+        ("paper", ["plant.torque_limit=[inf, inf]"]),
+        ("default", ["identifier.trace_max=50.0", "duration=6.0"]),  # EKF trace resets
+        ("default", ["plant.integrator=implicitfast", "plant.timestep=0.0005", "duration=6.0"]),
+        ("default", ["control.law=hamiltonian_min", "duration=6.0"]),
+    ],
+)
+def test_kernel_equals_python_loop(scenario, overrides):
+    py = ioc_mujoco.simulate(scenario, overrides=overrides, engine="python")
+    c = ioc_mujoco.simulate(scenario, overrides=overrides, engine="c")
+    _same(py, c)
+
+
+def test_kernel_three_link_arm(data_dir):
+    path, model = f"{data_dir}/three_link.toml", {"plant.model": f"{data_dir}/three_link.xml"}
+    _same(ioc_mujoco.simulate(path, overrides=model, engine="python"),
+          ioc_mujoco.simulate(path, overrides=model, engine="c"))  # fmt: skip
+
+
+def test_batch_equals_single_runs():
+    scenarios = [
+        ioc_mujoco.load("default", [f"plant.initial_q=[{q}, -1.0]", "duration=6.0"])
+        for q in (1.0, 0.5, -0.3, 0.0)
+    ]
+    batch = ioc_mujoco.simulate_batch(scenarios, threads=2)
+    for s, b in zip(scenarios, batch, strict=True):
+        _same(ioc_mujoco.simulate(s, engine="python"), b)
+
+
+def test_engine_c_refuses_the_euler_plant():
+    from ioc_mujoco.errors import UserError
+
+    with pytest.raises(UserError, match="engine 'c'"):
+        ioc_mujoco.simulate("default", overrides=["plant.kind=euler"], engine="c", duration=6.0)
+
+
+def test_bench_quick_mode_runs():
+    from ioc_mujoco.bench import format_report, run_bench
+
+    report = run_bench(duration=0.5, repeats=1, batch=2, batch_duration=0.5, batch_repeats=1)
+    assert set(report["ratios"]) >= {"a/c", "a/d"} and report["batch"]["arms"] == 2
+    assert all(v["us_per_step"] > 0 for v in report["single"].values())
+    assert "env-steps/s" in format_report(report)
