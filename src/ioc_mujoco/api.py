@@ -11,12 +11,12 @@ import numpy as np
 
 from . import kernel, loop, reference
 from . import scenario as scn
+from .baselines import make_controller
 from .errors import UserError
 from .logs import rerun_log
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .metrics import json_safe, summarize
-from .neural_controller import InverseOptimalNeural
 from .plants import make_plant
 from .result import Result
 
@@ -67,19 +67,20 @@ def simulate(
     """
     s = resolve(scenario, duration, seed, overrides)
     plant = make_plant(s)
-    controller = InverseOptimalNeural(s, plant.torque_limit)
+    controller = make_controller(s, plant.torque_limit)
     steps = s.steps
     t = np.arange(steps + 1) * s.control.period
     q_ref, dq_ref = reference.sample(list(s.reference), t)
+    noise, dist = measurement_noise(s), disturbance_profile(s)
     out = Path(out) if out is not None else None
-    sinks = _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect)
+    sinks = _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect, noise)
     worker = SinkWorker(sinks) if sinks and background_sinks else None
     feeds = (worker,) if worker is not None else tuple(sinks)
     summary = None
     try:
         rec = _engine(engine, plant, controller)(
             plant, controller, q_ref, dq_ref, steps, s.plant.max_speed,
-            tuple(observers) + feeds, stop=stop,
+            tuple(observers) + feeds, stop=stop, noise=noise, disturbance=dist,
         )  # fmt: skip
         if worker is not None:
             worker.drain()
@@ -109,14 +110,34 @@ def _engine(engine: str, plant, controller):
     return loop.run
 
 
-def _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect) -> list:
+def measurement_noise(s: scn.Scenario) -> tuple[np.ndarray, np.ndarray] | None:
+    """Seeded Gaussian offsets (q, dq) of what the controller measures, or None."""
+    std_q, std_dq = s.sensor.noise_std
+    if std_q == 0 and std_dq == 0:
+        return None
+    rng = np.random.default_rng(s.seed)
+    shape = (s.steps + 1, s.n_joints)
+    return std_q * rng.standard_normal(shape), std_dq * rng.standard_normal(shape)
+
+
+def disturbance_profile(s: scn.Scenario) -> np.ndarray | None:
+    """The external joint torque over each period, (steps, n) N m, or None."""
+    d = s.disturbance
+    if d.kind == "none":
+        return None
+    t = np.arange(s.steps) * s.control.period
+    on = (t >= d.t0 - 1e-12) & (t < d.t0 + d.duration - 1e-12)
+    return on[:, None] * np.array(d.torque)[None, :]
+
+
+def _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect, noise=None) -> list:
     sinks: list = []
     recording_id = str(uuid.uuid4())
     try:
         if out is not None and mcap:
             sinks.append(
                 McapSink(out / "run.mcap", s, plant.joint_names, plant.model, plant.xml,
-                         q_ref, dq_ref, recording_id=recording_id)
+                         q_ref, dq_ref, measured=noise, recording_id=recording_id)
             )  # fmt: skip
         if (out is not None and rrd) or spawn or connect:
             stream = rerun_log.open_stream(

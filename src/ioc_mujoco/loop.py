@@ -63,8 +63,14 @@ def run(
     observers: tuple[Observer, ...] = (),
     block: int = BLOCK,
     stop: StopFlag | None = None,
+    noise: tuple[np.ndarray, np.ndarray] | None = None,
+    disturbance: np.ndarray | None = None,
 ) -> Record:
     """Run ``steps`` control periods; row k holds the state at step k and what was done in it.
+
+    ``noise`` (q, dq offsets, (steps + 1, n) each) is added to what the controller measures; the
+    rows keep the true state. ``disturbance`` ((steps, n), N m) is an external joint torque
+    applied over each period besides the controller's.
 
     Row layout: q (n), dq (n), the controller's diagnostics, u (n). Row ``steps`` is the final
     state, with no control (NaN). A state whose speed leaves [-max_speed, max_speed] or is not
@@ -76,6 +82,8 @@ def run(
     rq, rdq = q_ref.tolist(), dq_ref.tolist()
     nan_u = [math.nan] * n
     inf = math.inf
+    nq, ndq = (noise[0].tolist(), noise[1].tolist()) if noise is not None else (None, None)
+    dist = disturbance.tolist() if disturbance is not None else None
     plant.reset()
     controller.reset()
     diverged_at, interrupted, done, handed = None, False, 0, 0
@@ -89,6 +97,9 @@ def run(
             q, dq = plant.state()
             row = q + dq
             bad = any(not abs(v) <= max_speed for v in dq) or any(not abs(v) < inf for v in q)
+            if nq is not None:  # the controller measures; the row keeps the truth
+                q = [a + b for a, b in zip(q, nq[k], strict=True)]
+                dq = [a + b for a, b in zip(dq, ndq[k], strict=True)]
             if bad or k == steps:
                 controller.observe(q, dq, row)
                 rows[k] = row + nan_u
@@ -101,6 +112,8 @@ def run(
             if any(not abs(v) < inf for v in u):
                 diverged_at = k
                 break
+            if dist is not None:
+                plant.external_torque(dist[k])
             plant.step(u)
             if done - handed >= block:
                 for obs in observers:

@@ -28,6 +28,9 @@ class Sine:
             self.amplitude * self.omega * np.cos(arg),
         )
 
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        return -self.amplitude * self.omega**2 * np.sin(self.omega * t + self.phase)
+
 
 @dataclass(frozen=True)
 class Constant:
@@ -37,6 +40,9 @@ class Constant:
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full_like(t, self.value, dtype=float), np.zeros_like(t, dtype=float)
+
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros_like(t, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,10 @@ class SmoothStep:
         span = self.end - self.start
         return self.start + span * shape, span * slope
 
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        s = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
+        return (self.end - self.start) * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / self.duration**2
+
 
 SHAPES = {"sine": Sine, "constant": Constant, "smooth_step": SmoothStep}
 
@@ -64,3 +74,8 @@ def sample(shapes: list, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Evaluate one shape per joint on times t: arrays (len(t), n_joints) of q_ref, dq_ref."""
     pairs = [shape(np.asarray(t, dtype=float)) for shape in shapes]
     return np.stack([p for p, _ in pairs], axis=1), np.stack([v for _, v in pairs], axis=1)
+
+
+def sample_acceleration(shapes: list, t: np.ndarray) -> np.ndarray:
+    """Second derivatives of the references, (len(t), n_joints), for model-based baselines."""
+    return np.stack([shape.acceleration(np.asarray(t, dtype=float)) for shape in shapes], axis=1)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +25,9 @@ from .resources import scenarios_dir, shipped_scenarios
 
 PLANTS = ("mujoco", "euler")
 INTEGRATORS = ("Euler", "implicit", "implicitfast", "RK4")
-CONTROLLERS = ("inverse_optimal",)
+CONTROLLERS = ("inverse_optimal", "pd", "computed_torque")
+DISTURBANCES = ("none", "step")
+OPTIONAL_SECTIONS = ("sensor", "disturbance")
 LAWS = ("eq9", "hamiltonian_min")
 
 
@@ -43,6 +45,17 @@ class PlantSpec:
     initial_dq: tuple = field(**_meta(shape=("N",)))
     torque_limit: tuple = field(**_meta(shape=("N",), positive=True, allow_inf=True))
     max_speed: float = field(**_meta(positive=True))
+    # Perturbations of the "unknown" plant, applied to the MJCF that MuJoCo compiles; the
+    # controllers never see them. Scales are per link (one number: all links).
+    payload_mass: float = field(default=0.0, **_meta(nonnegative=True))  # kg, at the tip site
+    mass_scale: tuple = field(default=1.0, **_meta(shape=("N",), positive=True, broadcast=True))
+    inertia_scale: tuple = field(default=1.0, **_meta(shape=("N",), positive=True, broadcast=True))
+    damping_scale: tuple = field(
+        default=1.0, **_meta(shape=("N",), nonnegative=True, broadcast=True)
+    )
+    coulomb_friction: tuple = field(
+        default=0.0, **_meta(shape=("N",), nonnegative=True, broadcast=True)
+    )
 
 
 @dataclass(frozen=True)
@@ -67,6 +80,27 @@ class ControlSpec:
     law: str = field(**_meta(choices=LAWS))
     P: tuple = field(**_meta(shape=("N", 2, 2), pd=True))
     K: tuple = field(**_meta(shape=("N", 2, 2), nonsingular=True))
+    # Baselines (kind = "pd" | "computed_torque"); the inverse optimal law ignores them.
+    kp: tuple = field(default=100.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
+    kd: tuple = field(default=10.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
+    ct_bandwidth: tuple = field(default=30.0, **_meta(shape=("N",), positive=True, broadcast=True))
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """What the controller measures: the true state plus seeded Gaussian noise."""
+
+    noise_std: tuple = field(default=(0.0, 0.0), **_meta(shape=(2,), nonnegative=True))
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """An external joint torque: ``torque`` N m over [t0, t0 + duration) for kind = step."""
+
+    kind: str = field(default="none", **_meta(choices=DISTURBANCES))
+    torque: tuple = field(default=0.0, **_meta(shape=("N",), broadcast=True))
+    t0: float = field(default=10.0, **_meta(nonnegative=True))
+    duration: float = field(default=float("inf"), **_meta(positive=True, allow_inf=True))
 
 
 @dataclass(frozen=True)
@@ -85,6 +119,8 @@ class Scenario:
     control: ControlSpec = field()
     reference: tuple = field()  # one reference shape per joint
     evaluation: EvaluationSpec = field()
+    sensor: SensorSpec = field(default=SensorSpec())
+    disturbance: DisturbanceSpec = field(default=DisturbanceSpec())
     source: str = field(default="<dict>", compare=False)
 
     @property
@@ -198,6 +234,8 @@ def _parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
         return list(overrides.items())
     parsed = []
     for item in overrides:
+        if item.startswith("controller."):  # the name users reach for; the table is [control]
+            item = "control." + item[len("controller.") :]
         path, sep, text = item.partition("=")
         if not sep or not path.strip():
             raise ScenarioError(f"override '{item}': expected PATH=VALUE")
@@ -222,6 +260,8 @@ def _set_path(data: dict, path: str, value: Any, label: str) -> None:
             key: Any = int(part)
         elif isinstance(node, dict):
             key = part
+            if not last and key not in node and depth == 0 and key in OPTIONAL_SECTIONS:
+                node[key] = {}
             if not last and key not in node:
                 raise ScenarioError(f"override '{path}': {where}: no such table")
         else:
@@ -254,11 +294,15 @@ def _build(data: dict, label: str) -> Scenario:
         if f.name == "source":
             continue
         if f.name not in data:
-            fail(f.name, "missing")
+            if f.type in ("SensorSpec", "DisturbanceSpec"):  # optional sections
+                data[f.name] = {}
+            else:
+                fail(f.name, "missing")
         raw = data[f.name]
         if f.name == "reference":
             values[f.name] = _references(raw, n, fail)
-        elif f.type in ("PlantSpec", "IdentifierSpec", "ControlSpec", "EvaluationSpec"):
+        elif f.type in ("PlantSpec", "IdentifierSpec", "ControlSpec", "EvaluationSpec",
+                        "SensorSpec", "DisturbanceSpec"):  # fmt: skip
             cls = globals()[f.type]
             values[f.name] = _section(cls, raw, f.name, n, fail)
         else:
@@ -280,9 +324,13 @@ def _section(cls, raw: Any, path: str, n: int, fail) -> Any:
         fail(f"{path}.{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(names))})")
     out = {}
     for f in fields(cls):
-        if f.name not in raw:
+        if f.name in raw:
+            value = raw[f.name]
+        elif f.default is not MISSING:  # an optional field: its default, validated alike
+            value = list(f.default) if isinstance(f.default, tuple) else f.default
+        else:
             fail(f"{path}.{f.name}", "missing")
-        out[f.name] = _value(raw[f.name], f, f"{path}.{f.name}", n, fail)
+        out[f.name] = _value(value, f, f"{path}.{f.name}", n, fail)
     return cls(**out)
 
 
@@ -340,6 +388,10 @@ def _value(raw: Any, f, path: str, n: int, fail) -> Any:
         _check_sign(np.array(value), meta, path, fail)
         return value
     shape = tuple(n if d == "N" else d for d in meta["shape"])
+    if meta.get("broadcast") and isinstance(raw, int | float) and not isinstance(raw, bool):
+        raw = [raw] * shape[0]  # one number for every joint
+    elif meta.get("broadcast") and isinstance(raw, list) and len(raw) != shape[0] and raw:
+        fail(path, f"must be one number or an array of length {shape[0]}, got {len(raw)}")
     arr = _array(raw, shape, path, fail, allow_inf)
     _check_sign(arr, meta, path, fail)
     for i, mat in enumerate(arr if arr.ndim == 3 else []):

@@ -49,6 +49,8 @@ class _Ctx(ctypes.Structure):
         ("qpos", P_DOUBLE), ("qvel", P_DOUBLE), ("ctrl", P_DOUBLE),
         ("mj_step", ctypes.c_void_p),
         ("rows", P_DOUBLE),
+        ("noise_q", P_DOUBLE), ("noise_dq", P_DOUBLE), ("dist", P_DOUBLE),
+        ("qfrc_applied", P_DOUBLE),
     ]  # fmt: skip
 
 
@@ -129,7 +131,10 @@ def _ptr(a: np.ndarray, kind=P_DOUBLE):
     return a.ctypes.data_as(kind)
 
 
-def run(plant, controller, q_ref, dq_ref, steps, max_speed, observers=(), block=1000, stop=None):
+def run(
+    plant, controller, q_ref, dq_ref, steps, max_speed, observers=(), block=1000, stop=None,
+    noise=None, disturbance=None,
+):  # fmt: skip
     """``loop.run`` on the compiled kernel; same arguments, same Record."""
     from ..loop import Record, StopFlag, columns
 
@@ -148,6 +153,12 @@ def run(plant, controller, q_ref, dq_ref, steps, max_speed, observers=(), block=
         "P": f64(controller.P), "h_prev": np.zeros(2 * n),
         "has_prev": np.zeros(1, np.int64), "resets": np.zeros(2 * n, np.int64),
     }  # fmt: skip
+    optional = {
+        "noise_q": None if noise is None else f64(noise[0]),
+        "noise_dq": None if noise is None else f64(noise[1]),
+        "dist": None if disturbance is None else f64(disturbance),
+    }
+    keep.update({k: v for k, v in optional.items() if v is not None})
     d = plant.data
     a, b, g = controller.sig
     ctx = _Ctx(
@@ -155,9 +166,10 @@ def run(plant, controller, q_ref, dq_ref, steps, max_speed, observers=(), block=
         alpha=a, beta=b, gamma=g, p0=controller.p0, q=controller.q, r=controller.r,
         trace_max=controller.trace_max, gain=controller.gain,
         **{k: _ptr(v, P_INT64 if v.dtype == np.int64 else P_DOUBLE) for k, v in keep.items()},
+        **{k: None for k, v in optional.items() if v is None},
         model=plant.model._address, data=d._address,
         qpos=_ptr(d.qpos), qvel=_ptr(d.qvel), ctrl=_ptr(d.ctrl),
-        mj_step=lib.mj_step_address, rows=_ptr(rows),
+        mj_step=lib.mj_step_address, rows=_ptr(rows), qfrc_applied=_ptr(d.qfrc_applied),
     )  # fmt: skip
     last, diverged = ctypes.c_int64(0), ctypes.c_int64(0)
     flag = stop if stop is not None else StopFlag()

@@ -38,6 +38,9 @@ typedef struct {
     mj_step_fn mj_step;
     /* output */
     double *rows; /* (steps + 1, 17 n) */
+    /* optional (NULL: none): measurement noise (steps + 1, n) each, disturbance (steps, n) */
+    const double *noise_q, *noise_dq, *dist;
+    double *qfrc_applied;
 } ioc_ctx;
 
 static double sigmoid(double x, double a, double b, double g) {
@@ -157,6 +160,12 @@ int64_t ioc_run_block(ioc_ctx *c, int64_t k0, int64_t k1, int64_t *last, int64_t
         }
         for (int64_t i = 0; i < n; i++) bad |= !(fabs(dqv[i]) <= c->max_speed);
         for (int64_t i = 0; i < n; i++) bad |= !(fabs(qv[i]) < INFINITY);
+        if (c->noise_q) { /* the controller measures; the row keeps the truth */
+            for (int64_t i = 0; i < n; i++) {
+                qv[i] = qv[i] + c->noise_q[k * n + i];
+                dqv[i] = dqv[i] + c->noise_dq[k * n + i];
+            }
+        }
         identify(c, qv, dqv, row, s);
         if (bad || k == c->steps) {
             for (int64_t i = 12 * n; i < cols; i++) row[i] = NAN;
@@ -172,6 +181,8 @@ int64_t ioc_run_block(ioc_ctx *c, int64_t k0, int64_t k1, int64_t *last, int64_t
             *diverged = 1;
             return 1;
         }
+        if (c->dist)
+            for (int64_t i = 0; i < n; i++) c->qfrc_applied[i] = c->dist[k * n + i];
         for (int64_t i = 0; i < n; i++) c->ctrl[i] = row[16 * n + i];
         for (int64_t j = 0; j < c->substeps; j++) c->mj_step(c->model, c->data);
     }

@@ -99,8 +99,9 @@ class McapSink:
         arrays["held"] = arrays["l"] >= 0
         for key, value in self.refs.items():
             arrays[key] = value[lo:hi]
-        if self.measured is not None:
-            arrays["q_meas"], arrays["dq_meas"] = (m[lo:hi] for m in self.measured)
+        if self.measured is not None:  # noise offsets: what the controller saw is truth + them
+            arrays["q_meas"] = arrays["q"] + self.measured[0][lo:hi]
+            arrays["dq_meas"] = arrays["dq"] + self.measured[1][lo:hi]
         steps = np.arange(lo, hi)
         controlled = ~np.isnan(arrays["u"][:, 0])
         for topic, channel, layout in self.topics:

@@ -23,6 +23,8 @@ class Plant(Protocol):
 
     def step(self, u: list[float]) -> None: ...
 
+    def external_torque(self, tau: list[float]) -> None: ...
+
 
 def make_plant(scenario: Scenario) -> Plant:
     """Build the plant a scenario names; its MJCF is compiled with the scenario applied."""

@@ -65,6 +65,11 @@ class EulerArm:
 
     def reset(self) -> None:
         self._q1, self._q2, self._dq1, self._dq2 = self._x0
+        self._tau = (0.0, 0.0)
+
+    def external_torque(self, tau: list[float]) -> None:
+        """A disturbance torque per joint, added to u until changed."""
+        self._tau = (float(tau[0]), float(tau[1]))
 
     def state(self) -> tuple[list[float], list[float]]:
         return [self._q1, self._q2], [self._dq1, self._dq2]
@@ -76,8 +81,8 @@ class EulerArm:
         d12 = d22 + b * c2
         v1 = -b * s2 * (2.0 * dq1 * dq2 + dq2 * dq2)
         v2 = b * s2 * dq1 * dq1
-        r1 = u[0] - v1 - self.params["mu1"] * dq1
-        r2 = u[1] - v2 - self.params["mu2"] * dq2
+        r1 = u[0] + self._tau[0] - v1 - self.params["mu1"] * dq1
+        r2 = u[1] + self._tau[1] - v2 - self.params["mu2"] * dq2
         det = d11 * d22 - d12 * d12
         self._q1 = q1 + T * dq1
         self._q2 = q2 + T * dq2

@@ -33,8 +33,12 @@ def model_file(name: str) -> Path:
     return path
 
 
-def build_spec(scenario: Scenario) -> mujoco.MjSpec:
-    """The MJCF as an MjSpec with the scenario's timestep, integrator and torque limits set."""
+def build_spec(scenario: Scenario, perturbed: bool = True) -> mujoco.MjSpec:
+    """The MJCF as an MjSpec with the scenario's timestep, integrator and torque limits set.
+
+    With ``perturbed`` (the plant), the scenario's perturbations are applied too; without it,
+    the spec is the nominal model a model-based controller would be given.
+    """
     p = scenario.plant
     path = model_file(p.model)
     try:
@@ -55,6 +59,8 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
         raise ScenarioError(
             f"plant.model: {path.name} needs one motor per joint, has {len(motors)}"
         )
+    if perturbed:
+        _perturb(spec, hinges, p)
     for motor, limit in zip(motors, p.torque_limit, strict=True):
         if math.isinf(limit):
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
@@ -62,6 +68,26 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             motor.ctrlrange = [-limit, limit]
     return spec
+
+
+def _perturb(spec: mujoco.MjSpec, hinges: list, p) -> None:
+    """Payload, mass, inertia, damping and Coulomb friction of the "unknown" plant."""
+    for joint, scale, friction in zip(hinges, p.damping_scale, p.coulomb_friction, strict=True):
+        joint.damping = joint.damping * scale
+        joint.frictionloss = friction
+    bodies = [j.parent for j in hinges]  # the link each joint moves, in joint order
+    for body, ms, js in zip(bodies, p.mass_scale, p.inertia_scale, strict=True):
+        body.mass = body.mass * ms
+        body.inertia = np.asarray(body.inertia) * js
+        body.fullinertia = np.asarray(body.fullinertia) * js
+    if p.payload_mass > 0:
+        sites = [site for site in spec.sites if site.name == "tip"]
+        host = sites[0].parent if sites else bodies[-1]
+        pos = sites[0].pos if sites else [0.0, 0.0, 0.0]
+        payload = host.add_body(name="payload", pos=pos)
+        payload.mass = p.payload_mass
+        payload.inertia = [1e-9, 1e-9, 1e-9]  # a point mass; MuJoCo wants a positive inertia
+        payload.explicitinertial = True
 
 
 class MujocoArm:
@@ -101,6 +127,10 @@ class MujocoArm:
 
     def state(self) -> tuple[list[float], list[float]]:
         return self._qpos.tolist(), self._qvel.tolist()
+
+    def external_torque(self, tau: list[float]) -> None:
+        """A disturbance torque per joint, held until changed (``qfrc_applied``)."""
+        self.data.qfrc_applied[:] = tau
 
     def step(self, u: list[float]) -> None:
         self._ctrl[:] = u
