@@ -1,4 +1,4 @@
-"""Command line: ``ioc-mujoco run | replay | plot | bench``. Thin front end over the API.
+"""Command line: ``ioc-mujoco run | replay | plot | sweep | check | bench``; thin over the API.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -108,6 +108,13 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else None
     if out is None:
         out = Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from .stability import diagnose
+
+    for d in diagnose(scenario):
+        if d["holds"] is False:
+            print(f"ioc-mujoco: warning: joint {d['joint'] + 1}: w'2^2 * Pbar22 = {d['x']:.3g} "
+                  f">= {d['bound']:g}; with a fast EKF this loop diverges (ioc-mujoco check)",
+                  file=sys.stderr)  # fmt: skip
     observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
     flag = StopFlag()
     with _Signals(flag) as signals:
@@ -169,12 +176,36 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import sweep
+
+    start = time.perf_counter()
+    results = sweep(args.spec, args.out, executor=args.executor, workers=args.workers,
+                    logs=args.logs, progress=True)  # fmt: skip
+    print(f"wrote {results} in {time.perf_counter() - start:.1f} s")
+    return EXIT_OK
+
+
+def cmd_check(args) -> int:
+    from . import api
+    from .stability import format_diagnosis, predicted_stable
+
+    s = api.resolve(args.scenario, overrides=args.set)
+    print(format_diagnosis(s))
+    return EXIT_OK if predicted_stable(s) is not False else EXIT_DIVERGED
+
+
 def cmd_bench(args) -> int:
     from .bench import main_bench
 
     if args.repeats < 1 or args.batch < 0 or args.batch_repeats < 1:
         raise UserError("bench: --repeats and --batch-repeats must be >= 1, --batch >= 0")
     return main_bench(args)
+
+
+def _viewer_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--spawn", action="store_true", help="open a Rerun viewer and stream to it")
+    p.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,21 +223,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
     run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
-    run.add_argument("--spawn", action="store_true", help="open a Rerun viewer, stream live")
-    run.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
+    _viewer_args(run)
     run.set_defaults(func=cmd_run)
 
     rep = sub.add_parser("replay", help="rebuild the Rerun recording of a run from its MCAP")
     rep.add_argument("log", metavar="RUN.mcap")
     rep.add_argument("--rrd", metavar="OUT.rrd", help="write here (default: RUN-replay.rrd)")
-    rep.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead")
-    rep.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
+    _viewer_args(rep)
     rep.set_defaults(func=cmd_replay)
 
     plot = sub.add_parser("plot", help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log")
     plot.add_argument("log", metavar="RUN.mcap")
     plot.add_argument("-o", "--output", metavar="FIG.png", help="default: RUN.png")
     plot.set_defaults(func=cmd_plot)
+
+    sw = sub.add_parser("sweep", help="many runs: scenario fields x controllers x seeds")
+    sw.add_argument("spec", metavar="SPEC.toml")
+    sw.add_argument("--out", required=True, help="output folder (results.csv, results.png)")
+    sw.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
+    sw.add_argument("--workers", type=int, help="processes (default: one per core)")
+    sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
+    sw.set_defaults(func=cmd_sweep)
+
+    chk = sub.add_parser("check", help="diagnose a scenario's gains without running it")
+    chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
+    chk.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
+    chk.set_defaults(func=cmd_check)
 
     bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process")
     bench.add_argument("--scenario", default="default", help="shipped name or TOML path")

@@ -116,13 +116,17 @@ def run(
                 plant.external_torque(dist[k])
             plant.step(u)
             if done - handed >= block:
-                for obs in observers:
-                    obs(rows, handed, done)
-                handed = done
+                handed = hand_over(observers, rows, handed, done)
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - start
-    if done > handed:
-        for obs in observers:
-            obs(rows, handed, done)
+    hand_over(observers, rows, handed, done)
     return Record(rows[:done], cols, diverged_at, interrupted, wall)
+
+
+def hand_over(observers, rows: np.ndarray, lo: int, hi: int) -> int:
+    """Give rows[lo:hi] to every observer (if there are any new rows); returns hi."""
+    if hi > lo:
+        for obs in observers:
+            obs(rows, lo, hi)
+    return hi

@@ -136,7 +136,7 @@ def run(
     noise=None, disturbance=None,
 ):  # fmt: skip
     """``loop.run`` on the compiled kernel; same arguments, same Record."""
-    from ..loop import Record, StopFlag, columns
+    from ..loop import Record, StopFlag, columns, hand_over
 
     lib = load()
     n = controller.n
@@ -185,15 +185,11 @@ def run(
                                            ctypes.byref(last), ctypes.byref(diverged)))  # fmt: skip
             done = last.value + 1
             if not ended:
-                for obs in observers:
-                    obs(rows, handed, done)
-                handed = done
+                handed = hand_over(observers, rows, handed, done)
     except KeyboardInterrupt:
         interrupted = True
     wall = time.perf_counter() - start
-    if done > handed:
-        for obs in observers:
-            obs(rows, handed, done)
+    hand_over(observers, rows, handed, done)
     # Hand the controller's final state back, as the Python loop leaves it.
     controller.resets = keep["resets"].tolist()
     controller.x = keep["x"].tolist()

@@ -50,7 +50,7 @@ def _series(name: str, origin: str) -> rrb.TimeSeriesView:
 def blueprint(joint_names: tuple[str, ...], reach: float = 0.52) -> rrb.Blueprint:
     """3D arm and torques on the left, Fig. 1 per joint in the middle, identifier on the right."""
     eye = rrb.EyeControls3D(
-        position=[0.0, -1.6 * reach, 2.2 * reach], look_target=[0.0, 0.0, 0.0], eye_up=[0, 0, 1]
+        position=[0.0, -1.25 * reach, 1.75 * reach], look_target=[0.0, 0.0, 0.0], eye_up=[0, 0, 1]
     )
     return rrb.Blueprint(
         rrb.Horizontal(

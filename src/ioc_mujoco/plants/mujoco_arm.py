@@ -86,6 +86,7 @@ def _perturb(spec: mujoco.MjSpec, hinges: list, p) -> None:
         pos = sites[0].pos if sites else [0.0, 0.0, 0.0]
         payload = host.add_body(name="payload", pos=pos)
         payload.mass = p.payload_mass
+        payload.ipos = [0.0, 0.0, 0.0]  # its centre of mass is the site itself
         payload.inertia = [1e-9, 1e-9, 1e-9]  # a point mass; MuJoCo wants a positive inertia
         payload.explicitinertial = True
 

@@ -1,0 +1,333 @@
+"""``ioc-mujoco sweep SPEC.toml --out DIR``: many runs over scenario fields x controllers x seeds.
+
+A spec names a base scenario, the controllers (each a scenario plus overrides), and a design:
+a list of named ``[[case]]`` override sets, a ``[grid]`` (cartesian product of field values), or
+a ``[random]`` design (``samples`` draws from uniform ranges, seeded). Every run is one row of
+``DIR/results.csv`` with its overrides and every summary metric; a failing or diverging run is
+recorded as such and never stops the sweep. Rows are appended as runs finish, so a sweep is
+resumable: run it again and it skips the runs already in the file. At the end the file is
+rewritten in spec order (timings go to ``timings.csv``), so the same spec gives the same
+results.csv whatever the executor or the order of completion.
+
+Executors: ``local`` (default) is a pool of processes, one per core; ``dask`` hands the runs to
+a Dask distributed cluster (``--executor dask`` starts a local one on loopback,
+``--executor dask://HOST:PORT`` uses a running scheduler).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import os
+import sys
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+
+META = ["index", "run_id", "controller", "case", "seed", "overrides", "status", "error"]
+TIMING = ["wall_time_s", "real_time_factor"]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    index: int
+    run_id: str
+    controller: str
+    case: str
+    seed: int
+    scenario: str
+    overrides: tuple[str, ...]
+    duration: float | None
+
+
+def _fail(path: Path, msg: str):
+    raise UserError(f"sweep {path}: {msg}")
+
+
+def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
+    """The spec as data and the list of runs it asks for, in a fixed order."""
+    path = Path(path)
+    try:
+        spec = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        _fail(path, "no such file")
+    except tomllib.TOMLDecodeError as exc:
+        _fail(path, f"not valid TOML: {exc}")
+    allowed = {"name", "description", "scenario", "duration", "seeds", "controllers", "case",
+               "grid", "random"}  # fmt: skip
+    unknown = sorted(set(spec) - allowed)
+    if unknown:
+        _fail(path, f"{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    base = spec.get("scenario", "default")
+    seeds = spec.get("seeds", [0])
+    if not isinstance(seeds, list) or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        _fail(path, "seeds: must be a list of non-negative integers")
+    controllers = spec.get("controllers", {"default": {}})
+    if not isinstance(controllers, dict) or not controllers:
+        _fail(path, "controllers: must be a table of name = {scenario = ..., set = [...]}")
+    designs = [k for k in ("case", "grid", "random") if k in spec]
+    if len(designs) > 1:
+        _fail(path, f"use one design, not {' and '.join(designs)}")
+    cases: list[tuple[str, list[str]]] = [("base", [])]
+    if "case" in spec:
+        cases = []
+        for i, c in enumerate(spec["case"]):
+            if not isinstance(c, dict) or "name" not in c:
+                _fail(path, f"case[{i}]: needs a name and a set = [...] list")
+            cases.append((str(c["name"]), [str(v) for v in c.get("set", [])]))
+    elif "grid" in spec:
+        fields = list(spec["grid"])
+        values = [spec["grid"][f] for f in fields]
+        if not all(isinstance(v, list) and v for v in values):
+            _fail(path, "grid: every field needs a non-empty list of values")
+        cases = [
+            (", ".join(f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)),
+             [f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)])
+            for combo in itertools.product(*values)
+        ]  # fmt: skip
+    elif "random" in spec:
+        rnd = dict(spec["random"])
+        samples, seed = rnd.pop("samples", 10), rnd.pop("seed", 0)
+        rng = np.random.default_rng(seed)
+        cases = []
+        for k in range(int(samples)):
+            sets = []
+            for f, r in rnd.items():
+                if not isinstance(r, dict) or not {"low", "high"} <= set(r):
+                    _fail(path, f"random.{f}: must be {{low = ..., high = ...}}")
+                sets.append(f"{f}={float(rng.uniform(r['low'], r['high'])):.6g}")
+            cases.append((f"sample {k}", sets))
+    runs = []
+    for (cname, ctl), (case, sets), seed in itertools.product(controllers.items(), cases, seeds):
+        if not isinstance(ctl, dict):
+            _fail(path, f"controllers.{cname}: must be a table")
+        overrides = tuple([str(v) for v in ctl.get("set", [])] + sets)
+        scenario = str(ctl.get("scenario", base))
+        key = json.dumps([cname, case, seed, scenario, overrides, spec.get("duration")])
+        run_id = hashlib.sha1(key.encode()).hexdigest()[:12]
+        runs.append(RunSpec(len(runs), run_id, cname, case, seed, scenario, overrides,
+                            spec.get("duration")))  # fmt: skip
+    return spec, runs
+
+
+def _toml(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, float) and not np.isfinite(v):
+        return "inf" if v > 0 else "-inf"
+    return json.dumps(v)
+
+
+def run_one(run: RunSpec, logs: str | None = None) -> dict:
+    """One run of a sweep, never raising: a row of metrics, or the error as a row."""
+    from . import api
+    from .metrics import json_safe
+    from .stability import predicted_stable
+
+    row = {"index": run.index, "run_id": run.run_id, "controller": run.controller,
+           "case": run.case, "seed": run.seed, "overrides": "; ".join(run.overrides)}  # fmt: skip
+    try:
+        s = api.resolve(run.scenario, run.duration, run.seed, list(run.overrides))
+        row["predicted_stable"] = predicted_stable(s)
+        out = Path(logs) / run.run_id if logs else None
+        result = api.simulate(s, out=out)
+        summ = json_safe(result.summary)
+        row["status"] = "diverged" if summ["diverged"] else "ok"
+        row["error"] = ""
+        for key, value in summ.items():
+            if key in ("scenario", "plant", "controller", "joint_names", "seed",
+                       "rms_error_window_s"):  # fmt: skip
+                continue
+            if isinstance(value, list):
+                for i, v in enumerate(value):
+                    row[f"{key}_{i + 1}"] = v
+            else:
+                row[key] = value
+    except Exception as exc:  # a failing run is a result, not the end of the sweep
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+    return row
+
+
+def _columns(rows: list[dict]) -> list[str]:
+    cols = list(META)
+    for row in rows:
+        for k in row:
+            if k not in cols and k not in TIMING:
+                cols.append(k)
+    return cols
+
+
+def _read_done(csv_path: Path) -> dict[str, dict]:
+    if not csv_path.exists():
+        return {}
+    with open(csv_path, newline="") as f:
+        return {r["run_id"]: r for r in csv.DictReader(f) if r.get("run_id")}
+
+
+def sweep(
+    spec_path: str | Path,
+    out: str | Path,
+    executor: str = "local",
+    workers: int | None = None,
+    logs: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Run a sweep; returns DIR/results.csv."""
+    spec, runs = load_spec(spec_path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results, partial = out / "results.csv", out / "partial.jsonl"
+    done = {r["run_id"]: r for r in _load_partial(partial)}
+    done.update({k: v for k, v in _read_done(results).items() if k not in done})
+    todo = [r for r in runs if r.run_id not in done]
+    logs_dir = str(out / "runs") if logs else None
+    start = time.perf_counter()
+    if progress:
+        print(f"sweep {spec.get('name', Path(spec_path).stem)}: {len(runs)} runs, "
+              f"{len(runs) - len(todo)} already done", file=sys.stderr)  # fmt: skip
+    with open(partial, "a") as sink:
+        for i, row in enumerate(_execute(todo, executor, workers, logs_dir), start=1):
+            sink.write(json.dumps(row) + "\n")  # appended as it finishes: resumable
+            sink.flush()
+            done[row["run_id"]] = row
+            if progress:
+                rate = i / max(time.perf_counter() - start, 1e-9)
+                print(f"\r  {i}/{len(todo)} runs  ({rate:.1f} runs/s)  last: {row['status']:<8}",
+                      end="", file=sys.stderr)  # fmt: skip
+    if progress and todo:
+        print(file=sys.stderr)
+    ordered = [done[r.run_id] for r in runs]
+    cols = _columns(ordered)
+    with open(results, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for row in ordered:
+            w.writerow({k: _cell(row.get(k)) for k in cols})
+    with open(out / "timings.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run_id", *TIMING])
+        for row in ordered:
+            w.writerow([row["run_id"], *(row.get(k, "") for k in TIMING)])
+    partial.unlink(missing_ok=True)
+    try:
+        plot_results(results, out / "results.png")
+    except Exception as exc:  # a plot is a convenience; the CSV is the result
+        print(f"ioc-mujoco: sweep plot skipped: {exc}", file=sys.stderr)
+    return results
+
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return v
+
+
+def _load_partial(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:  # a line torn by a kill: that run is redone
+            continue
+    return rows
+
+
+def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str | None):
+    if not todo:
+        return
+    workers = workers or os.cpu_count() or 1
+    if executor == "local":
+        if workers == 1:
+            for run in todo:
+                yield run_one(run, logs)
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run_one, run, logs) for run in todo]
+            for fut in as_completed(futures):
+                yield fut.result()
+        return
+    if executor == "dask" or executor.startswith("dask://") or executor.startswith("tcp://"):
+        yield from _execute_dask(todo, executor, workers, logs)
+        return
+    raise UserError(f"sweep: --executor must be local, dask or dask://HOST:PORT, not {executor}")
+
+
+def _execute_dask(todo, executor, workers, logs):
+    try:
+        from distributed import Client, LocalCluster
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise UserError("sweep: --executor dask needs dask distributed "
+                        "(pip install 'ioc-mujoco[dask]')") from None  # fmt: skip
+    cluster = None
+    if executor == "dask":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None)  # fmt: skip
+        client = Client(cluster)
+    else:
+        client = Client(executor.replace("dask://", "tcp://"))
+    try:
+        futures = client.map(run_one, todo, logs=logs, pure=False)
+        for fut in dask_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def plot_results(results: Path, png: Path) -> Path:
+    """RMS error per joint for each case and controller (log scale); diverged runs marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(results, newline="") as f:
+        rows = list(csv.DictReader(f))
+    joints = sorted({k for r in rows for k in r if k.startswith("rms_error_rad_")})
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    size = (max(8, 0.55 * len(cases) * len(ctls)), 3.2 * len(joints))
+    fig, axes = plt.subplots(len(joints), 1, figsize=size, squeeze=False)
+    width = 0.8 / max(len(ctls), 1)
+    for ax, col in zip(axes[:, 0], joints, strict=True):
+        for j, ctl in enumerate(ctls):
+            ys, xs, bad = [], [], []
+            for i, case in enumerate(cases):
+                vals = [float(r[col]) for r in rows if r["case"] == case and r["controller"] == ctl
+                        and r["status"] == "ok" and r[col] not in ("", None)]  # fmt: skip
+                failed = any(r["status"] != "ok" for r in rows
+                             if r["case"] == case and r["controller"] == ctl)  # fmt: skip
+                xs.append(i + (j - (len(ctls) - 1) / 2) * width)
+                ys.append(np.median(vals) if vals else np.nan)
+                bad.append(failed)
+            ax.bar(xs, ys, width=width, label=ctl)
+            for x, failed in zip(xs, bad, strict=True):
+                if failed:
+                    ax.text(x, ax.get_ylim()[0] if ax.get_yscale() == "log" else 0, "x",
+                            ha="center", va="bottom", color="red")  # fmt: skip
+        ax.set_yscale("log")
+        ax.set_ylabel(f"RMS error joint {col.rsplit('_', 1)[1]} (rad)")
+        ax.set_xticks(range(len(cases)))
+        ax.set_xticklabels(cases, rotation=20, ha="right", fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].legend(fontsize=8)
+    axes[0, 0].set_title(f"{results.parent.name}: median over seeds; x = a run diverged/failed")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    return png

@@ -1,0 +1,190 @@
+"""Perturbations reach the compiled model; baselines; sweeps (resume, failures, executors)."""
+
+import csv
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+import ioc_mujoco
+from ioc_mujoco.plants.mujoco_arm import MujocoArm
+from ioc_mujoco.stability import diagnose
+
+CLI = [sys.executable, "-m", "ioc_mujoco"]
+
+
+def _arm(*overrides):
+    return MujocoArm(ioc_mujoco.load("default", list(overrides))).model
+
+
+NOMINAL = _arm()
+
+
+def test_payload_shows_in_total_mass_and_in_the_attached_model(tmp_path):
+    m = _arm("plant.payload_mass=0.5")
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(mujoco.mj_getTotalmass(NOMINAL) + 0.5)
+    # at the tip: the mass moment about joint 2 grows by 0.5 kg x 0.26 m
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((2, 2))
+    mujoco.mj_fullM(m, d, M)
+    d0 = mujoco.MjData(NOMINAL)
+    mujoco.mj_forward(NOMINAL, d0)
+    M0 = np.zeros((2, 2))
+    mujoco.mj_fullM(NOMINAL, d0, M0)
+    assert M[1, 1] - M0[1, 1] == pytest.approx(0.5 * 0.26**2, rel=1e-6)
+    ioc_mujoco.simulate("default", overrides=["plant.payload_mass=0.5"], duration=6.0,
+                        out=tmp_path, rrd=False)  # fmt: skip
+    from ioc_mujoco.logs.mcap_read import read_log
+
+    logged = mujoco.MjModel.from_xml_string(read_log(tmp_path / "run.mcap").model_xml)
+    assert mujoco.mj_getTotalmass(logged) == pytest.approx(mujoco.mj_getTotalmass(m))
+
+
+def test_mass_inertia_damping_friction_reach_the_model():
+    m = _arm("plant.mass_scale=[1.3, 0.7]", "plant.inertia_scale=2.0",
+             "plant.damping_scale=0.5", "plant.coulomb_friction=[7.17, 1.734]")  # fmt: skip
+    np.testing.assert_allclose(m.body_mass[1:], NOMINAL.body_mass[1:] * [1.3, 0.7])
+    np.testing.assert_allclose(m.body_inertia[1:], NOMINAL.body_inertia[1:] * 2.0)
+    np.testing.assert_allclose(m.dof_damping, NOMINAL.dof_damping * 0.5)
+    np.testing.assert_allclose(m.dof_frictionloss, [7.17, 1.734])
+
+
+def test_torque_limit_reaches_the_actuators():
+    m = _arm("plant.torque_limit=[50.0, 5.0]")
+    np.testing.assert_array_equal(m.actuator_ctrlrange, [[-50, 50], [-5, 5]])
+
+
+def test_sensor_noise_is_seeded_and_only_in_the_measurement():
+    ov = ["sensor.noise_std=[1.0e-3, 1.0e-2]"]
+    a = ioc_mujoco.simulate("default", overrides=ov, duration=6.0, seed=1)
+    b = ioc_mujoco.simulate("default", overrides=ov, duration=6.0, seed=1)
+    c = ioc_mujoco.simulate("default", overrides=ov, duration=6.0, seed=2)
+    clean = ioc_mujoco.simulate("default", duration=6.0)
+    np.testing.assert_array_equal(a.q, b.q)
+    assert not np.array_equal(a.q, c.q) and not np.array_equal(a.q, clean.q)
+    # the identification error is measured - prediction: its spread shows the noise level
+    assert 0.5e-3 < np.std(a.ident_error[3000:, 0, 0]) < 5e-3
+
+
+def test_disturbance_is_a_joint_torque_over_its_window():
+    ov = ["controller.kind=pd", "disturbance.kind=step", "disturbance.torque=[30.0, 0.0]",
+          "disturbance.t0=8.0", "disturbance.duration=1.0"]  # fmt: skip
+    r = ioc_mujoco.simulate("default", overrides=ov, duration=12.0)
+    base = ioc_mujoco.simulate("default", overrides=ov[:1], duration=12.0)
+    k0 = 8000
+    np.testing.assert_array_equal(r.q[: k0 + 1], base.q[: k0 + 1])  # nothing before t0
+    # PD in steady state: the extra torque is balanced by kp * error (N m / (N m/rad))
+    s = ioc_mujoco.load("default", ov)
+    shift = r.u[k0 + 900, 0] - base.u[k0 + 900, 0]
+    assert shift == pytest.approx(-30.0, abs=1.5) and s.control.kp[0] > 0
+
+
+def test_computed_torque_with_the_exact_model_tracks_to_1e_5():
+    r = ioc_mujoco.simulate("default", overrides=["controller.kind=computed_torque"])
+    assert max(r.summary["max_abs_error_rad"]) < 1e-5
+    assert np.isnan(r.xhat).all()  # no identifier
+
+
+def test_computed_torque_suffers_from_a_payload_pd_with_known_steady_state():
+    ct = ioc_mujoco.simulate("default", overrides=["controller.kind=computed_torque",
+                                                   "plant.payload_mass=2.0"])  # fmt: skip
+    assert max(ct.summary["rms_error_rad"]) > 1e-3  # its nominal model is now wrong
+    # PD on a constant reference, no gravity: it settles exactly on the reference
+    hold = "reference=[{kind='constant', value=0.3}, {kind='constant', value=-0.2}]"
+    pd = ioc_mujoco.simulate("default", overrides=["controller.kind=pd", hold,
+                                                   "evaluation.window=[15.0, inf]"])  # fmt: skip
+    np.testing.assert_allclose(pd.q[-1], [0.3, -0.2], atol=1e-9)
+
+
+def test_stability_condition_values():
+    paper, default = (diagnose(ioc_mujoco.load(n)) for n in ("paper", "default"))
+    assert paper[0]["x"] == pytest.approx(64 * 0.2) and paper[0]["holds"] is False
+    assert default[0]["x"] == pytest.approx(1.0) and default[0]["holds"] is True
+    assert paper[1]["x"] == pytest.approx(81 * 0.02) and paper[1]["holds"] is True
+    done = subprocess.run(CLI + ["check", "paper"], capture_output=True, text=True)
+    assert done.returncode == 3 and "VIOLATED" in done.stdout
+
+
+SPEC = """
+name = "small"
+scenario = "default"
+duration = 6.0
+seeds = [0]
+[controllers]
+io = {{ scenario = "default" }}
+pd = {{ scenario = "default", set = ["controller.kind=pd"] }}
+[[case]]
+name = "nominal"
+[[case]]
+name = "payload"
+set = ["plant.payload_mass=1.0"]
+[[case]]
+name = "broken"
+set = ["{broken}"]
+[[case]]
+name = "diverges"
+set = ["control.P.0=[[0.2, 0.1], [0.1, 0.2]]", "control.K.0=[[90.0, 0.0], [0.0, 1.0]]"]
+"""
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_sweep_records_failures_and_resumes(tmp_path):
+    from ioc_mujoco.sweep import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
+    out = tmp_path / "out"
+    rows = _rows(sweep(spec, out, workers=2, progress=False))
+    assert len(rows) == 8 and (out / "results.png").exists()
+    status = {(r["controller"], r["case"]): r["status"] for r in rows}
+    assert status[("io", "broken")] == "error" and status[("io", "diverges")] == "diverged"
+    assert status[("pd", "nominal")] == "ok" and status[("io", "payload")] == "ok"
+    broken = next(r for r in rows if r["case"] == "broken")
+    assert "payload_mass" in broken["error"] and "must be >= 0" in broken["error"]
+    # resume: a second call runs nothing and gives the same file
+    before = (out / "results.csv").read_text()
+    from ioc_mujoco import sweep as sweep_mod
+
+    calls = []
+    original = sweep_mod.run_one
+    sweep_mod.run_one = lambda run, logs=None: calls.append(run) or original(run, logs)
+    try:
+        sweep(spec, out, workers=1, progress=False)
+    finally:
+        sweep_mod.run_one = original
+    assert calls == [] and (out / "results.csv").read_text() == before
+    # an interrupted sweep: drop two finished rows, they are the only ones redone
+    lines = before.splitlines()
+    (out / "results.csv").write_text("\n".join(lines[:-2]) + "\n")
+    sweep_mod.run_one = lambda run, logs=None: calls.append(run) or original(run, logs)
+    try:
+        sweep(spec, out, workers=1, progress=False)
+    finally:
+        sweep_mod.run_one = original
+    assert len(calls) == 2 and (out / "results.csv").read_text() == before
+
+
+def test_sweep_on_a_local_dask_cluster_gives_the_same_results(tmp_path):
+    pytest.importorskip("distributed")
+    from ioc_mujoco.sweep import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
+    local = sweep(spec, tmp_path / "local", workers=2, progress=False).read_text()
+    dask = sweep(spec, tmp_path / "dask", executor="dask", workers=2, progress=False).read_text()
+    assert dask == local
+
+
+def test_sweep_cli_bad_spec_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("nonsense = 1\n")
+    done = subprocess.run(CLI + ["sweep", str(bad), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
