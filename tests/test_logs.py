@@ -338,3 +338,24 @@ def test_bad_files_exit_2_with_one_line(tmp_path, kind, command):
     expected = {"missing": "no such file", "empty": "empty", "garbage": "not an MCAP",
                 "non_ioc": "not an ioc-mujoco log", "folder": "folder"}[kind]  # fmt: skip
     assert expected in lines[0]
+
+
+def test_measurement_topic_when_the_sensor_is_noisy(tmp_path):
+    from ioc_mujoco.api import measurement_noise
+
+    ov = ["sensor.noise_std=[1.0e-3, 1.0e-2]"]
+    r = ioc_mujoco.simulate("default", overrides=ov, duration=6.0, out=tmp_path, rrd=False)
+    topics = _decoded(tmp_path / "run.mcap")
+    assert "/arm/measurement" in topics and len(topics["/arm/measurement"]) == 6001
+    nq, ndq = measurement_noise(r.scenario)
+    meas = np.array([d.position for _, d in topics["/arm/measurement"]])
+    np.testing.assert_array_equal(meas, r.q + nq)
+    np.testing.assert_array_equal([d.velocity for _, d in topics["/arm/measurement"]], r.dq + ndq)
+    clean = _decoded(_clean_run(tmp_path))
+    assert "/arm/measurement" not in clean
+
+
+def _clean_run(tmp_path):
+    out = tmp_path / "clean"
+    ioc_mujoco.simulate("default", duration=6.0, out=out, rrd=False)
+    return out / "run.mcap"

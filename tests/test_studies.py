@@ -188,3 +188,17 @@ def test_sweep_cli_bad_spec_is_one_line(tmp_path):
     done = subprocess.run(CLI + ["sweep", str(bad), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_sweep_keeps_each_runs_logs_on_request(tmp_path):
+    from ioc_mujoco.sweep import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'scenario = "default"\nduration = 6.0\n[grid]\n"plant.payload_mass" = [0.0, 1.0]\n'
+    )
+    rows = _rows(sweep(spec, tmp_path / "out", workers=1, logs=True, progress=False))
+    assert [r["case"] for r in rows] == ["plant.payload_mass=0.0", "plant.payload_mass=1.0"]
+    for r in rows:
+        assert (tmp_path / "out" / "runs" / r["run_id"] / "run.mcap").exists()
+    assert float(rows[1]["rms_error_rad_2"]) != float(rows[0]["rms_error_rad_2"])
