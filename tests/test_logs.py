@@ -164,8 +164,8 @@ def test_cli_checks_pass_on_both_files(logged):
     assert verify.returncode == 0, verify.stdout + verify.stderr
 
 
-def _rrd_series(path, entity):
-    """(steps, values) of a scalar entity, read back with rerun.chunk.RrdReader."""
+def _rrd_series(path, entity, column=0):
+    """(steps, values) of one column of a scalar entity, read back with RrdReader."""
     from rerun.chunk import RrdReader
 
     steps, values = [], []
@@ -176,7 +176,7 @@ def _rrd_series(path, entity):
         if "step" not in rb.schema.names:
             continue
         steps += rb.column("step").to_pylist()
-        values += [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
+        values += [v[column] for v in rb.column("Scalars:scalars").to_pylist()]
     order = np.argsort(steps, kind="stable")
     return np.array(steps)[order], np.array(values)[order]
 
@@ -190,12 +190,17 @@ def _entities(path):
 def test_rrd_holds_the_positions_exactly(logged):
     r, out = logged
     for i, joint in enumerate(r.joint_names):
-        steps, q = _rrd_series(out / "run.rrd", f"/tracking/{joint}/q")
+        steps, q = _rrd_series(out / "run.rrd", f"/tracking/{joint}", column=1)
         np.testing.assert_array_equal(steps, np.arange(20001))
         np.testing.assert_array_equal(q, r.q[:, i])
+        _, q_ref = _rrd_series(out / "run.rrd", f"/tracking/{joint}", column=0)
+        np.testing.assert_array_equal(q_ref, r.q_ref[:, i])
+        _, xhat = _rrd_series(out / "run.rrd", f"/tracking/{joint}", column=2)
+        np.testing.assert_array_equal(xhat, r.xhat[:, i, 0])
     entities = _entities(out / "run.rrd")
-    assert {"/arm/link1", "/arm/link2", "/arm/ghost/link1", "/arm/link1/geom",
-            "/arm/tip_trace", "/torque/joint1", "/controller/l/joint2"} <= entities  # fmt: skip
+    expected = {"/arm/link1", "/arm/link2", "/arm/ghost/link1", "/arm/link1/geom",
+                "/arm/tip_trace", "/torque", "/controller/l", "/identifier/weights"}  # fmt: skip
+    assert expected <= entities
 
 
 def test_replay_rebuilds_the_same_recording(logged, tmp_path):
@@ -204,9 +209,9 @@ def test_replay_rebuilds_the_same_recording(logged, tmp_path):
     log, seconds = replay(out / "run.mcap", rrd=rrd)
     assert not log.recovered and seconds > 0
     for i, joint in enumerate(r.joint_names):
-        steps, q = _rrd_series(rrd, f"/tracking/{joint}/q")
+        steps, q = _rrd_series(rrd, f"/tracking/{joint}", column=1)
         np.testing.assert_array_equal(q, r.q[:, i])
-        _, u = _rrd_series(rrd, f"/torque/{joint}")
+        _, u = _rrd_series(rrd, "/torque", column=i)
         np.testing.assert_array_equal(u, r.u[:-1, i])
     assert _entities(rrd) == _entities(out / "run.rrd")  # same entity paths and blueprint
     verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True)

@@ -60,6 +60,11 @@ def print_summary(summary: dict, out: Path | None) -> None:
         ("max |torque| (N m)", _fmt(s["max_abs_torque_nm"])),
         ("RMS identification error (rad)", _fmt(s["rms_identification_error"])),
         ("steps where (10) fails, l < 0", _fmt(s["passivity_violations"])),
+        (
+            "x = w'2^2 Pbar22 (< 2: stable)",
+            _fmt(s["stability_x"])
+            + ("" if all(h is not False for h in s["stability_condition_holds"]) else "  VIOLATED"),
+        ),
         ("diverged", "no" if not s["diverged"] else f"yes, at step {s['diverged_at_step']}"),
         (
             "wall time (s)",

@@ -32,6 +32,9 @@ def summarize(result) -> dict[str, Any]:
     l_ctl = result.l[controlled]
     violated = l_ctl < 0
     sim_time = result.steps * s.control.period
+    from .stability import diagnose
+
+    diag = diagnose(s)
     return {
         "scenario": s.name,
         "plant": s.plant.kind,
@@ -48,6 +51,8 @@ def summarize(result) -> dict[str, Any]:
         "passivity_violations": int(np.any(violated, axis=1).sum()),
         "passivity_violations_per_joint": violated.sum(axis=0).tolist(),
         "ekf_trace_resets": int(result.ekf_resets.sum()),
+        "stability_x": [d["x"] for d in diag],  # w'2^2 Pbar22 per joint; < 2 predicts stable
+        "stability_condition_holds": [d["holds"] for d in diag],
         "diverged": result.diverged_at is not None,
         "diverged_at_step": result.diverged_at,
         "interrupted": result.interrupted,

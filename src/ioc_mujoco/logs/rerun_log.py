@@ -23,6 +23,8 @@ APP_ID = "ioc_mujoco"
 TRAIL_EVERY = 100  # steps between frames of the tip's trace (10 Hz)
 TRAIL_SAMPLES = 100  # 3D samples (100 Hz) a trace frame spans: the last 1 s
 GHOST_ALPHA = 0.25
+TRACKING = ("q_ref", "q (plant)", "x̂1 (neural)")  # the columns of tracking/<joint>
+TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
 
 
@@ -133,23 +135,23 @@ class RerunLogger:
                 )
         log("arm/tip_trace", rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
             static=True)  # fmt: skip
-        for i, j in enumerate(self.joints):
-            c = [PALETTE[i % len(PALETTE)]]
-            log(f"tracking/{j}/q_ref", rr.SeriesLines(names="q_ref", colors=[[150, 150, 150]]),
+        joints, colours = self.joints, [PALETTE[i % len(PALETTE)] for i in range(len(self.joints))]
+        for j in joints:  # Fig. 1: one entity per joint, three series
+            log(f"tracking/{j}", rr.SeriesLines(names=list(TRACKING), colors=TRACKING_COLOURS),
                 static=True)  # fmt: skip
-            log(f"tracking/{j}/q", rr.SeriesLines(names="q (plant)", colors=[[31, 119, 180]]),
-                static=True)  # fmt: skip
-            log(f"tracking/{j}/xhat", rr.SeriesLines(names="x̂1 (neural)", colors=[[255, 127, 14]]),
-                static=True)  # fmt: skip
-            log(f"torque/{j}", rr.SeriesLines(names=f"u {j}", colors=c), static=True)
-            log(f"identifier/error/{j}", rr.SeriesLines(names=[f"{j} e1", f"{j} e2"]), static=True)
-            log(
-                f"identifier/weights/{j}",
-                rr.SeriesLines(names=[f"{j} w{a}{b}" for a in (1, 2) for b in (1, 2)]),
-                static=True,
-            )
-            log(f"controller/V/{j}", rr.SeriesLines(names=f"V {j}", colors=c), static=True)
-            log(f"controller/l/{j}", rr.SeriesLines(names=f"l {j}", colors=c), static=True)
+        log("torque", rr.SeriesLines(names=[f"u {j}" for j in joints], colors=colours),
+            static=True)  # fmt: skip
+        log("identifier/error", rr.SeriesLines(names=[f"{j} e{k}" for j in joints for k in (1, 2)]),
+            static=True)  # fmt: skip
+        log(
+            "identifier/weights",
+            rr.SeriesLines(names=[f"{j} w{a}{b}" for j in joints for a in (1, 2) for b in (1, 2)]),
+            static=True,
+        )
+        log("controller/V", rr.SeriesLines(names=[f"V {j}" for j in joints], colors=colours),
+            static=True)  # fmt: skip
+        log("controller/l", rr.SeriesLines(names=[f"l {j}" for j in joints], colors=colours),
+            static=True)  # fmt: skip
 
     def _times(self, steps: np.ndarray) -> list[rr.TimeColumn]:
         ns = steps.astype(np.int64) * self.period_ns
@@ -169,15 +171,16 @@ class RerunLogger:
         """Time series for every step, 3D poses at 100 Hz, the tip's trace at 10 Hz."""
         times = self._times(steps)  # built once, shared by every entity of the block
         controlled = ~np.isnan(a["u"][:, 0])  # no torque nor cost on the final state
+        count = len(steps)
+        # A few multi-column entities rather than one per series: every row of an entity carries
+        # a row id and two time stamps, so this halves the .rrd and Rerun's encoding work.
         for i, j in enumerate(self.joints):
-            self._scalars(f"tracking/{j}/q_ref", times, a["q_ref"][:, i])
-            self._scalars(f"tracking/{j}/q", times, a["q"][:, i])
-            self._scalars(f"tracking/{j}/xhat", times, a["xhat"][:, i, 0])
-            self._scalars(f"identifier/error/{j}", times, a["ident_error"][:, i])
-            self._scalars(f"identifier/weights/{j}", times, a["weights"][:, i].reshape(-1, 4))
-            for entity, key in ((f"torque/{j}", "u"), (f"controller/V/{j}", "V"),
-                                (f"controller/l/{j}", "l")):  # fmt: skip
-                self._scalars(entity, steps, a[key][:, i], keep=controlled)
+            fig1 = np.stack([a["q_ref"][:, i], a["q"][:, i], a["xhat"][:, i, 0]], axis=1)
+            self._scalars(f"tracking/{j}", times, fig1)
+        self._scalars("identifier/error", times, a["ident_error"].reshape(count, -1))
+        self._scalars("identifier/weights", times, a["weights"].reshape(count, -1))
+        for entity, key in (("torque", "u"), ("controller/V", "V"), ("controller/l", "l")):
+            self._scalars(entity, steps, a[key], keep=controlled)
         keep = steps % TF_EVERY == 0
         if not keep.any():
             return

@@ -1,10 +1,10 @@
 """Sinks on a writer thread, so that logging overlaps the simulation instead of adding to it.
 
 The compiled loop releases the GIL while it runs a block, so the sinks' numpy, zstd and Rerun
-work proceeds on the other core. Hand-over is bounded: ``submit`` waits while a block is still
-queued, so the writer is never more than one block behind (a SIGKILL loses at most the block
-being written and the one being simulated). Rows are never copied: the loop's row array is
-preallocated and a row is never rewritten once handed over.
+work proceeds on the other core. Hand-over is bounded: a block is handed over only once the
+previous one is written, so the writer is never more than one block behind (a SIGKILL loses at
+most the block being written and the one being simulated). Rows are never copied: the loop's
+row array is preallocated and a row is never rewritten once handed over.
 """
 
 from __future__ import annotations
@@ -26,18 +26,22 @@ class SinkWorker:
     def _work(self) -> None:
         while True:
             item = self._queue.get()
-            if item is None:
-                return
-            if self._error is not None:
-                continue  # keep draining so that the loop never blocks on a dead writer
-            rows, lo, hi = item
             try:
-                for sink in self.sinks:
-                    sink(rows, lo, hi)
-            except BaseException as exc:  # re-raised in the loop's thread
-                self._error = exc
+                if item is None:
+                    return
+                if self._error is not None:
+                    continue  # keep draining so that the loop never blocks on a dead writer
+                rows, lo, hi = item
+                try:
+                    for sink in self.sinks:
+                        sink(rows, lo, hi)
+                except BaseException as exc:  # re-raised in the loop's thread
+                    self._error = exc
+            finally:
+                self._queue.task_done()
 
     def __call__(self, rows, lo: int, hi: int) -> None:
+        self._queue.join()  # the previous block is on disk before this one is handed over
         if self._error is not None:
             raise self._error
         self._queue.put((rows, lo, hi))
