@@ -62,6 +62,7 @@ class McapSink:
         self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
         self.measured = measured
         self.kin = ArmKinematics(model)
+        self._templates: dict[tuple[int, int], np.ndarray] = {}
         ioc_schema = schema.file_descriptor_set()
         ids = {
             m: self.w.register_schema(f"{schema.PACKAGE}.{m}", ioc_schema) for m in schema.MESSAGES
@@ -107,13 +108,23 @@ class McapSink:
         for topic, channel, layout in self.topics:
             mask = controlled if topic.controlled_only else slice(None)
             seq = steps[mask]
-            records = np.zeros(len(seq), message_dtype(layout.dtype))
-            layout.fill_constants(records["data"])
+            records = self._template(channel, layout, len(seq))
             for fname, spec in topic.fields.items():
                 records["data"][fname] = field_values(arrays, spec)[mask]
             times = fill_headers(records, channel, seq, self.period_ns)
             self.w.write_block(channel, records, times)
         self._write_tf(arrays["q"], steps)
+
+    def _template(self, channel: int, layout, count: int) -> np.ndarray:
+        """A fresh block of records with the protobuf constants already in place."""
+        key = (channel, count)
+        cached = self._templates.get(key)
+        if cached is None:
+            cached = np.zeros(count, message_dtype(layout.dtype))
+            layout.fill_constants(cached["data"])
+            self._templates = {k: v for k, v in self._templates.items() if k[1] == count}
+            self._templates[key] = cached
+        return cached.copy()
 
     def _write_tf(self, q: np.ndarray, steps: np.ndarray) -> None:
         keep = steps % TF_EVERY == 0

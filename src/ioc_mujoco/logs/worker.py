@@ -1,10 +1,12 @@
 """Sinks on a writer thread, so that logging overlaps the simulation instead of adding to it.
 
 The compiled loop releases the GIL while it runs a block, so the sinks' numpy, zstd and Rerun
-work proceeds on the other core. Hand-over is bounded: a block is handed over only once the
-previous one is written, so the writer is never more than one block behind (a SIGKILL loses at
-most the block being written and the one being simulated). Rows are never copied: the loop's
-row array is preallocated and a row is never rewritten once handed over.
+work proceeds on the other core. With ``strict`` hand-over (the MCAP writer) a block is handed
+over only once the previous one is written, so the file is never more than one block behind (a
+SIGKILL loses at most the block being written and the one being simulated). Without it (the
+Rerun recording, which only needs to be complete after a clean or signalled stop) blocks queue
+up, so that its bursts of work never stall the loop. Rows are never copied: the loop's row array
+is preallocated and a row is never rewritten once handed over.
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ import threading
 class SinkWorker:
     """A loop observer that forwards (rows, lo, hi) to ``sinks`` on one background thread."""
 
-    def __init__(self, sinks: list):
+    def __init__(self, sinks: list, strict: bool = True):
         self.sinks = sinks
-        self._queue: queue.Queue = queue.Queue(maxsize=1)
+        self.strict = strict
+        self._queue: queue.Queue = queue.Queue()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._work, name="ioc-sinks", daemon=True)
         self._thread.start()
@@ -41,7 +44,8 @@ class SinkWorker:
                 self._queue.task_done()
 
     def __call__(self, rows, lo: int, hi: int) -> None:
-        self._queue.join()  # the previous block is on disk before this one is handed over
+        if self.strict:
+            self._queue.join()  # the previous block is on disk before this one is handed over
         if self._error is not None:
             raise self._error
         self._queue.put((rows, lo, hi))
