@@ -91,8 +91,9 @@ def simulate(
             plant, controller, q_ref, dq_ref, steps, s.plant.max_speed,
             tuple(observers) + feeds, stop=stop, noise=noise, disturbance=dist,
         )  # fmt: skip
-        for worker in workers:
-            worker.drain()
+        for worker in workers:  # the Rerun file is finished on its thread, meanwhile
+            if not isinstance(worker.sinks[0], McapSink):
+                worker.run_later(worker.sinks[0].close)
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
         result = Result.from_record(s, plant.joint_names, rec, q_ref, dq_ref, resets)
         result.summary = summary = summarize(result)
@@ -101,7 +102,7 @@ def simulate(
             worker.drain()
         sys.setswitchinterval(switch)
         for sink in sinks:  # even after an exception: the files stay readable up to it
-            sink.close(summary) if isinstance(sink, McapSink) else sink.close()
+            sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
     if out is not None:
         write_summary(result, out)
     return result
@@ -150,13 +151,12 @@ def _open_sinks(s, plant, q_ref, dq_ref, out, mcap, rrd, spawn, connect, noise=N
                          q_ref, dq_ref, measured=noise, recording_id=recording_id)
             )  # fmt: skip
         if (out is not None and rrd) or spawn or connect:
-            stream = rerun_log.open_stream(
-                recording_id,
-                plant.joint_names,
-                rrd=out / "run.rrd" if out is not None and rrd else None,
-                spawn=spawn,
-                connect=connect,
-            )
+            rrd_path = out / "run.rrd" if out is not None and rrd else None
+
+            def stream():
+                return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
+                                             spawn=spawn, connect=connect)  # fmt: skip
+
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
                                     q_ref, dq_ref)

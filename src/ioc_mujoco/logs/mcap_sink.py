@@ -112,8 +112,9 @@ class McapSink:
             for fname, spec in topic.fields.items():
                 records["data"][fname] = field_values(arrays, spec)[mask]
             times = fill_headers(records, channel, seq, self.period_ns)
-            self.w.write_block(channel, records, times)
+            self.w.write_block(channel, records, times, flush=False)
         self._write_tf(arrays["q"], steps)
+        self.w.flush()  # once per block: the block is on disk before the next one starts
 
     def _template(self, channel: int, layout, count: int) -> np.ndarray:
         """A fresh block of records with the protobuf constants already in place."""
@@ -138,7 +139,8 @@ class McapSink:
         for i, layout in enumerate(self.tf_layouts):
             times = fill_headers(records, self.tf_channel, seq, self.period_ns, suffix=f"_{i}")
             layout.fill(records[f"data_{i}"], times, trans[:, i], wxyz_to_xyzw(rots[:, i]))
-        self.w.write_block(self.tf_channel, records, np.repeat(times, per), per_item=per)
+        self.w.write_block(self.tf_channel, records, np.repeat(times, per), per_item=per,
+                           flush=False)  # fmt: skip
 
     def close(self, summary: dict | None = None) -> None:
         if self._file.closed:

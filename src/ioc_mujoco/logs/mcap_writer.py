@@ -139,26 +139,32 @@ class BlockMcapWriter:
 
     # -- the hot part
     def write_block(
-        self, channel_id: int, records: np.ndarray, log_times: np.ndarray, per_item: int = 1
+        self,
+        channel_id: int,
+        records: np.ndarray,
+        log_times: np.ndarray,
+        per_item: int = 1,
+        flush: bool = True,
     ) -> None:
         """One chunk from ``records`` (a message_dtype array, headers filled by the caller).
 
         ``log_times`` holds every message's log time in record order (``per_item`` messages per
-        array item); they must be non-decreasing.
+        array item); they must be non-decreasing. With ``flush=False`` the caller flushes (once
+        for several chunks of one block).
         """
         if len(records) == 0:
             return
-        raw = records.tobytes()
+        raw = np.ascontiguousarray(records).view(np.uint8)  # no copy: compress reads the buffer
         count = len(records) * per_item
         if per_item == 1:
-            sizes = np.full(count, records.dtype.itemsize, np.uint64)
+            offsets = np.arange(count, dtype=np.uint64) * np.uint64(records.dtype.itemsize)
         else:
             each = [
                 9 + _MESSAGE_FIXED + records.dtype.fields[f"data_{i}"][0].itemsize
                 for i in range(per_item)
             ]
             sizes = np.tile(np.array(each, np.uint64), len(records))
-        offsets = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.uint64)
+            offsets = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.uint64)
         compressed = self._compressor.compress(raw)
         start, end = int(log_times[0]), int(log_times[-1])
         chunk_start = self._out.tell()
@@ -166,7 +172,7 @@ class BlockMcapWriter:
         head.start_record(Opcode.CHUNK)
         head.write8(start)
         head.write8(end)
-        head.write8(len(raw))
+        head.write8(raw.nbytes)
         head.write4(zlib.crc32(raw))
         head.write_prefixed_string("zstd")
         head.write8(len(compressed))
@@ -174,23 +180,20 @@ class BlockMcapWriter:
         prefix = bytearray(head.end())
         content_length = len(prefix) - 9 + len(compressed)
         prefix[1:9] = content_length.to_bytes(8, "little")
-        self._out.write(prefix)
-        self._out.write(compressed)
         chunk_length = len(prefix) + len(compressed)
-        index_offset = self._out.tell()
+        index_offset = chunk_start + chunk_length
         entries = np.empty((count, 2), "<u8")
         entries[:, 0] = log_times
         entries[:, 1] = offsets
-        body = entries.tobytes()
         index_head = (
             bytes([Opcode.MESSAGE_INDEX])
-            + (2 + 4 + len(body)).to_bytes(8, "little")
+            + (2 + 4 + entries.nbytes).to_bytes(8, "little")
             + channel_id.to_bytes(2, "little")
-            + len(body).to_bytes(4, "little")
+            + entries.nbytes.to_bytes(4, "little")
         )
-        self._out.write(index_head)
-        self._out.write(body)
-        self._out.flush()
+        self._out.write(b"".join((prefix, compressed, index_head, entries.data)))
+        if flush:
+            self._out.flush()
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start,
@@ -198,15 +201,18 @@ class BlockMcapWriter:
                 chunk_start_offset=chunk_start,
                 chunk_length=chunk_length,
                 message_index_offsets={channel_id: index_offset},
-                message_index_length=len(index_head) + len(body),
+                message_index_length=len(index_head) + entries.nbytes,
                 compression="zstd",
                 compressed_size=len(compressed),
-                uncompressed_size=len(raw),
+                uncompressed_size=raw.nbytes,
             )
         )
         self._counts[channel_id] += count
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
+
+    def flush(self) -> None:
+        self._out.flush()
 
     def finish(self) -> None:
         """Data end, summary section (schemas, channels, statistics, indexes) and footer."""

@@ -217,20 +217,30 @@ class RerunLogger:
 class RerunSink:
     """The live Rerun sink: a passive loop observer around ``RerunLogger``.
 
-    Blocks are gathered and sent every ``flush_steps`` steps: each ``send_columns`` call costs
-    about 0.1 ms however many rows it carries, so fewer, longer columns are cheaper per step.
+    The stream is opened by ``open_stream()`` on first use, so that on a writer thread its setup
+    (about 10 ms: the blueprint, the file sink) overlaps the first block of simulation. Blocks
+    are gathered and sent every ``flush_steps`` steps: each ``send_columns`` call costs about
+    0.1 ms however many rows it carries, so fewer, longer columns are cheaper per step.
     """
 
-    def __init__(self, stream, model, joint_names, period, q_ref, dq_ref, flush_steps=5000):
-        self.logger = RerunLogger(stream, model, joint_names, period)
+    def __init__(self, open_stream, model, joint_names, period, q_ref, dq_ref, flush_steps=5000):
+        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period)
+        self.logger: RerunLogger | None = None
         self.n = len(joint_names)
         self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
         self.flush_steps = flush_steps
         self._rows = None
         self._lo = self._hi = 0
-        self.logger.log_static()
+        self._closed = False
+
+    def _started(self) -> RerunLogger:
+        if self.logger is None:
+            self.logger = self._open()
+            self.logger.log_static()
+        return self.logger
 
     def __call__(self, rows: np.ndarray, lo: int, hi: int) -> None:
+        self._started()
         if self._rows is None:
             self._rows, self._lo = rows, lo
         self._hi = hi
@@ -244,10 +254,14 @@ class RerunSink:
         arrays = split_rows(self._rows[lo:hi], self.n)
         for key, value in self.refs.items():
             arrays[key] = value[lo:hi]
-        self.logger.log_block(arrays, np.arange(lo, hi))
+        self._started().log_block(arrays, np.arange(lo, hi))
         self._lo = hi
 
     def close(self) -> None:
+        if self._closed:
+            return
+        logger = self._started()
         self.flush()
-        self.logger.stream.flush()
-        self.logger.stream.disconnect()
+        logger.stream.flush()
+        logger.stream.disconnect()
+        self._closed = True

@@ -34,8 +34,11 @@ class SinkWorker:
                     return
                 if self._error is not None:
                     continue  # keep draining so that the loop never blocks on a dead writer
-                rows, lo, hi = item
                 try:
+                    if callable(item):  # a last task, such as closing the sink
+                        item()
+                        continue
+                    rows, lo, hi = item
                     for sink in self.sinks:
                         sink(rows, lo, hi)
                 except BaseException as exc:  # re-raised in the loop's thread
@@ -49,6 +52,10 @@ class SinkWorker:
         if self._error is not None:
             raise self._error
         self._queue.put((rows, lo, hi))
+
+    def run_later(self, task) -> None:
+        """Run ``task()`` on the writer thread after the blocks already handed over."""
+        self._queue.put(task)
 
     def drain(self) -> None:
         """Wait until every submitted block is written; re-raise a sink's error."""
