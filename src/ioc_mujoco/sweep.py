@@ -191,6 +191,7 @@ def sweep(
     todo = [r for r in runs if r.run_id not in done]
     logs_dir = str(out / "runs") if logs else None
     start = time.perf_counter()
+    tty = sys.stderr.isatty()
     if progress:
         print(f"sweep {spec.get('name', Path(spec_path).stem)}: {len(runs)} runs, "
               f"{len(runs) - len(todo)} already done", file=sys.stderr)  # fmt: skip
@@ -199,11 +200,11 @@ def sweep(
             sink.write(json.dumps(row) + "\n")  # appended as it finishes: resumable
             sink.flush()
             done[row["run_id"]] = row
-            if progress:
+            if progress and (tty or i == len(todo) or i % max(1, len(todo) // 10) == 0):
                 rate = i / max(time.perf_counter() - start, 1e-9)
-                print(f"\r  {i}/{len(todo)} runs  ({rate:.1f} runs/s)  last: {row['status']:<8}",
-                      end="", file=sys.stderr)  # fmt: skip
-    if progress and todo:
+                line = f"  {i}/{len(todo)} runs  ({rate:.1f} runs/s)  last: {row['status']:<8}"
+                print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr)
+    if progress and todo and tty:
         print(file=sys.stderr)
     ordered = [done[r.run_id] for r in runs]
     cols = _columns(ordered)
