@@ -14,8 +14,15 @@ Boundedness, which the paper requires of H, K and P (end of section IV-D):
 
 from __future__ import annotations
 
+import numpy as np
 
-def ekf_update(w1, w2, p11, p12, p22, h1, h2, e, eta, q, r):
+Num = float | np.ndarray  # elementwise: floats in the loop, arrays in tests
+
+
+def ekf_update(
+    w1: Num, w2: Num, p11: Num, p12: Num, p22: Num, h1: Num, h2: Num, e: Num,
+    eta: Num, q: float, r: float,
+) -> tuple[Num, Num, Num, Num, Num, Num, Num]:  # fmt: skip
     """One step of eq. (32) for one neuron.
 
     M = 1 / (R + H'PH),  K = P H M,  w += eta K e,  P = P - K H'P + Q (Q = q I).
@@ -40,7 +47,9 @@ def ekf_update(w1, w2, p11, p12, p22, h1, h2, e, eta, q, r):
     )
 
 
-def bound_trace(p11, p12, p22, p0, trace_max):
+def bound_trace(
+    p11: Num, p12: Num, p22: Num, p0: float, trace_max: float
+) -> tuple[Num, Num, Num, Num]:
     """Reset P to p0 I where trace(P) > trace_max; returns (p11, p12, p22, reset).
 
     ``reset`` is a bool (floats) or a bool array; the blend form serves both.

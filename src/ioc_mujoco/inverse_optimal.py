@@ -22,36 +22,47 @@ import numpy as np
 
 LAW_GAINS = {"eq9": 1.0, "hamiltonian_min": 0.5}
 
+# Every function below is elementwise arithmetic: Python floats in the 1 kHz loop, numpy arrays
+# of any shape in tests and batches.
+Num = float | np.ndarray
+
 
 def pbar(P: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Pbar = K' P K (Theorem 1)."""
     return K.T @ P @ K
 
 
-def quad(e1, e2, b11, b12, b22):
+def quad(e1: Num, e2: Num, b11: Num, b12: Num, b22: Num) -> Num:
     """e' Pbar e for a 2-vector e."""
     return b11 * e1 * e1 + 2.0 * b12 * e1 * e2 + b22 * e2 * e2
 
 
-def storage(e1, e2, b11, b12, b22):
+def storage(e1: Num, e2: Num, b11: Num, b12: Num, b22: Num) -> Num:
     """Storage function (6): V = 1/2 e' Pbar e with e = chi - chi_ref."""
     return 0.5 * quad(e1, e2, b11, b12, b22)
 
 
-def h_and_j(f1, f2, r1, r2, g2, b11, b12, b22):
+def h_and_j(
+    f1: Num, f2: Num, r1: Num, r2: Num, g2: Num, b11: Num, b12: Num, b22: Num
+) -> tuple[Num, Num]:
     """h = g' Pbar (f - chi_ref_{k+1}) (16) and J = 1/2 g' Pbar g (17) for g = [0, g2]."""
     h = g2 * (b12 * (f1 - r1) + b22 * (f2 - r2))
     j = 0.5 * g2 * g2 * b22
     return h, j
 
 
-def control(f1, f2, r1, r2, g2, b11, b12, b22, gain=1.0):
+def control(
+    f1: Num, f2: Num, r1: Num, r2: Num, g2: Num, b11: Num, b12: Num, b22: Num, gain: float = 1.0
+) -> Num:
     """u = -gain (1 + J)^-1 h, eq. (9)/(38) for gain = 1."""
     h, j = h_and_j(f1, f2, r1, r2, g2, b11, b12, b22)
     return -gain * h / (1.0 + j)
 
 
-def cost_terms(chi1, chi2, rk1, rk2, f1, f2, rn1, rn2, g2, b11, b12, b22, u):
+def cost_terms(
+    chi1: Num, chi2: Num, rk1: Num, rk2: Num, f1: Num, f2: Num, rn1: Num, rn2: Num,
+    g2: Num, b11: Num, b12: Num, b22: Num, u: Num,
+) -> tuple[Num, Num, Num, Num]:  # fmt: skip
     """Theorem 1's terms on the identifier model for the torque u actually applied.
 
     (rk1, rk2) is the reference at step k and (rn1, rn2) at step k+1. Returns (V, dV, yu, l):
@@ -72,7 +83,10 @@ def cost_terms(chi1, chi2, rk1, rk2, f1, f2, rn1, rn2, g2, b11, b12, b22, u):
     return v, dv, yu, ell
 
 
-def hamiltonian(u, chi1, chi2, rk1, rk2, f1, f2, rn1, rn2, g2, b11, b12, b22, r_weight=1.0):
+def hamiltonian(
+    u: Num, chi1: Num, chi2: Num, rk1: Num, rk2: Num, f1: Num, f2: Num, rn1: Num, rn2: Num,
+    g2: Num, b11: Num, b12: Num, b22: Num, r_weight: float = 1.0,
+) -> Num:  # fmt: skip
     """Discrete Hamiltonian (4) on the model: L + V(x_{k+1}) - V(x_k), L = l + R u^2 (18)."""
     _, dv, _, ell = cost_terms(chi1, chi2, rk1, rk2, f1, f2, rn1, rn2, g2, b11, b12, b22, u)
     return ell + r_weight * u * u + dv

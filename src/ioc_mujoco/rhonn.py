@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
+# Every function below is elementwise arithmetic: Python floats in the 1 kHz loop, numpy arrays
+# of any shape in tests and batches.
+Num = float | np.ndarray
 
-def sigmoid(x, alpha: float, beta: float, gamma: float, tanh=np.tanh):
+
+def sigmoid(x: Num, alpha: float, beta: float, gamma: float, tanh=np.tanh) -> Num:
     """S(x) = alpha / (1 + exp(-beta x)) - gamma (section IV-B).
 
     Written with tanh, which equals the logistic form exactly in real arithmetic and never
@@ -23,12 +27,12 @@ def sigmoid(x, alpha: float, beta: float, gamma: float, tanh=np.tanh):
     return alpha * 0.5 * (1.0 + tanh(0.5 * beta * x)) - gamma
 
 
-def sigmoid_slope(x, alpha: float, beta: float, gamma: float, tanh=np.tanh):
+def sigmoid_slope(x: Num, alpha: float, beta: float, gamma: float, tanh=np.tanh) -> Num:
     """dS/dx, for linearizations and tests."""
     t = tanh(0.5 * beta * x)
     return alpha * beta * 0.25 * (1.0 - t * t)
 
 
-def predict(w1, w2, s, w_fixed, psi):
+def predict(w1: Num, w2: Num, s: Num, w_fixed: Num, psi: Num) -> Num:
     """One neuron's one-step prediction, eq. (37): w1 S(chi_j) + w2 + w' psi."""
     return w1 * s + w2 + w_fixed * psi

@@ -93,7 +93,7 @@ def _mj_step_address() -> int:
     return ctypes.cast(lib.mj_step, ctypes.c_void_p).value
 
 
-def load():
+def load() -> ctypes.CDLL | None:
     """The compiled kernel, or None (and ``why_not()`` says why)."""
     global _lib, _why_not
     if _lib is not None or _why_not is not None:

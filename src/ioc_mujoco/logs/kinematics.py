@@ -82,7 +82,7 @@ class ArmKinematics:
             tip[k] = d.site_xpos[self.tip_site] if self.tip_site is not None else d.xpos[-1]
         return pos, quat, tip
 
-    def frame_tree(self, q: np.ndarray):
+    def frame_tree(self, q: np.ndarray) -> tuple[list[tuple[str, str]], np.ndarray, np.ndarray]:
         """Parent-relative transforms: [(parent, child)], translations (S, F, 3), wxyz (S, F, 4).
 
         Frames: ``world``, one per moving body, and ``tip`` (relative to the tip's body).
