@@ -12,7 +12,8 @@ at that point (Optuna's MedianPruner). Sampler: TPE, seeded, so the search is re
   position gain K_i[0][0], and the EKF's P(0), Q and R;
 - PD: kp_i and kd_i.
 
-Each trial is one run through the sweep's machinery (``sweep.RunSpec`` / ``api.simulate``).
+Each trial is one run of the sweep's machinery (``sweep.RunSpec`` through ``sweep.run_one``, as
+in ``ioc-mujoco sweep``); trials run one after another so that the seeded search repeats exactly.
 """
 
 from __future__ import annotations
@@ -27,37 +28,40 @@ import optuna
 
 import ioc_mujoco
 from ioc_mujoco import api
+from ioc_mujoco.sweep import RunSpec, run_one
 
 SCENARIOS = Path(ioc_mujoco.__file__).parent / "scenarios"
 
 
-class _Pruned(Exception):
+class _Pruned(BaseException):  # a BaseException: sweep.run_one records Exceptions as errors
     pass
 
 
 def _objective_run(overrides: list[str], trial: optuna.Trial) -> float:
     s = api.resolve("default", overrides=overrides)
     n = s.n_joints
+    t = np.arange(s.steps + 1) * s.control.period
+    ref, _ = ioc_mujoco.reference.sample(list(s.reference), t)
+    win = t >= s.evaluation.window[0]
 
-    def report(rows, lo, hi):
-        t = np.arange(hi) * s.control.period
-        win = t >= 5.0
-        if win.any():
-            err = rows[:hi][win, :n] - ref[:hi][win]
-            value = float(np.sqrt(np.mean(err * err, axis=0)).max())
-            trial.report(value, hi)
+    def report(rows, lo, hi):  # the running objective after every simulated second
+        part = win[:hi]
+        if part.any():
+            err = rows[:hi][part, :n] - ref[:hi][part]
+            trial.report(float(np.sqrt(np.mean(err * err, axis=0)).max()), hi)
             if trial.should_prune():
                 raise _Pruned
 
-    t = np.arange(s.steps + 1) * s.control.period
-    ref, _ = ioc_mujoco.reference.sample(list(s.reference), t)
+    run = RunSpec(index=trial.number, run_id=f"trial-{trial.number}", controller="tune",
+                  case="nominal", seed=s.seed, scenario="default", overrides=tuple(overrides),
+                  duration=None)  # fmt: skip
     try:
-        r = api.simulate(s, observers=(report,))
+        row = run_one(run, observers=(report,))
     except _Pruned:
         raise optuna.TrialPruned() from None
-    if r.summary["diverged"]:
+    if row["status"] != "ok":  # diverged (or failed): pruned, never a best trial
         raise optuna.TrialPruned()
-    return max(r.summary["rms_error_rad"])
+    return max(row[f"rms_error_rad_{i + 1}"] for i in range(n))
 
 
 def _matrix(x: float, w2: float) -> list:

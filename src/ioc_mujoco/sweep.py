@@ -126,8 +126,12 @@ def _toml(v) -> str:
     return json.dumps(v)
 
 
-def run_one(run: RunSpec, logs: str | None = None) -> dict:
-    """One run of a sweep, never raising: a row of metrics, or the error as a row."""
+def run_one(run: RunSpec, logs: str | None = None, observers: tuple = ()) -> dict:
+    """One run of a sweep, never raising an Exception: a row of metrics, or the error as a row.
+
+    ``observers`` see the loop's blocks (a tuner prunes a trial by raising a BaseException
+    from one, which is not caught here).
+    """
     from . import api
     from .metrics import json_safe
     from .stability import predicted_stable
@@ -138,7 +142,7 @@ def run_one(run: RunSpec, logs: str | None = None) -> dict:
         s = api.resolve(run.scenario, run.duration, run.seed, list(run.overrides))
         row["predicted_stable"] = predicted_stable(s)
         out = Path(logs) / run.run_id if logs else None
-        result = api.simulate(s, out=out)
+        result = api.simulate(s, out=out, observers=observers)
         summ = json_safe(result.summary)
         row["status"] = "diverged" if summ["diverged"] else "ok"
         row["error"] = ""
