@@ -68,3 +68,11 @@ def test_bench_quick_mode_runs():
     assert set(report["ratios"]) >= {"a/c", "a/d"} and report["batch"]["arms"] == 2
     assert all(v["us_per_step"] > 0 for v in report["single"].values())
     assert "env-steps/s" in format_report(report)
+
+
+def test_bench_refuses_a_diverging_scenario():
+    from ioc_mujoco.bench import run_bench
+    from ioc_mujoco.errors import UserError
+
+    with pytest.raises(UserError, match="stops at step 234"):
+        run_bench(scenario="paper", duration=0.5, repeats=1, batch=0)

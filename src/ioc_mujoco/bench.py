@@ -27,6 +27,7 @@ from mujoco import rollout
 
 from . import api
 from .batch import simulate_batch
+from .errors import UserError
 from .plants.mujoco_arm import MujocoArm
 
 WINDOW = ["evaluation.window=[0.0, inf]"]  # any duration, even a short quick one
@@ -70,6 +71,13 @@ def run_bench(
 ) -> dict:
     s = api.resolve(scenario, duration=duration, overrides=WINDOW)
     steps = s.steps
+    probe = api.simulate(s)  # also warms up: the compiled loop is built on first use
+    if probe.steps != steps:
+        raise UserError(
+            f"bench: scenario {s.name} stops at step {probe.steps} of {steps} "
+            f"({'diverged' if probe.diverged_at is not None else 'ended early'}); "
+            "benchmark a scenario that runs to its end"
+        )
     arm = MujocoArm(s)
     m, d = arm.model, arm.data
     sub = arm.n_substeps
