@@ -364,3 +364,16 @@ def _clean_run(tmp_path):
     out = tmp_path / "clean"
     ioc_mujoco.simulate("default", duration=6.0, out=out, rrd=False)
     return out / "run.mcap"
+
+
+def test_a_diverging_run_leaves_readable_logs(tmp_path):
+    done = subprocess.run(CLI + ["run", "--scenario", "paper", "--out", str(tmp_path)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 3 and "diverged at step 234" in done.stderr
+    log = read_log(tmp_path / "run.mcap")
+    assert not log.recovered and len(log.steps) == 235 and log.summary["diverged_at_step"] == 234
+    assert np.abs(log.arrays["dq"][-1]).max() > 50.0  # the state that broke the speed bound
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True
+    )
+    assert verify.returncode == 0

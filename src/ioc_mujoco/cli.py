@@ -282,3 +282,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print("ioc-mujoco: interrupted", file=sys.stderr)
         return EXIT_SIGINT
+    except OSError as exc:  # an output folder that cannot be written, a full disk, ...
+        if args.debug:
+            raise
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"ioc-mujoco: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_USAGE
