@@ -377,3 +377,23 @@ def test_a_diverging_run_leaves_readable_logs(tmp_path):
         [RERUN, "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True
     )
     assert verify.returncode == 0
+
+
+def test_an_unreachable_viewer_is_a_warning_and_the_files_are_complete(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a loopback port with nothing behind it
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    done = subprocess.run(
+        CLI + ["run", "--duration", "6", "--set", "evaluation.window=[0.0, inf]", "--out",
+               str(tmp_path), "--connect", f"rerun+http://127.0.0.1:{port}/proxy"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0 and "Traceback" not in done.stderr
+    assert "warning: Rerun viewer" in done.stderr
+    assert (tmp_path / "summary.json").exists() and not read_log(tmp_path / "run.mcap").recovered
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True
+    )
+    assert verify.returncode == 0

@@ -44,6 +44,5 @@ def replay(
     for lo in range(0, len(log.steps), block):
         part = {k: v[lo : lo + block] for k, v in log.arrays.items()}
         logger.log_block(part, log.steps[lo : lo + block])
-    stream.flush()
-    stream.disconnect()
+    rerun_log.finish(stream)
     return log, time.perf_counter() - start

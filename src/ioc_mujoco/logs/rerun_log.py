@@ -7,6 +7,7 @@ entity and block); the only ``log`` calls are static geometry and series styles.
 
 from __future__ import annotations
 
+import sys
 import uuid
 from pathlib import Path
 
@@ -104,6 +105,17 @@ def open_stream(
     if sinks:
         stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names))
     return stream
+
+
+def finish(stream: rr.RecordingStream) -> None:
+    """Flush and close a stream; an unreachable viewer (``--connect``, ``--spawn``) is a
+    warning, not an error: the .rrd file is complete either way."""
+    try:
+        stream.flush()
+    except RuntimeError as exc:
+        print(f"ioc-mujoco: warning: Rerun viewer: {str(exc).splitlines()[0]}", file=sys.stderr)
+    finally:
+        stream.disconnect()
 
 
 class RerunLogger:
@@ -262,6 +274,5 @@ class RerunSink:
             return
         logger = self._started()
         self.flush()
-        logger.stream.flush()
-        logger.stream.disconnect()
+        finish(logger.stream)
         self._closed = True
