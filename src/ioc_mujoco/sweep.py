@@ -24,7 +24,7 @@ import os
 import sys
 import time
 import tomllib
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -259,15 +259,35 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
             for run in todo:
                 yield run_one(run, logs)
             return
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(run_one, run, logs) for run in todo]
-            for fut in as_completed(futures):
-                yield fut.result()
+        # The batched loop where it applies: runs of the compiled loop share one process on a
+        # pool of threads (ctypes releases the GIL), as in simulate_batch; the rest (baselines,
+        # the Euler plant, runs that keep logs) go to a pool of processes.
+        batched = [r for r in todo if logs is None and _compiled(r)]
+        rest = [r for r in todo if r not in batched]
+        for pool_cls, runs in ((ThreadPoolExecutor, batched), (ProcessPoolExecutor, rest)):
+            if not runs:
+                continue
+            with pool_cls(max_workers=workers) as pool:
+                futures = [pool.submit(run_one, run, logs) for run in runs]
+                for fut in as_completed(futures):
+                    yield fut.result()
         return
     if executor == "dask" or executor.startswith("dask://") or executor.startswith("tcp://"):
         yield from _execute_dask(todo, executor, workers, logs)
         return
     raise UserError(f"sweep: --executor must be local, dask or dask://HOST:PORT, not {executor}")
+
+
+def _compiled(run: RunSpec) -> bool:
+    """Whether the run goes through the compiled loop (and may share a process on threads)."""
+    from . import api, kernel
+
+    try:
+        s = api.resolve(run.scenario, run.duration, run.seed, list(run.overrides))
+    except Exception:  # a bad run: run_one will record why, in a process of its own
+        return False
+    return (s.plant.kind == "mujoco" and s.control.kind == "inverse_optimal"
+            and kernel.load() is not None)  # fmt: skip
 
 
 def _execute_dask(todo, executor, workers, logs):
