@@ -397,3 +397,25 @@ def test_an_unreachable_viewer_is_a_warning_and_the_files_are_complete(tmp_path)
         [RERUN, "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True
     )
     assert verify.returncode == 0
+
+
+FOXGLOVE = os.path.join(os.path.dirname(__file__), "foxglove")
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="needs Node.js")
+@pytest.mark.skipif(not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")),
+                    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)")  # fmt: skip
+def test_foxglove_reader_stack_reads_the_log(logged):
+    """Foxglove's own libraries (@mcap/core, protobufjs from the file's descriptors) read it."""
+    r, out = logged
+    done = subprocess.run(["node", os.path.join(FOXGLOVE, "read_mcap.js"), str(out / "run.mcap")],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout)
+    assert got["counts"]["/arm/joint_state"] == 20001 and got["counts"]["/tf"] == 6003
+    assert got["counts"]["/controller/cost"] == 20000 and got["ordered"]  # merged in time order
+    assert got["joint_state"]["name"] == ["joint1", "joint2"]
+    assert got["joint_state"]["position"] == r.q[-1].tolist()  # exact through JSON doubles
+    tf = got["tf"]
+    assert tf["child_frame_id"] == "tip" and tf["timestamp"] == {"seconds": "20", "nanos": 0}
+    assert got["metadata"] == ["scenario", "summary"] and got["attachments"] == ["model.xml"]
