@@ -132,6 +132,7 @@ def cmd_run(args) -> int:
             spawn=args.spawn,
             connect=args.connect,
             stop=flag,
+            engine=args.engine,
         )
     print_summary(result.summary, out)
     if result.interrupted:
@@ -226,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--set", action="append", metavar="PATH=VALUE", help="override a scenario field"
     )
+    run.add_argument("--engine", choices=("auto", "c", "python"), default="auto",
+                     help="c: compiled loop; python: reference loop; auto (default)")  # fmt: skip
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
     run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
     _viewer_args(run)
