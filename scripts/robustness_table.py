@@ -26,34 +26,33 @@ def _cell(vals: list[float], scale: float = 1e3) -> str:
     if not vals:
         return "—"
     med = statistics.median(vals)
-    if max(vals) - min(vals) > 1e-3 * max(abs(med), 1e-12):
-        return f"{med:.3g} ({min(vals):.3g}–{max(vals):.3g})"
-    return f"{med:.3g}"
+    lo, hi = f"{min(vals):.3g}", f"{max(vals):.3g}"
+    return f"{med:.3g} ({lo}–{hi})" if lo != hi else f"{med:.3g}"
 
 
 def robustness(rows: list[dict]) -> str:
     cases = list(dict.fromkeys(r["case"] for r in rows))
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
-    head = "| case | " + " | ".join(ctls) + " |"
+    joints = sorted({int(k.rsplit("_", 1)[1]) for r in rows for k in r
+                     if k.startswith("rms_error_rad_")})  # fmt: skip
+    head = (["case", "controller"] + [f"RMS error joint {j} (mrad)" for j in joints]
+            + ["max \\|u\\| (N m)", "diverged"])  # fmt: skip
     lines = [
-        "RMS error joint 1 / joint 2 over [5 s, 20 s] in mrad; max \\|u\\| in N m; diverged runs.",
+        "RMS errors over [5 s, 20 s]: median over seeds, (min–max) where the seeds differ.",
         "",
-        head,
-        "|" + "---|" * (len(ctls) + 1),
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
     ]
     for case in cases:
-        cells = []
         for ctl in ctls:
             rs = [r for r in rows if r["case"] == case and r["controller"] == ctl]
             ok = [r for r in rs if r["status"] == "ok"]
-            div = sum(r["status"] != "ok" for r in rs)
-            e1 = _cell([_f(r["rms_error_rad_1"]) for r in ok])
-            e2 = _cell([_f(r["rms_error_rad_2"]) for r in ok])
-            u = "/".join(_cell([_f(r[f"max_abs_torque_nm_{j}"]) for r in ok], 1.0)
-                         for j in (1, 2))  # fmt: skip
-            tail = f"; **{div}/{len(rs)} diverged**" if div else ""
-            cells.append(f"{e1} / {e2}; u {u}{tail}" if ok else f"**{div}/{len(rs)} diverged**")
-        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+            errs = [_cell([_f(r[f"rms_error_rad_{j}"]) for r in ok]) for j in joints]
+            u = " / ".join(_cell([_f(r[f"max_abs_torque_nm_{j}"]) for r in ok], 1.0)
+                           for j in joints)  # fmt: skip
+            bad = sum(r["status"] != "ok" for r in rs)
+            div = "no" if not bad else f"**yes, {bad} of {len(rs)}**"
+            lines.append(f"| {case} | {ctl} | " + " | ".join(errs) + f" | {u} | {div} |")
     return "\n".join(lines)
 
 
