@@ -21,19 +21,29 @@ def _clip(u: float, lim: float) -> float:
     return -lim if u < -lim else (lim if u > lim else u)
 
 
-class PD:
-    """u = kp (q_ref - q) + kd (dq_ref - dq), per joint, clipped to the torque limits."""
+class _Baseline:
+    """What the baselines share: torque limits, and NaN in the identifier and cost columns."""
 
     def __init__(self, scenario: Scenario, torque_limit: tuple[float, ...]):
         self.n = scenario.n_joints
-        self.kp = list(scenario.control.kp)
-        self.kd = list(scenario.control.kd)
         self.limit = [float(x) for x in torque_limit]
-        self.resets = [0] * (2 * self.n)
+        self.resets = [0] * (2 * self.n)  # no EKF, so never a covariance reset
         self._pad = [math.nan] * (14 * self.n)
 
     def reset(self) -> None:
         pass
+
+    def observe(self, q, dq, row) -> None:
+        row += self._pad
+
+
+class PD(_Baseline):
+    """u = kp (q_ref - q) + kd (dq_ref - dq), per joint, clipped to the torque limits."""
+
+    def __init__(self, scenario: Scenario, torque_limit: tuple[float, ...]):
+        super().__init__(scenario, torque_limit)
+        self.kp = list(scenario.control.kp)
+        self.kd = list(scenario.control.kd)
 
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
         rq, rdq = ref_now
@@ -44,11 +54,8 @@ class PD:
         row += self._pad
         return u
 
-    def observe(self, q, dq, row) -> None:
-        row += self._pad
 
-
-class ComputedTorque:
+class ComputedTorque(_Baseline):
     """u = M(q) (ddq_ref + kd e' + kp e) + c(q, dq) - passive(dq) on the nominal model.
 
     kp = w^2 and kd = 2 w for the bandwidth w of each joint (critically damped error dynamics).
@@ -58,16 +65,13 @@ class ComputedTorque:
     def __init__(self, scenario: Scenario, torque_limit: tuple[float, ...]):
         from .plants.mujoco_arm import build_spec
 
-        self.n = scenario.n_joints
+        super().__init__(scenario, torque_limit)
         self.model = build_spec(scenario, perturbed=False).compile()
         self.data = mujoco.MjData(self.model)
         w = np.array(scenario.control.ct_bandwidth)
         self.kp, self.kd = (w * w).tolist(), (2.0 * w).tolist()
         t = np.arange(scenario.steps + 1) * scenario.control.period
         self.ddq_ref = reference.sample_acceleration(list(scenario.reference), t).tolist()
-        self.limit = [float(x) for x in torque_limit]
-        self.resets = [0] * (2 * self.n)
-        self._pad = [math.nan] * (14 * self.n)
         self.k = 0
 
     def reset(self) -> None:
@@ -89,9 +93,6 @@ class ComputedTorque:
         self.k += 1
         row += self._pad
         return u
-
-    def observe(self, q, dq, row) -> None:
-        row += self._pad
 
 
 def make_controller(scenario: Scenario, torque_limit: tuple[float, ...]):

@@ -69,9 +69,7 @@ class Result:
             scenario=scenario,
             joint_names=joint_names,
             t=np.arange(s) * scenario.control.period,
-            q_ref=q_ref[:s],
-            dq_ref=dq_ref[:s],
-            **split_rows(rec.rows, len(joint_names)),
+            **block_arrays(rec.rows, 0, s, len(joint_names), q_ref, dq_ref),
             diverged_at=rec.diverged_at,
             interrupted=rec.interrupted,
             wall_time_s=rec.wall_time_s,
@@ -97,3 +95,12 @@ def split_rows(rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
         "yu": cost[:, :, 2],
         "l": cost[:, :, 3],
     }
+
+
+def block_arrays(
+    rows: np.ndarray, lo: int, hi: int, n: int, q_ref: np.ndarray, dq_ref: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The named arrays of rows[lo:hi] with their references: what sinks and Result read."""
+    arrays = split_rows(rows[lo:hi], n)
+    arrays["q_ref"], arrays["dq_ref"] = q_ref[lo:hi], dq_ref[lo:hi]
+    return arrays

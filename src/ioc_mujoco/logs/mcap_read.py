@@ -136,12 +136,12 @@ def _scan(path: Path) -> tuple[dict, dict, _Channels, bool, str | None]:
 def _decode(topic: Topic, n: int, names: tuple[str, ...], payloads: list) -> dict[str, np.ndarray]:
     """Field arrays (m, n) of one topic from its payloads (fixed layout, else protobuf)."""
     layout = schema.TopicLayout(topic.message, n, names)
+    ref = np.zeros(1, layout.dtype)  # the constant bytes every message of this layout has
+    layout.fill_constants(ref)
     blocks = []
     for part in payloads:
         if isinstance(part, np.ndarray) and part.shape[1] == layout.size:
             arr = np.ascontiguousarray(part).reshape(-1).view(layout.dtype)
-            ref = np.zeros(1, layout.dtype)
-            layout.fill_constants(ref)
             if all(np.array_equal(arr[k], np.broadcast_to(ref[k], arr[k].shape))
                    for k in layout.dtype.names if k.startswith("_")):  # fmt: skip
                 blocks.append({f: arr[f].astype(float) for f in topic.fields})
@@ -199,7 +199,6 @@ def read_log(path: str | Path) -> RunLog:
     steps = np.concatenate(channels.seq[state_topic])
     order = np.argsort(steps, kind="stable")
     steps = steps[order]
-    index = {int(s): i for i, s in enumerate(steps)}
     arrays: dict[str, np.ndarray] = {}
     counts = {}
     for topic in TOPICS + (MEASUREMENT,):
@@ -210,8 +209,8 @@ def read_log(path: str | Path) -> RunLog:
         values = _decode(
             topic, n, names if topic.message == "JointState" else (), channels.payload[topic.name]
         )
-        rows = np.array([index.get(int(s), -1) for s in seq])
-        ok = rows >= 0
+        rows = np.minimum(np.searchsorted(steps, seq), len(steps) - 1)  # steps is sorted
+        ok = steps[rows] == seq  # a message whose state was lost in a torn file is dropped
         for fname, (name, idx) in topic.fields.items():
             shape = (len(steps), n) + tuple(_TRAILING.get(name, ()))
             arr = arrays.setdefault(name, np.full(shape, np.nan))

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import tomli_w
 
-from ..result import split_rows
+from ..result import block_arrays
 from . import schema
 from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
@@ -59,7 +59,7 @@ class McapSink:
         self.w = BlockMcapWriter(self._file, profile=PROFILE)
         self.n = len(joint_names)
         self.period_ns = int(round(scenario.control.period * 1e9))
-        self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
+        self.q_ref, self.dq_ref = q_ref, dq_ref
         self.measured = measured
         self.kin = ArmKinematics(model)
         self._templates: dict[tuple[int, int], np.ndarray] = {}
@@ -96,10 +96,8 @@ class McapSink:
         self.w.add_attachment(MODEL_ATTACHMENT, "application/xml", model_xml.encode())
 
     def __call__(self, rows: np.ndarray, lo: int, hi: int) -> None:
-        arrays = split_rows(rows[lo:hi], self.n)
+        arrays = block_arrays(rows, lo, hi, self.n, self.q_ref, self.dq_ref)
         arrays["held"] = arrays["l"] >= 0
-        for key, value in self.refs.items():
-            arrays[key] = value[lo:hi]
         if self.measured is not None:  # noise offsets: what the controller saw is truth + them
             arrays["q_meas"] = arrays["q"] + self.measured[0][lo:hi]
             arrays["dq_meas"] = arrays["dq"] + self.measured[1][lo:hi]

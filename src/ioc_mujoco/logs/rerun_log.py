@@ -16,7 +16,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..result import split_rows
+from ..result import block_arrays
 from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .topics import TF_EVERY
 
@@ -239,7 +239,7 @@ class RerunSink:
         self._open = lambda: RerunLogger(open_stream(), model, joint_names, period)
         self.logger: RerunLogger | None = None
         self.n = len(joint_names)
-        self.refs = {"q_ref": q_ref, "dq_ref": dq_ref}
+        self.q_ref, self.dq_ref = q_ref, dq_ref
         self.flush_steps = flush_steps
         self._rows = None
         self._lo = self._hi = 0
@@ -263,9 +263,7 @@ class RerunSink:
         if self._rows is None or self._hi <= self._lo:
             return
         lo, hi = self._lo, self._hi
-        arrays = split_rows(self._rows[lo:hi], self.n)
-        for key, value in self.refs.items():
-            arrays[key] = value[lo:hi]
+        arrays = block_arrays(self._rows, lo, hi, self.n, self.q_ref, self.dq_ref)
         self._started().log_block(arrays, np.arange(lo, hi))
         self._lo = hi
 
