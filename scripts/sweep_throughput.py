@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import ioc_mujoco
-from ioc_mujoco.sweep import sweep
+from ioc_mujoco.tools.sweep import sweep
 
 KINDS = {"inverse_optimal": "tuned", "pd": "tuned_pd", "pid": "tuned_pid",
          "computed_torque": "tuned_ct", "slotine_li": "tuned_sl"}  # fmt: skip

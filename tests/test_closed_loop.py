@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ioc_mujoco
-from ioc_mujoco.rhonn import sigmoid
+from ioc_mujoco.paper.rhonn import sigmoid
 
 ARRAYS = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights", "ptrace",
           "V", "dV", "yu", "l")  # fmt: skip
@@ -78,7 +78,7 @@ def test_paper_scenario_diverges_on_joint_1(plant):
 
 def test_paper_joint1_condition_explains_divergence():
     # x = w'2^2 Pbar22: 12.8 for the paper's joint 1, 1.62 for joint 2, 1.0 default.
-    from ioc_mujoco.inverse_optimal import pbar
+    from ioc_mujoco.paper.inverse_optimal import pbar
 
     for name, expect in (("paper", (12.8, 1.62)), ("default", (1.0, 1.62))):
         s = ioc_mujoco.load(name)

@@ -8,11 +8,11 @@ import pytest
 from test_kernel import _same
 
 import ioc_mujoco
-from ioc_mujoco import kernel
-from ioc_mujoco.arm_model import regressor_parameters
-from ioc_mujoco.baselines import PID, SlotineLi
+from ioc_mujoco.arms.dynamics import regressor_parameters
+from ioc_mujoco.control.baselines import PID, SlotineLi
 from ioc_mujoco.plants import nominal_model
 from ioc_mujoco.plants.mujoco_arm import MujocoArm
+from ioc_mujoco.run import kernel
 
 needs_kernel = pytest.mark.skipif(kernel.load() is None, reason=f"no kernel: {kernel.why_not()}")
 PAYLOAD_EVENT = 'event=[{kind = "payload", t = 3.0, mass = 2.0}]'
@@ -73,9 +73,10 @@ def test_slotine_li_regressor_is_the_inverse_dynamics():
 
 def test_slotine_li_learns_the_coulomb_friction_it_was_not_told():
     """The nominal model has no Coulomb friction; the estimates converge to the plant's."""
-    from ioc_mujoco import api, loop
-    from ioc_mujoco.inputs import StepInputs
+    from ioc_mujoco import api
     from ioc_mujoco.plants import make_plant
+    from ioc_mujoco.run import loop
+    from ioc_mujoco.run.inputs import StepInputs
 
     friction = ["plant.coulomb_friction=[7.17, 1.734]", "control.kind=slotine_li",
                 "control.sl_kd=[300, 20]"]  # fmt: skip

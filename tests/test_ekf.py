@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from ioc_mujoco.ekf import bound_trace, ekf_update
+from ioc_mujoco.paper.ekf import bound_trace, ekf_update
 
 
 def run_ekf(H, y, w0, p, r, q=0.0, eta=1.0, trace_max=np.inf):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from ioc_mujoco.inverse_optimal import control as law
-from ioc_mujoco.inverse_optimal import cost_terms, hamiltonian, pbar
+from ioc_mujoco.paper.inverse_optimal import control as law
+from ioc_mujoco.paper.inverse_optimal import cost_terms, hamiltonian, pbar
 
 
 def random_case(rng, g2_scale=1.0):

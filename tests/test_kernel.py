@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ioc_mujoco
-from ioc_mujoco import kernel
+from ioc_mujoco.run import kernel
 
 ARRAYS = ("q", "dq", "u", "xhat", "ident_error", "weights", "ptrace", "V", "dV", "yu", "l")
 
@@ -16,7 +16,7 @@ def _same(a, b):
     for name in ARRAYS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     np.testing.assert_array_equal(a.ekf_resets, b.ekf_resets)
-    from ioc_mujoco.metrics import json_safe  # NaN (no identifier) compares as None
+    from ioc_mujoco.run.metrics import json_safe  # NaN (no identifier) compares as None
 
     skip = ("wall_time_s", "real_time_factor")
     sa = json_safe({k: v for k, v in a.summary.items() if k not in skip})
@@ -65,7 +65,7 @@ def test_engine_c_refuses_the_euler_plant():
 
 
 def test_bench_quick_mode_runs():
-    from ioc_mujoco.bench import format_report, run_bench
+    from ioc_mujoco.tools.bench import format_report, run_bench
 
     report = run_bench(duration=0.5, repeats=1, batch=2, batch_duration=0.5, batch_repeats=1)
     assert set(report["ratios"]) >= {"a/c", "a/d"} and report["batch"]["arms"] == 2
@@ -74,8 +74,8 @@ def test_bench_quick_mode_runs():
 
 
 def test_bench_refuses_a_diverging_scenario():
-    from ioc_mujoco.bench import run_bench
     from ioc_mujoco.errors import UserError
+    from ioc_mujoco.tools.bench import run_bench
 
     with pytest.raises(UserError, match="stops at step 234"):
         run_bench(scenario="paper", duration=0.5, repeats=1, batch=0)

@@ -16,9 +16,9 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 import ioc_mujoco
-from ioc_mujoco import scenario as scn
+from ioc_mujoco import scenario_files as scn
 from ioc_mujoco.logs.mcap_read import read_log
-from ioc_mujoco.logs.replay import replay
+from ioc_mujoco.tools.replay import replay
 
 RERUN = shutil.which("rerun") or os.path.join(os.path.dirname(sys.executable), "rerun")
 CLI = [sys.executable, "-m", "ioc_mujoco"]
@@ -346,7 +346,7 @@ def test_bad_files_exit_2_with_one_line(tmp_path, kind, command):
 
 
 def test_measurement_topic_when_the_sensor_is_noisy(tmp_path):
-    from ioc_mujoco.inputs import StepInputs
+    from ioc_mujoco.run.inputs import StepInputs
 
     ov = ["sensor.noise_std=[1.0e-3, 1.0e-2]"]
     r = ioc_mujoco.simulate("default", overrides=ov, duration=6.0, out=tmp_path, rrd=False)

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 import ioc_mujoco
-from ioc_mujoco import loop, result
 from ioc_mujoco.api import build_controller
 from ioc_mujoco.errors import UserError
-from ioc_mujoco.inputs import StepInputs
 from ioc_mujoco.logs.mcap_read import read_log
 from ioc_mujoco.plants import make_plant
+from ioc_mujoco.run import loop, result
+from ioc_mujoco.run.inputs import StepInputs
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
 RERUN = str(Path(sys.executable).with_name("rerun"))
@@ -34,7 +34,7 @@ def _rows(s, block: int) -> np.ndarray:
 
 @pytest.mark.parametrize("engine", ["python", "c"])
 def test_any_block_partition_gives_the_same_run(engine, monkeypatch):
-    from ioc_mujoco import kernel
+    from ioc_mujoco.run import kernel
 
     if engine == "c" and kernel.load() is None:
         pytest.skip(kernel.why_not())
@@ -180,7 +180,7 @@ def test_a_one_hour_recording_is_small_and_renders(tmp_path):
 
 
 def test_a_long_decimated_log_replays_as_envelopes(tmp_path):
-    from ioc_mujoco.logs.replay import replay
+    from ioc_mujoco.tools.replay import replay
 
     ioc_mujoco.simulate("default", duration=700.0, out=tmp_path, rrd=False, mcap_rate=50.0,
                         keep="none")  # fmt: skip

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ioc_mujoco.reference import Constant, Sine, SmoothStep, sample
+from ioc_mujoco.scenario.reference import Constant, Sine, SmoothStep, sample
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ import pytest
 
 import ioc_mujoco
 from ioc_mujoco.errors import ScenarioError
-from ioc_mujoco.scenario import load
+from ioc_mujoco.scenario_files import load
 
 
 def test_shipped_scenarios_load_and_round_trip():

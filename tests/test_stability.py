@@ -8,8 +8,8 @@ import pytest
 
 import ioc_mujoco
 from ioc_mujoco import api
+from ioc_mujoco.control.stability import loop_model, spectral_radius
 from ioc_mujoco.plants import make_plant
-from ioc_mujoco.stability import loop_model, spectral_radius
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
 FINDING_4 = ["identifier.w_fixed=[[0.001, 0.003], [0.001, 0.09]]", "control.law=hamiltonian_min",
@@ -69,7 +69,7 @@ def test_check_exit_codes():
 def test_transient_recursion_is_the_start_model():
     """transient_peak's scalar recursion (plain floats, for speed) is loop_model with slope 0
     under the torque limit: one step from a random state, both ways."""
-    from ioc_mujoco.stability import transient_peak
+    from ioc_mujoco.control.stability import transient_peak
 
     T, b, mu, w1, w2, b12, b22, gain, l1, l2, lim = (1e-3, 0.003, 2.3, 1e-3, 0.01, 40.0, 2e3,
                                                      1.0, 0.4, 0.5, 150.0)  # fmt: skip

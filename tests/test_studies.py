@@ -126,7 +126,7 @@ def _rows(path):
 
 
 def test_sweep_records_failures_and_resumes(tmp_path):
-    from ioc_mujoco.sweep import sweep
+    from ioc_mujoco.tools.sweep import sweep
 
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
@@ -140,7 +140,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     assert "payload_mass" in broken["error"] and "must be >= 0" in broken["error"]
     # resume: a second call runs nothing and gives the same file
     before = (out / "results.csv").read_text()
-    from ioc_mujoco import sweep as sweep_mod
+    from ioc_mujoco.tools import sweep as sweep_mod
 
     calls = []
     original = sweep_mod.run_one
@@ -163,7 +163,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
 
 def test_sweep_on_a_local_dask_cluster_gives_the_same_results(tmp_path):
     pytest.importorskip("distributed")
-    from ioc_mujoco.sweep import sweep
+    from ioc_mujoco.tools.sweep import sweep
 
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
@@ -181,7 +181,7 @@ def test_sweep_cli_bad_spec_is_one_line(tmp_path):
 
 
 def test_sweep_keeps_each_runs_logs_on_request(tmp_path):
-    from ioc_mujoco.sweep import sweep
+    from ioc_mujoco.tools.sweep import sweep
 
     spec = tmp_path / "spec.toml"
     spec.write_text(

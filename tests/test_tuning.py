@@ -8,7 +8,7 @@ import pytest
 optuna = pytest.importorskip("optuna")
 
 import ioc_mujoco  # noqa: E402
-from ioc_mujoco import tuning  # noqa: E402
+from ioc_mujoco.tools import tuning  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,18 +2,30 @@
 
 ``simulate(scenario="default", duration=None, seed=None, out=None) -> Result``
 ``simulate_batch(scenarios, threads=None) -> list[Result]``
+``load(source, overrides) -> Scenario``
+
+The names are resolved on first use (PEP 562), so that importing one layer (say
+``ioc_mujoco.paper``) does not load the API, MuJoCo and Rerun with it.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from importlib import import_module
 
-from .api import simulate
-from .batch import simulate_batch
-from .result import Result
-from .scenario import Scenario, load
+from .resources import version
 
-try:
-    __version__ = version("ioc-mujoco")
-except PackageNotFoundError:  # running from a source tree without installing
-    __version__ = "0.0.0+src"
+__version__ = version()
 
-__all__ = ["Result", "Scenario", "load", "simulate", "simulate_batch", "__version__"]
+_EXPORTS = {
+    "simulate": "api",
+    "simulate_batch": "batch",
+    "Result": "run.result",
+    "Scenario": "scenario",
+    "load": "scenario_files",
+}
+
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -10,17 +10,18 @@ from pathlib import Path
 
 import numpy as np
 
-from . import kernel, loop
 from . import scenario as scn
-from .baselines import make_controller
+from . import scenario_files
+from .control.baselines import make_controller
 from .errors import UserError
-from .inputs import StepInputs
 from .logs import rerun_log
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
-from .metrics import RunningSummary, json_safe
 from .plants import make_plant, nominal_model
-from .result import ARRAY_NAMES, Keeper, Result, keep_rule
+from .run import kernel, loop
+from .run.inputs import StepInputs
+from .run.metrics import RunningSummary, json_safe
+from .run.result import ARRAY_NAMES, Keeper, Result, keep_rule
 
 MAX_LAG = 8  # blocks the writer thread may be behind the loop (a SIGKILL loses at most these)
 SWITCH_INTERVAL_S = 0.0005  # measured: the logged run's median time falls 11 % from 5 ms
@@ -33,9 +34,9 @@ def resolve(
     overrides: list[str] | dict | None = None,
 ) -> scn.Scenario:
     """A validated Scenario from a name, path, dict or Scenario, with the run's overrides."""
-    s = scenario if isinstance(scenario, scn.Scenario) else scn.load(scenario, overrides)
+    s = scenario if isinstance(scenario, scn.Scenario) else scenario_files.load(scenario, overrides)
     if isinstance(scenario, scn.Scenario) and overrides:
-        s = scn.load(s.to_dict(), overrides)
+        s = scenario_files.load(s.to_dict(), overrides)
     changes = {}
     if duration is not None:
         changes["duration"] = float(duration)
@@ -168,8 +169,8 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
 
 def diagnose(s: scn.Scenario, plant) -> list[dict]:
     """The stability diagnosis of the scenario on this plant (``stability.diagnose``)."""
-    from .arm_model import input_gains
-    from .stability import diagnose as linear_diagnosis
+    from .arms.dynamics import input_gains
+    from .control.stability import diagnose as linear_diagnosis
 
     t = np.linspace(0.0, s.duration, 64)
     qs = np.vstack([np.array(s.plant.initial_q)[None, :], s.reference_at(t)[0]])
@@ -180,7 +181,7 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
 
 def build_controller(s: scn.Scenario, plant):
     """The scenario's controller; a model-based one is handed the nominal model here."""
-    from .baselines import KINDS
+    from .control.baselines import KINDS
 
     needs = s.control.kind in KINDS and KINDS[s.control.kind].needs_nominal
     return make_controller(s, plant.torque_limit, nominal_model(s) if needs else None)

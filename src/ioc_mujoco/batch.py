@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 
 from .api import simulate
-from .result import Result
+from .run.result import Result
 
 
 def simulate_batch(

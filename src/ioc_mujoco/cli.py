@@ -49,7 +49,7 @@ def _fmt(values) -> str:
 
 
 def print_summary(summary: dict, out: Path | None) -> None:
-    from .metrics import json_safe
+    from .run.metrics import json_safe
 
     s = json_safe(summary)
     w0, w1 = s["rms_error_window_s"]
@@ -109,7 +109,7 @@ class _Signals:
 
 def cmd_run(args) -> int:
     from . import api
-    from .loop import StopFlag
+    from .run.loop import StopFlag
 
     scenario = api.resolve(args.scenario, args.duration, args.seed, args.set)
     out = Path(args.out) if args.out else None
@@ -128,7 +128,7 @@ def cmd_run(args) -> int:
             print(f"ioc-mujoco: warning: joint {d['joint'] + 1}: the linear error model predicts "
                   f"divergence (radius {d['radius']:.4g}, start peak {d['peak_speed']:.3g} "
                   "rad/s; ioc-mujoco check)", file=sys.stderr)  # fmt: skip
-    from .metrics import evaluation_window
+    from .run.metrics import evaluation_window
 
     start, end, clipped = evaluation_window(scenario)
     if clipped:
@@ -176,7 +176,7 @@ def _warn_recovered(log) -> None:
 
 
 def cmd_replay(args) -> int:
-    from .logs.replay import replay
+    from .tools.replay import replay
 
     path = Path(args.log)
     rrd = Path(args.rrd) if args.rrd else None
@@ -191,7 +191,7 @@ def cmd_replay(args) -> int:
 
 def cmd_plot(args) -> int:
     from .logs.mcap_read import read_log
-    from .plot import plot_log
+    from .tools.plot import plot_log
 
     path = Path(args.log)
     log = read_log(path)
@@ -202,7 +202,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import sweep
+    from .tools.sweep import sweep
 
     start = time.perf_counter()
     results = sweep(args.spec, args.out, executor=args.executor, workers=args.workers,
@@ -213,8 +213,8 @@ def cmd_sweep(args) -> int:
 
 def cmd_check(args) -> int:
     from . import api
+    from .control.stability import format_diagnosis, predicted_stable
     from .plants import make_plant
-    from .stability import format_diagnosis, predicted_stable
 
     s = api.resolve(args.scenario, overrides=args.set)
     plant = make_plant(s)
@@ -224,7 +224,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import main_bench
+    from .tools.bench import main_bench
 
     if args.repeats < 1 or args.batch < 0 or args.batch_repeats < 1:
         raise UserError("bench: --repeats and --batch-repeats must be >= 1, --batch >= 0")
@@ -232,7 +232,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from .tuning import main_tune
+    from .tools.tuning import main_tune
 
     if args.trials < 1 or args.batch < 1 or (args.robust_trials or 1) < 1:
         raise UserError("tune: --trials and --batch must be >= 1")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _dist_version
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
@@ -23,3 +25,11 @@ def shipped_scenarios() -> list[str]:
 
 def shipped_models() -> list[str]:
     return sorted(p.stem for p in models_dir().glob("*.xml"))
+
+
+def version() -> str:
+    """The installed package's version ("0.0.0+src" in a source tree that is not installed)."""
+    try:
+        return _dist_version("ioc-mujoco")
+    except PackageNotFoundError:
+        return "0.0.0+src"

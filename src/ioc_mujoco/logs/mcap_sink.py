@@ -30,10 +30,10 @@ MODEL_ATTACHMENT = "model.xml"
 
 
 def versions() -> dict[str, str]:
-    from .. import __version__
+    from ..resources import version
 
     return {
-        "ioc_mujoco": __version__,
+        "ioc_mujoco": version(),
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "python": platform.python_version(),
@@ -164,7 +164,7 @@ class McapSink:
             if last is not None and last[1][0] % self.every != 0:  # the run's last state too
                 self._write(*last)
             if summary is not None:
-                from ..metrics import json_safe
+                from ..run.metrics import json_safe
 
                 self.w.add_metadata(SUMMARY_METADATA, {"json": json.dumps(json_safe(summary))})
             self.w.finish()

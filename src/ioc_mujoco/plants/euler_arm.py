@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from ..arm_model import two_link_parameters
+from ..arms.dynamics import two_link_parameters
 from ..scenario import Scenario
 from .mujoco_arm import MujocoArm
 

@@ -1,7 +1,8 @@
-"""Scenario schema: frozen dataclasses, TOML loading, overrides and validation.
+"""Scenario schema: frozen dataclasses, overrides and validation, from plain data.
 
-A scenario file is TOML. It may name a ``base`` scenario (a shipped name or a path) and give only
-what differs; tables merge recursively. Every field is validated, and every error names the source
+It knows no file formats: the front ends (``scenario_files``) read TOML files and logs and hand
+plain dicts to ``build``. A scenario may name a ``base`` and give only what differs; tables
+merge recursively (``merge``). Every field is validated, and every error names the source
 and the dotted field path, e.g. ``scenario default.toml: control.K[1]: must be positive definite``.
 
 Per-joint arrays have a leading dimension N, the number of joints, taken from
@@ -10,18 +11,14 @@ Per-joint arrays have a leading dimension N, the number of joints, taken from
 
 from __future__ import annotations
 
-import copy
 import math
-import tomllib
 from dataclasses import MISSING, dataclass, field, fields
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..errors import ScenarioError
 from . import reference as ref
-from .errors import ScenarioError
-from .resources import scenarios_dir, shipped_scenarios
 
 PLANTS = ("mujoco", "euler")
 INTEGRATORS = ("Euler", "implicit", "implicitfast", "RK4")
@@ -193,102 +190,20 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-# ----------------------------------------------------------------------------- loading
+# ----------------------------------------------------------------------------- merging
 
 
-def load(
-    source: str | Path | dict = "default",
-    overrides: list[str] | dict[str, Any] | None = None,
-) -> Scenario:
-    """Load a scenario: a shipped name, a TOML path, or a dict; then apply dotted overrides.
-
-    ``overrides`` is a list of ``"path=value"`` strings (value in TOML syntax, bare words taken
-    as strings) or a dict of path -> value.
-    """
-    if isinstance(source, dict):
-        data, label = copy.deepcopy(source), "<dict>"
-        data = _resolve_base(data, label, depth=0)
-    else:
-        data, label = _read(source, depth=0)
-    for path, value in _parse_overrides(overrides, label):
-        _set_path(data, path, value, label)
-    return _build(data, label)
-
-
-def _locate(source: str | Path) -> Path:
-    text = str(source)
-    if text in shipped_scenarios():
-        return scenarios_dir() / f"{text}.toml"
-    path = Path(text)
-    if path.suffix == "" and not path.exists():
-        raise ScenarioError(
-            f"scenario '{text}': no such shipped scenario (shipped: "
-            f"{', '.join(shipped_scenarios())}) and no such file"
-        )
-    return path
-
-
-def _read(source: str | Path, depth: int) -> tuple[dict, str]:
-    path = _locate(source)
-    label = path.name if path.parent == scenarios_dir() else str(path)
-    if path.suffix == ".mcap":  # a run's log: its resolved scenario and its simulated MJCF
-        from .logs.mcap_read import scenario_from_log
-
-        return scenario_from_log(path), label
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario '{label}': file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"scenario '{label}': cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario '{label}': not valid TOML: {exc}") from None
-    return _resolve_base(data, label, depth), label
-
-
-def _resolve_base(data: dict, label: str, depth: int) -> dict:
-    base = data.pop("base", None)
-    if base is None:
-        return data
-    if not isinstance(base, str):
-        raise ScenarioError(f"scenario {label}: base: must be a scenario name or path")
-    if depth > 8:
-        raise ScenarioError(f"scenario {label}: base: chain of bases too deep (a cycle?)")
-    base_data, _ = _read(base, depth + 1)
-    return _merge(base_data, data)
-
-
-def _merge(base: dict, over: dict) -> dict:
+def merge(base: dict, over: dict) -> dict:
     out = dict(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = merge(out[key], value)
         else:
             out[key] = value
     return out
 
 
-def _parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
-    if not overrides:
-        return []
-    if isinstance(overrides, dict):
-        return list(overrides.items())
-    parsed = []
-    for item in overrides:
-        if item.startswith("controller."):  # the name users reach for; the table is [control]
-            item = "control." + item[len("controller.") :]
-        path, sep, text = item.partition("=")
-        if not sep or not path.strip():
-            raise ScenarioError(f"override '{item}': expected PATH=VALUE")
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()  # a bare word: a string such as an integrator name
-        parsed.append((path.strip(), value))
-    return parsed
-
-
-def _set_path(data: dict, path: str, value: Any, label: str) -> None:
+def set_path(data: dict, path: str, value: Any, label: str) -> None:
     """Set data[a][b][i]... from 'a.b.i'; integer parts index lists (reference.0.omega)."""
     parts = path.split(".")
     node: Any = data
@@ -316,7 +231,7 @@ def _set_path(data: dict, path: str, value: Any, label: str) -> None:
 # -------------------------------------------------------------------------- validation
 
 
-def _build(data: dict, label: str) -> Scenario:
+def build(data: dict, label: str) -> Scenario:
     def fail(path: str, msg: str) -> None:
         raise ScenarioError(f"scenario {label}: {path}: {msg}")
 
@@ -512,5 +427,5 @@ def with_changes(s: Scenario, **changes: Any) -> Scenario:
     """A new validated scenario with dotted-path changes, e.g. duration=5.0."""
     data = s.to_dict()
     for path, value in changes.items():
-        _set_path(data, path.replace("__", "."), value, s.source)
-    return _build(data, s.source)
+        set_path(data, path.replace("__", "."), value, s.source)
+    return build(data, s.source)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 
 def two_link_parameters(model: mujoco.MjModel) -> dict[str, float]:

@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import UserError
-from .scenario import Scenario
+from ..errors import UserError
+from ..scenario import Scenario
 
 
 @dataclass

@@ -41,9 +41,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .inverse_optimal import LAW_GAINS, pbar
-from .rhonn import sigmoid
-from .scenario import Scenario
+from ..paper.inverse_optimal import LAW_GAINS, pbar
+from ..paper.rhonn import sigmoid
+from ..scenario import Scenario
 
 TRANSIENT_STEPS = 2000  # 2 s: the start's kick and ringing
 

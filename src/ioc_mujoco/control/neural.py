@@ -18,10 +18,10 @@ import math
 
 import numpy as np
 
-from .ekf import bound_trace, ekf_update
-from .inverse_optimal import LAW_GAINS, control, cost_terms, pbar
-from .rhonn import sigmoid
-from .scenario import Scenario
+from ..paper.ekf import bound_trace, ekf_update
+from ..paper.inverse_optimal import LAW_GAINS, control, cost_terms, pbar
+from ..paper.rhonn import sigmoid
+from ..scenario import Scenario
 
 # Diagnostic columns this controller appends to each step's row, per joint.
 COLUMNS = (

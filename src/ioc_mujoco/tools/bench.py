@@ -25,10 +25,10 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from . import api
-from .batch import simulate_batch
-from .errors import UserError
-from .plants.mujoco_arm import MujocoArm
+from .. import api
+from ..batch import simulate_batch
+from ..errors import UserError
+from ..plants.mujoco_arm import MujocoArm
 
 WINDOW = ["evaluation.window=[0.0, inf]"]  # any duration, even a short quick one
 

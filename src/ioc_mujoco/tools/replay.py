@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 
 from ..errors import LogError
-from . import rerun_log
-from .mcap_read import RunLog, read_log
-from .topics import TOPICS
+from ..logs import rerun_log
+from ..logs.mcap_read import RunLog, read_log
+from ..logs.topics import TOPICS
 
 
 def compile_model(log: RunLog) -> mujoco.MjModel:

@@ -75,7 +75,7 @@ class StopFlag:
 
 def columns(n: int) -> list[str]:
     """Names of a row's columns: q, dq, the controller's diagnostics, u."""
-    from .neural_controller import column_names
+    from ..control.neural import column_names
 
     return (
         [f"q[{i}]" for i in range(n)]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scenario import Scenario
+from ..scenario import Scenario
 
 CHUNK = 10_000  # steps of inputs made at once
 

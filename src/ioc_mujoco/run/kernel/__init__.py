@@ -133,7 +133,7 @@ def why_not() -> str | None:
 
 def applies(plant, controller) -> bool:
     """The kernel runs the MuJoCo plant with the built-in controllers, up to 16 joints."""
-    from ..plants.mujoco_arm import MujocoArm
+    from ...plants.mujoco_arm import MujocoArm
 
     return (type(plant) is MujocoArm and type(controller).__name__ in KINDS
             and type(controller).__module__.startswith("ioc_mujoco.")

@@ -22,9 +22,9 @@ import math
 import mujoco
 import numpy as np
 
-from .arm_model import regressor_parameters
-from .errors import ScenarioError
-from .scenario import Scenario
+from ..arms.dynamics import regressor_parameters
+from ..errors import ScenarioError
+from ..scenario import Scenario
 
 N_THETA = 7  # Slotine-Li parameters: D11 constant, m2 l1 lc2, D22, mu1, mu2, fc1, fc2
 
@@ -188,7 +188,7 @@ KINDS = {"pd": PD, "pid": PID, "computed_torque": ComputedTorque, "slotine_li": 
 
 def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal=None):
     """The controller ``control.kind`` names; ``nominal`` is the model-based ones' model."""
-    from .neural_controller import InverseOptimalNeural
+    from .neural import InverseOptimalNeural
 
     if scenario.control.kind == "inverse_optimal":
         return InverseOptimalNeural(scenario, torque_limit)

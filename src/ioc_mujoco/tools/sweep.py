@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from ..errors import UserError
 
 META = ["index", "run_id", "controller", "case", "seed", "overrides", "status", "error"]
 TIMING = ["wall_time_s", "real_time_factor"]
@@ -133,8 +133,8 @@ def run_one(run: RunSpec, logs: str | None = None, observers: tuple = ()) -> dic
     ``observers`` see the loop's blocks (a tuner prunes a trial by raising a BaseException
     from one, which is not caught here).
     """
-    from . import api
-    from .metrics import json_safe
+    from .. import api
+    from ..run.metrics import json_safe
 
     row = {"index": run.index, "run_id": run.run_id, "controller": run.controller,
            "case": run.case, "seed": run.seed, "overrides": "; ".join(run.overrides)}  # fmt: skip
@@ -283,14 +283,14 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
 @functools.lru_cache(maxsize=4096)
 def _resolve(run: RunSpec):
     """The run's scenario, resolved once (``_compiled`` and ``run_one`` both need it)."""
-    from . import api
+    from .. import api
 
     return api.resolve(run.scenario, run.duration, run.seed, list(run.overrides))
 
 
 def _compiled(run: RunSpec) -> bool:
     """Whether the run goes through the compiled loop (and may share a process on threads)."""
-    from . import kernel
+    from ..run import kernel
 
     try:
         s = _resolve(run)

@@ -33,9 +33,9 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from . import api
-from .errors import UserError
-from .resources import scenarios_dir
+from .. import api
+from ..errors import UserError
+from ..resources import scenarios_dir
 
 BASE = "default"
 FAILED_RMS = 10.0  # rad: what a diverged or failed run scores

@@ -1,0 +1,100 @@
+"""Scenario files: TOML scenarios (with ``base`` chains), a run's MCAP log, and overrides.
+
+The front end of the scenario schema: it reads files and ``PATH=VALUE`` override strings and
+hands plain data to ``scenario.build``, which validates it.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+from .resources import scenarios_dir, shipped_scenarios
+from .scenario import Scenario, build, merge, set_path
+
+
+def load(
+    source: str | Path | dict = "default",
+    overrides: list[str] | dict[str, Any] | None = None,
+) -> Scenario:
+    """Load a scenario: a shipped name, a TOML path, a run's MCAP log, or a dict; then apply
+    dotted overrides.
+
+    ``overrides`` is a list of ``"path=value"`` strings (value in TOML syntax, bare words taken
+    as strings) or a dict of path -> value.
+    """
+    if isinstance(source, dict):
+        data, label = copy.deepcopy(source), "<dict>"
+        data = _resolve_base(data, label, depth=0)
+    else:
+        data, label = read(source)
+    for path, value in parse_overrides(overrides, label):
+        set_path(data, path, value, label)
+    return build(data, label)
+
+
+def read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
+    """The plain data of a scenario file (its base chain merged in) and its label."""
+    path = _locate(source)
+    label = path.name if path.parent == scenarios_dir() else str(path)
+    if path.suffix == ".mcap":  # a run's log: its resolved scenario and its simulated MJCF
+        from .logs.mcap_read import scenario_from_log
+
+        return scenario_from_log(path), label
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario '{label}': file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario '{label}': cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario '{label}': not valid TOML: {exc}") from None
+    return _resolve_base(data, label, depth), label
+
+
+def _locate(source: str | Path) -> Path:
+    text = str(source)
+    if text in shipped_scenarios():
+        return scenarios_dir() / f"{text}.toml"
+    path = Path(text)
+    if path.suffix == "" and not path.exists():
+        raise ScenarioError(
+            f"scenario '{text}': no such shipped scenario (shipped: "
+            f"{', '.join(shipped_scenarios())}) and no such file"
+        )
+    return path
+
+
+def _resolve_base(data: dict, label: str, depth: int) -> dict:
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError(f"scenario {label}: base: must be a scenario name or path")
+    if depth > 8:
+        raise ScenarioError(f"scenario {label}: base: chain of bases too deep (a cycle?)")
+    base_data, _ = read(base, depth + 1)
+    return merge(base_data, data)
+
+
+def parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
+    if not overrides:
+        return []
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    parsed = []
+    for item in overrides:
+        if item.startswith("controller."):  # the name users reach for; the table is [control]
+            item = "control." + item[len("controller.") :]
+        path, sep, text = item.partition("=")
+        if not sep or not path.strip():
+            raise ScenarioError(f"override '{item}': expected PATH=VALUE")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string such as an integrator name
+        parsed.append((path.strip(), value))
+    return parsed
