@@ -150,7 +150,7 @@ def test_the_cycle_finder_finds_one(tmp_path, monkeypatch):
 
 
 def test_the_pure_layers_import_no_mujoco_files_or_rerun():
-    allowed = {"numpy", "math", "dataclasses", "typing", "__future__", "collections"}
+    allowed = {"numpy", "math", "copy", "dataclasses", "typing", "__future__", "collections"}
     for module, path in _modules().items():
         if _layer(module) not in PURE:
             continue

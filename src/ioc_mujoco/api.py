@@ -114,6 +114,7 @@ def simulate(
             worker.drain()
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
         summary = running.finish(rec, plant.joint_names, resets, diagnose(s, plant))
+        summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
         result = _result(s, plant.joint_names, rec, keeper, every, resets, summary)
     finally:
         for worker in workers:
@@ -174,8 +175,8 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
 
     t = np.linspace(0.0, s.duration, 64)
     qs = np.vstack([np.array(s.plant.initial_q)[None, :], s.reference_at(t)[0]])
-    gains = input_gains(plant.model, qs, s.control.period)
-    damping = plant.model.dof_damping[: s.n_joints]
+    gains = input_gains(plant.model, qs, s.control.period, plant.layout)
+    damping = plant.model.dof_damping[list(plant.layout.dof_adr)]
     return linear_diagnosis(s, gains[1:], gains[0], damping)
 
 
@@ -208,7 +209,7 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate) -
             sinks.append(
                 McapSink(out / "run.mcap", s, plant.joint_names, plant.model, plant.xml,
                          measured=s.sensor.noise_std != (0.0, 0.0), recording_id=recording_id,
-                         rate=mcap_rate)
+                         rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant))
             )  # fmt: skip
         if (out is not None and rrd) or spawn or connect:
             rrd_path = out / "run.rrd" if out is not None and rrd else None
@@ -226,6 +227,12 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate) -
             sink.close()
         raise
     return sinks
+
+
+def passive_parts(plant) -> dict[str, list[str]]:
+    """The joints and actuators of the plant's model that no controller drives."""
+    lay = plant.layout
+    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators)}
 
 
 def write_summary(result: Result, out: Path) -> Path:

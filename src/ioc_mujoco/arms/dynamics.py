@@ -55,18 +55,24 @@ def regressor_parameters(model: mujoco.MjModel) -> list[float]:
     return [t1, t2, t3, p["mu1"], p["mu2"], float(fc[0]), float(fc[1])]
 
 
-def input_gains(model: mujoco.MjModel, qs: np.ndarray, period: float) -> np.ndarray:
+def input_gains(model: mujoco.MjModel, qs: np.ndarray, period: float, lay=None) -> np.ndarray:
     """b = T [D(q)^-1]_ii at each row of qs, (m, n): the one-step gain from torque to speed.
 
-    A testbed-side quantity (it reads the plant's mass matrix), for the stability diagnosis and
-    for reports; no controller is given it.
+    ``lay`` (an ``arms.mjcf.ArmLayout``) says where the n controlled joints are in qpos and
+    qvel; without it they are the first n. The other joints stay at qpos0. A testbed-side
+    quantity (it reads the plant's mass matrix), for the stability diagnosis and for reports;
+    no controller is given it.
     """
+    n = qs.shape[1]
+    qadr = list(lay.qpos_adr) if lay is not None else list(range(n))
+    dadr = list(lay.dof_adr) if lay is not None else list(range(n))
     d = mujoco.MjData(model)
     M = np.zeros((model.nv, model.nv))
-    out = np.empty((len(qs), qs.shape[1]))
+    out = np.empty((len(qs), n))
     for k, q in enumerate(qs):
-        d.qpos[: len(q)] = q
+        d.qpos[:] = model.qpos0
+        d.qpos[qadr] = q
         mujoco.mj_forward(model, d)
         mujoco.mj_fullM(model, d, M)
-        out[k] = period * np.diag(np.linalg.inv(M))[: len(q)]
+        out[k] = period * np.diag(np.linalg.inv(M))[dadr]
     return out

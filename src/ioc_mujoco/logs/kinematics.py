@@ -13,14 +13,29 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class Capsule:
-    """A capsule geom in its body's frame: segment from ``a`` to ``b``, radius ``radius``."""
+class Geom:
+    """A geom in its body's frame (``body`` is "world" for the fixed ones).
+
+    kind: capsule, cylinder, box, sphere, ellipsoid or mesh. ``pos`` and ``quat`` (wxyz) place
+    it; ``size`` is MuJoCo's geom_size (radius, half-length; or half sizes); a mesh carries its
+    vertices and triangles in the geom's frame.
+    """
 
     body: str
-    a: np.ndarray
-    b: np.ndarray
-    radius: float
+    kind: str
+    pos: np.ndarray
+    quat: np.ndarray
+    size: np.ndarray
     rgba: tuple[float, float, float, float]
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+
+
+_KINDS = {
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid", int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}  # fmt: skip
 
 
 def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -53,11 +68,24 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
 
 
 class ArmKinematics:
-    """World poses of an arm's moving bodies (and its ``tip`` site) as functions of q."""
+    """World poses of an arm's moving bodies (and its ``tip`` site) as functions of q.
 
-    def __init__(self, model: mujoco.MjModel):
+    q holds the controlled joints (``joint_names``, default: every joint); the other joints
+    are drawn where the ``home`` keyframe (or qpos0) puts them.
+    """
+
+    def __init__(self, model: mujoco.MjModel, joint_names=None):
         self.model = model
         self.data = mujoco.MjData(model)
+        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self.qpos0 = np.array(model.key_qpos[key] if key >= 0 else model.qpos0)
+        if joint_names is None:
+            self.qadr = None
+        else:
+            ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joint_names]
+            self.qadr = np.array([model.jnt_qposadr[i] for i in ids], dtype=int)
+            if self.qadr.tolist() == list(range(model.nq)):
+                self.qadr = None
         self.bodies = list(range(1, model.nbody))
         self.body_names = [
             mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in self.bodies
@@ -74,8 +102,13 @@ class ArmKinematics:
         pos = np.empty((count, len(self.bodies), 3))
         quat = np.empty((count, len(self.bodies), 4))
         tip = np.empty((count, 3))
+        full = self.qpos0.copy()
         for k in range(count):
-            d.qpos[:] = q[k]
+            if self.qadr is None:
+                d.qpos[:] = q[k]
+            else:
+                full[self.qadr] = q[k]
+                d.qpos[:] = full
             mujoco.mj_kinematics(m, d)
             pos[k] = d.xpos[1:]
             quat[k] = d.xquat[1:]
@@ -106,27 +139,36 @@ class ArmKinematics:
         rots.append(np.tile([1.0, 0, 0, 0], (count, 1)))
         return pairs, np.stack(trans, axis=1), np.stack(rots, axis=1)
 
-    def capsules(self) -> list[Capsule]:
-        """Every capsule or cylinder geom of the moving bodies, in its body's frame."""
+    def geoms(self) -> list[Geom]:
+        """Every drawable geom (planes, height fields and the like aside), in its body's frame.
+
+        Geoms of group 3 and above are MuJoCo's convention for collision-only copies and are
+        left out, as MuJoCo's own viewer hides them by default.
+        """
         m = self.model
         out = []
         for g in range(m.ngeom):
-            body = int(m.geom_bodyid[g])
-            if body == 0 or int(m.geom_type[g]) not in (
-                int(mujoco.mjtGeom.mjGEOM_CAPSULE),
-                int(mujoco.mjtGeom.mjGEOM_CYLINDER),
-            ):
+            kind = _KINDS.get(int(m.geom_type[g]))
+            if kind is None or m.geom_group[g] >= 3 or m.geom_rgba[g, 3] == 0:
                 continue
-            radius, half = float(m.geom_size[g, 0]), float(m.geom_size[g, 1])
-            axis = quat_rotate(m.geom_quat[g], np.array([0.0, 0.0, half]))
-            centre = np.array(m.geom_pos[g])
+            body = int(m.geom_bodyid[g])
+            verts = faces = None
+            if kind == "mesh":
+                mesh = int(m.geom_dataid[g])
+                v0, nv = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+                f0, nf = int(m.mesh_faceadr[mesh]), int(m.mesh_facenum[mesh])
+                verts = np.array(m.mesh_vert[v0 : v0 + nv])
+                faces = np.array(m.mesh_face[f0 : f0 + nf])
             out.append(
-                Capsule(
-                    body=self.body_names[body - 1],
-                    a=centre - axis,
-                    b=centre + axis,
-                    radius=radius,
+                Geom(
+                    body="world" if body == 0 else self.body_names[body - 1],
+                    kind=kind,
+                    pos=np.array(m.geom_pos[g]),
+                    quat=np.array(m.geom_quat[g]),
+                    size=np.array(m.geom_size[g]),
                     rgba=tuple(float(c) for c in m.geom_rgba[g]),
+                    vertices=verts,
+                    faces=faces,
                 )
             )
         return out

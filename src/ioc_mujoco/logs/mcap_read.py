@@ -24,7 +24,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from ..errors import LogError
 from . import schema
-from .mcap_sink import MODEL_ATTACHMENT, SCENARIO_METADATA, SUMMARY_METADATA
+from .mcap_sink import ASSET_PREFIX, MODEL_ATTACHMENT, SCENARIO_METADATA, SUMMARY_METADATA
 from .mcap_writer import message_dtype
 from .topics import MEASUREMENT, TF_TOPIC, TOPICS, Topic
 
@@ -48,6 +48,7 @@ class RunLog:
     recovered: bool
     problem: str | None = None  # what was wrong with a recovered file
     counts: dict[str, int] = field(default_factory=dict)
+    assets: dict[str, bytes] = field(default_factory=dict)  # the model's mesh/texture files
 
     @property
     def t(self) -> np.ndarray:
@@ -239,6 +240,9 @@ def read_log(path: str | Path) -> RunLog:
         recovered=not complete,
         problem=problem if not complete else None,
         counts=counts,
+        assets={
+            k[len(ASSET_PREFIX) :]: v for k, v in attachments.items() if k.startswith(ASSET_PREFIX)
+        },  # fmt: skip
     )
 
 
@@ -261,6 +265,8 @@ def scenario_from_log(path: str | Path) -> dict:
     atexit.register(shutil.rmtree, folder, ignore_errors=True)
     model = folder / MODEL_ATTACHMENT
     model.write_text(log.model_xml)
+    for name, blob in log.assets.items():  # the XML names them bare, next to itself
+        (folder / Path(name).name).write_bytes(blob)
     data = dict(log.scenario)
     # The attached MJCF already carries the run's perturbations: the multiplicative ones must
     # not be applied a second time (payload and friction are set, not scaled: they may stay).

@@ -27,6 +27,7 @@ PROFILE = ""  # no well-known profile fits; the `scenario` metadata marks an ioc
 SCENARIO_METADATA = "scenario"
 SUMMARY_METADATA = "summary"
 MODEL_ATTACHMENT = "model.xml"
+ASSET_PREFIX = "asset/"  # the model's mesh and texture files, by the names its XML uses
 
 
 def versions() -> dict[str, str]:
@@ -60,6 +61,8 @@ class McapSink:
         measured: bool = False,
         recording_id: str = "",
         rate: float | None = None,
+        assets: dict[str, bytes] | None = None,
+        passive: dict[str, list[str]] | None = None,
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -69,7 +72,7 @@ class McapSink:
         self.period_ns = int(round(scenario.control.period * 1e9))
         self.every = steps_per_sample(rate, scenario.control.period, "mcap_rate")
         self.tf_every = max(TF_EVERY, self.every)
-        self.kin = ArmKinematics(model)
+        self.kin = ArmKinematics(model, joint_names)
         self._templates: dict[tuple[int, int], np.ndarray] = {}
         ioc_schema = schema.file_descriptor_set()
         ids = {
@@ -86,7 +89,7 @@ class McapSink:
             "foxglove.FrameTransform", schema.frame_transform_descriptor_set()
         )
         self.tf_channel = self.w.register_channel(TF_TOPIC, tf_schema)
-        pairs, _, _ = self.kin.frame_tree(np.zeros((1, model.nq)))
+        pairs, _, _ = self.kin.frame_tree(np.zeros((1, len(joint_names))))
         self.tf_layouts = [schema.FrameTransformLayout(p, c) for p, c in pairs]
         self.tf_dtype = message_dtype([lay.dtype for lay in self.tf_layouts], len(pairs))
         self.w.add_metadata(
@@ -99,10 +102,13 @@ class McapSink:
                 "tf_every": str(self.tf_every),
                 "mcap_every": str(self.every),
                 "rerun_recording_id": recording_id,
+                "passive": json.dumps(passive or {}),
                 **versions(),
             },
         )
         self.w.add_attachment(MODEL_ATTACHMENT, "application/xml", model_xml.encode())
+        for name, data in (assets or {}).items():  # meshes and textures the model reads
+            self.w.add_attachment(ASSET_PREFIX + name, "application/octet-stream", data)
 
     def __call__(self, block) -> None:
         arrays = block.arrays()

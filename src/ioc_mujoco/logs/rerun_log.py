@@ -17,7 +17,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .kinematics import ArmKinematics, wxyz_to_xyzw
+from .kinematics import ArmKinematics, quat_rotate, wxyz_to_xyzw
 from .topics import steps_per_sample
 
 APP_ID = "ioc_mujoco"
@@ -33,17 +33,29 @@ TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
 
 
-def _z_to(direction: np.ndarray) -> np.ndarray:
-    """xyzw quaternion turning +Z onto ``direction`` (Rerun capsules lie along +Z)."""
-    d = direction / np.linalg.norm(direction)
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(z, d)
-    s = np.linalg.norm(axis)
-    if s < 1e-12:
-        return np.array([1.0, 0, 0, 0]) if d[2] < 0 else np.array([0.0, 0, 0, 1])
-    angle = np.arctan2(s, float(z @ d))
-    axis = axis / s * np.sin(angle / 2)
-    return np.array([axis[0], axis[1], axis[2], np.cos(angle / 2)])
+def _draw(geom, rgba: np.ndarray) -> list:
+    """The Rerun archetypes of one MuJoCo geom, in its body's frame."""
+    quat = wxyz_to_xyzw(geom.quat)
+    size = geom.size
+    if geom.kind == "capsule":  # Rerun's capsule starts at its translation and runs along +Z
+        axis = quat_rotate(geom.quat, np.array([0.0, 0.0, size[1]]))
+        start = geom.pos - axis
+        return [rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start],
+                              quaternions=[quat], colors=[rgba])]  # fmt: skip
+    if geom.kind == "cylinder":
+        return [rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[geom.pos],
+                               quaternions=[quat], colors=[rgba], fill_mode="solid")]  # fmt: skip
+    if geom.kind == "box":
+        return [rr.Boxes3D(half_sizes=[size], centers=[geom.pos], quaternions=[quat],
+                           colors=[rgba], fill_mode="solid")]  # fmt: skip
+    if geom.kind in ("sphere", "ellipsoid"):
+        half = [size[0]] * 3 if geom.kind == "sphere" else size
+        return [rr.Ellipsoids3D(half_sizes=[half], centers=[geom.pos], quaternions=[quat],
+                                colors=[rgba], fill_mode="solid")]  # fmt: skip
+    # a mesh: its own frame, posed by a static transform on the same entity
+    return [rr.Transform3D(translation=geom.pos, quaternion=quat),
+            rr.Mesh3D(vertex_positions=geom.vertices, triangle_indices=geom.faces,
+                      albedo_factor=rgba)]  # fmt: skip
 
 
 def _series(name: str, origin: str) -> rrb.TimeSeriesView:
@@ -145,7 +157,7 @@ class RerunLogger:
         self.period_ns = int(round(period * 1e9))
         self.every = every  # > 1: per-bucket min/max envelopes of that many steps
         self.pose_every = self.pose_steps(every, period)
-        self.kin = ArmKinematics(model)
+        self.kin = ArmKinematics(model, self.joints)
         self._tips: list[np.ndarray] = []  # 3D samples of the tip, for the trace
         self._tip_steps: list[int] = []
 
@@ -156,20 +168,15 @@ class RerunLogger:
 
     def log_static(self) -> None:
         log = self.stream.log
-        for cap in self.kin.capsules():
-            for root, alpha in (("arm", 1.0), ("arm/ghost", GHOST_ALPHA)):
-                rgba = (np.array(cap.rgba) * [1, 1, 1, alpha] * 255).astype(np.uint8)
-                log(
-                    f"{root}/{cap.body}/geom",
-                    rr.Capsules3D(
-                        lengths=[float(np.linalg.norm(cap.b - cap.a))],
-                        radii=[cap.radius],
-                        translations=[cap.a],
-                        quaternions=[_z_to(cap.b - cap.a)],
-                        colors=[rgba],
-                    ),
-                    static=True,
-                )
+        count: dict[str, int] = {}
+        for geom in self.kin.geoms():
+            k = count[geom.body] = count.get(geom.body, -1) + 1
+            leaf = "geom" if k == 0 else f"geom{k}"
+            roots = (("arm", 1.0),) if geom.body == "world" else (
+                ("arm", 1.0), ("arm/ghost", GHOST_ALPHA))  # fmt: skip
+            for root, alpha in roots:
+                rgba = (np.array(geom.rgba) * [1, 1, 1, alpha] * 255).astype(np.uint8)
+                log(f"{root}/{geom.body}/{leaf}", *_draw(geom, rgba), static=True)
         log("arm/tip_trace", rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
             static=True)  # fmt: skip
         for entity, names, colors, _, _ in self._series():

@@ -42,4 +42,4 @@ def nominal_model(scenario: Scenario):
     is given (its torque limits and timestep are the scenario's)."""
     from .mujoco_arm import build_spec
 
-    return build_spec(scenario, perturbed=False).compile()
+    return build_spec(scenario, perturbed=False)[0].compile()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from ..arms.dynamics import two_link_parameters
+from ..errors import ScenarioError
 from ..scenario import Scenario
 from .mujoco_arm import MujocoArm
 
@@ -21,6 +22,10 @@ class EulerArm:
         self.xml = arm.xml
         self.model = arm.model  # for drawing only: the log's poses come from its kinematics
         self.joint_names = arm.joint_names
+        self.layout, self.assets, self.notes = arm.layout, arm.assets, arm.notes
+        if not arm.layout.simple:
+            raise ScenarioError("plant.kind: euler is eq. (36)'s two-link arm: its model must "
+                                "be two hinges with gear-1 motors and nothing else")  # fmt: skip
         self.torque_limit = arm.torque_limit
         self.T = scenario.control.period
         self._x0 = (*scenario.plant.initial_q, *scenario.plant.initial_dq)

@@ -8,6 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..arms.mjcf import home_qpos, layout, to_torque
 from ..errors import ScenarioError
 from ..resources import models_dir, shipped_models
 from ..scenario import Scenario
@@ -33,49 +34,97 @@ def model_file(name: str) -> Path:
     return path
 
 
-def build_spec(scenario: Scenario, perturbed: bool = True) -> mujoco.MjSpec:
-    """The MJCF as an MjSpec with the scenario's timestep, integrator and torque limits set.
+def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpec, list[str]]:
+    """The MJCF as an MjSpec with the scenario's timestep, integrator, actuation and torque
+    limits set; and one-line notes on what was changed from the file.
 
     With ``perturbed`` (the plant), the scenario's perturbations are applied too; without it,
     the spec is the nominal model a model-based controller would be given.
     """
     p = scenario.plant
     path = model_file(p.model)
-    try:
+    try:  # <include>, meshes and textures resolve relative to the file, as MuJoCo does
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with its own parser message
         raise ScenarioError(f"plant.model: cannot parse {path}: {exc}".splitlines()[0]) from None
+    notes = []
+    if abs(spec.option.timestep - p.timestep) > 1e-15:
+        notes.append(f"{path.name}: timestep {spec.option.timestep:g} s replaced by the "
+                     f"scenario's {p.timestep:g} s (control period / substeps)")  # fmt: skip
     spec.option.timestep = p.timestep
     spec.option.integrator = _INTEGRATORS[p.integrator]
-    hinges = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_HINGE]
-    motors = list(spec.actuators)
+    if p.actuation == "torque":
+        changed = to_torque(spec)
+        if changed:
+            notes.append(f"{path.name}: servos {', '.join(changed)} are torque motors "
+                         "(plant.actuation = torque)")  # fmt: skip
+    lay = layout(_compile(spec), "plant.model")
     n = scenario.n_joints
-    if len(hinges) != n or len(spec.joints) != n:
+    if lay.n_joints != n:
         raise ScenarioError(
-            f"plant.initial_q: has {n} entries but {path.name} has {len(spec.joints)} joints "
-            f"({len(hinges)} hinges); every joint must be a hinge"
+            f"plant.initial_q: has {n} entries but {path.name} has {lay.n_joints} joints driven "
+            f"by motors ({', '.join(lay.joint_names)})"
         )
-    if len(motors) != n:
-        raise ScenarioError(
-            f"plant.model: {path.name} needs one motor per joint, has {len(motors)}"
-        )
+    by_name = {j.name: j for j in spec.joints}
+    joints = [by_name[name] for name in lay.joint_names]
     if perturbed:
-        _perturb(spec, hinges, p, with_payload=p.payload_mass > 0 or bool(scenario.event))
-    for motor, limit in zip(motors, p.torque_limit, strict=True):
+        _perturb(spec, joints, p, with_payload=p.payload_mass > 0 or bool(scenario.event))
+    acts = list(spec.actuators)
+    for a, gear, limit in zip(lay.actuators, lay.gear, p.torque_limit, strict=True):
+        motor = acts[a]
         if math.isinf(limit):
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
-        else:
+        else:  # the scenario's torque limit, as a ctrl range through the gear
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            motor.ctrlrange = [-limit, limit]
-    return spec
+            motor.ctrlrange = [-limit / abs(gear), limit / abs(gear)]
+    return spec, notes
 
 
-def _perturb(spec: mujoco.MjSpec, hinges: list, p, with_payload: bool) -> None:
+def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise ScenarioError(
+            f"plant.model: MuJoCo cannot compile it: {exc}".splitlines()[0]
+        ) from None
+
+
+def assets_of(spec: mujoco.MjSpec, path: Path) -> dict[str, bytes]:
+    """The mesh, texture and height-field files a model reads, by the names its XML gives
+    them after ``portable_xml``: what a log must carry to be replayed elsewhere."""
+    out = {}
+    root = Path(spec.modelfiledir or path.parent)
+    for items, folder in ((spec.meshes, spec.meshdir), (spec.textures, spec.texturedir),
+                          (spec.hfields, spec.meshdir)):  # fmt: skip
+        for item in items:
+            if not item.file:
+                continue
+            source = Path(item.file)
+            if not source.is_absolute():
+                source = root / (folder or "") / source
+            if source.is_file():
+                out[source.name] = source.read_bytes()
+    return out
+
+
+def portable_xml(spec: mujoco.MjSpec) -> str:
+    """The spec's XML with every asset file referred to by its bare name (``assets_of``)."""
+    spec.meshdir = ""
+    spec.texturedir = ""
+    for items in (spec.meshes, spec.textures, spec.hfields):
+        for item in items:
+            if item.file:
+                item.file = Path(item.file).name
+    return spec.to_xml()
+
+
+def _perturb(spec: mujoco.MjSpec, joints: list, p, with_payload: bool) -> None:
     """Payload, mass, inertia, damping and Coulomb friction of the "unknown" plant."""
-    for joint, scale, friction in zip(hinges, p.damping_scale, p.coulomb_friction, strict=True):
-        joint.damping = joint.damping * scale
+    for joint, scale, friction in zip(joints, p.damping_scale, p.coulomb_friction, strict=True):
+        joint.damping = np.asarray(joint.damping) * scale if np.ndim(joint.damping) else (
+            joint.damping * scale)  # fmt: skip
         joint.frictionloss = friction
-    bodies = [j.parent for j in hinges]  # the link each joint moves, in joint order
+    bodies = [j.parent for j in joints]  # the link each joint moves, in joint order
     for body, ms, js in zip(bodies, p.mass_scale, p.inertia_scale, strict=True):
         body.mass = body.mass * ms
         body.inertia = np.asarray(body.inertia) * js
@@ -97,49 +146,56 @@ def _perturb(spec: mujoco.MjSpec, hinges: list, p, with_payload: bool) -> None:
 
 
 class MujocoArm:
-    """MuJoCo plant; the torque is applied through the actuators' ``ctrl``, held for n substeps."""
+    """MuJoCo plant; the torque is applied through the motors' ``ctrl`` (torque / gear), held
+    for n substeps. Passive joints move under the physics alone; other actuators stay at 0."""
 
     def __init__(self, scenario: Scenario):
-        self.spec = build_spec(scenario)
-        try:
-            self.model = self.spec.compile()
-        except Exception as exc:
-            raise ScenarioError(f"plant.model: MuJoCo cannot compile it: {exc}") from None
-        self.xml = self.spec.to_xml()
+        self.spec, self.notes = build_spec(scenario)
+        self.model = _compile(self.spec)
+        path = model_file(scenario.plant.model)
+        self.assets = assets_of(self.spec, path)
+        self.xml = portable_xml(self.spec)
         self.data = mujoco.MjData(self.model)
-        m = self.model
-        names = []
-        for i in range(m.nu):
-            if m.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT or m.actuator_gear[i, 0] != 1:
-                raise ScenarioError("plant.model: every actuator must be a gear-1 joint motor")
-            names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[i, 0]))
-        joint_order = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
-        if names != joint_order:
-            raise ScenarioError("plant.model: actuators must drive the joints in MJCF joint order")
-        self.joint_names = tuple(joint_order)
+        self.layout = layout(self.model)
+        lay = self.layout
+        self.joint_names = lay.joint_names
         self.torque_limit = tuple(float(x) for x in scenario.plant.torque_limit)
         self.n_substeps = int(round(scenario.control.period / scenario.plant.timestep))
         self._q0 = np.array(scenario.plant.initial_q)
         self._dq0 = np.array(scenario.plant.initial_dq)
+        self._home, _ = home_qpos(self.model)
         # Views into MjData stay valid for its lifetime; fetching them once saves time per step.
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._qadr, self._dadr = list(lay.qpos_adr), list(lay.dof_adr)
+        self._act = list(lay.actuators)
+        self._inv_gear = np.array([1.0 / g for g in lay.gear])
         self.reset()
 
     def reset(self) -> None:
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = self._q0
-        self.data.qvel[:] = self._dq0
+        self.data.qpos[:] = self._home  # passive joints start where the file puts them
+        self.data.qpos[self._qadr] = self._q0
+        self.data.qvel[self._dadr] = self._dq0
         mujoco.mj_forward(self.model, self.data)
 
     def state(self) -> tuple[list[float], list[float]]:
-        return self._qpos.tolist(), self._qvel.tolist()
+        if self.layout.simple:
+            return self._qpos.tolist(), self._qvel.tolist()
+        return self._qpos[self._qadr].tolist(), self._qvel[self._dadr].tolist()
+
+    def full_qpos(self) -> np.ndarray:
+        """Every joint's position, passive ones included (for drawing)."""
+        return self._qpos.copy()
 
     def external_torque(self, tau: list[float]) -> None:
         """A disturbance torque per joint, held until changed (``qfrc_applied``)."""
-        self.data.qfrc_applied[:] = tau
+        self.data.qfrc_applied[self._dadr] = tau
 
     def step(self, u: list[float]) -> None:
-        self._ctrl[:] = u
+        if self.layout.simple:
+            self._ctrl[:] = u
+        else:
+            self._ctrl[self._act] = np.asarray(u) * self._inv_gear
         mujoco.mj_step(self.model, self.data, self.n_substeps)
 
     def apply_event(self, event) -> None:

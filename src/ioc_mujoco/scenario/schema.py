@@ -11,6 +11,7 @@ Per-joint arrays have a leading dimension N, the number of joints, taken from
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
@@ -21,6 +22,7 @@ from ..errors import ScenarioError
 from . import reference as ref
 
 PLANTS = ("mujoco", "euler")
+ACTUATIONS = ("motor", "torque")
 INTEGRATORS = ("Euler", "implicit", "implicitfast", "RK4")
 CONTROLLERS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
 DISTURBANCES = ("none", "step")
@@ -44,6 +46,9 @@ class PlantSpec:
     initial_dq: tuple = field(**_meta(shape=("N",)))
     torque_limit: tuple = field(**_meta(shape=("N",), positive=True, allow_inf=True))
     max_speed: float = field(**_meta(positive=True))
+    # motor: the file's motor actuators drive the arm; torque: its position and velocity
+    # servos are turned into motors on the same joints first (arms.mjcf.to_torque)
+    actuation: str = field(default="motor", **_meta(choices=ACTUATIONS))
     # Perturbations of the "unknown" plant, applied to the MJCF that MuJoCo compiles; the
     # controllers never see them. Scales are per link (one number: all links).
     payload_mass: float = field(default=0.0, **_meta(nonnegative=True))  # kg, at the tip site
@@ -75,7 +80,8 @@ class IdentifierSpec:
 
 @dataclass(frozen=True)
 class ControlSpec:
-    kind: str = field(**_meta(choices=CONTROLLERS))
+    # a built-in kind, or a user's controller class as "package.module:Class" or "file.py:Class"
+    kind: str = field(**_meta(choices=CONTROLLERS, or_class=True))
     period: float = field(**_meta(positive=True))
     law: str = field(**_meta(choices=LAWS))
     P: tuple = field(**_meta(shape=("N", 2, 2), pd=True))
@@ -91,6 +97,8 @@ class ControlSpec:
     sl_kd: tuple = field(default=50.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
     sl_gain: tuple = field(default=0.0, **_meta(shape=(7,), nonnegative=True, broadcast=True))
     sl_fc_width: float = field(default=0.02, **_meta(positive=True))
+    # keyword arguments of a user's controller class (control.kind = "module:Class")
+    params: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -187,6 +195,8 @@ def _plain(obj: Any) -> Any:
         return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
     if isinstance(obj, tuple | list):
         return [_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
     return obj
 
 
@@ -292,6 +302,8 @@ def _section(cls, raw: Any, path: str, n: int, fail) -> Any:
             value = raw[f.name]
         elif f.default is not MISSING:  # an optional field: its default, validated alike
             value = list(f.default) if isinstance(f.default, tuple) else f.default
+        elif f.default_factory is not MISSING:
+            value = f.default_factory()
         else:
             fail(f"{path}.{f.name}", "missing")
         out[f.name] = _value(value, f, f"{path}.{f.name}", n, fail)
@@ -335,11 +347,22 @@ def _number(value: Any, path: str, fail, allow_inf: bool = False) -> float:
 def _value(raw: Any, f, path: str, n: int, fail) -> Any:
     meta = f.metadata
     allow_inf = meta.get("allow_inf", False)
+    if f.type == "dict":
+        if not isinstance(raw, dict):
+            fail(path, f"must be a table, got {type(raw).__name__}")
+        return copy.deepcopy(raw)
     if f.type == "str":
         if not isinstance(raw, str):
             fail(path, f"must be a string, got {type(raw).__name__}")
+        if meta.get("or_class") and ":" in raw:
+            module, _, name = raw.rpartition(":")
+            if not module or not name.isidentifier():
+                fail(path, f"a controller class is 'package.module:Class' or 'file.py:Class', "
+                           f"got {raw!r}")  # fmt: skip
+            return raw
         if "choices" in meta and raw not in meta["choices"]:
-            fail(path, f"must be one of {', '.join(meta['choices'])}, got {raw!r}")
+            extra = " or 'package.module:Class'" if meta.get("or_class") else ""
+            fail(path, f"must be one of {', '.join(meta['choices'])}{extra}, got {raw!r}")
         return raw
     if f.type == "int":
         if isinstance(raw, bool) or not isinstance(raw, int):

@@ -16,7 +16,7 @@ from ..logs.topics import TOPICS
 
 def compile_model(log: RunLog) -> mujoco.MjModel:
     try:
-        return mujoco.MjModel.from_xml_string(log.model_xml)
+        return mujoco.MjModel.from_xml_string(log.model_xml, log.assets)
     except Exception as exc:
         raise LogError(
             f"{log.path}: its model.xml does not compile: {exc}".splitlines()[0]

@@ -135,7 +135,7 @@ def applies(plant, controller) -> bool:
     """The kernel runs the MuJoCo plant with the built-in controllers, up to 16 joints."""
     from ...plants.mujoco_arm import MujocoArm
 
-    return (type(plant) is MujocoArm and type(controller).__name__ in KINDS
+    return (type(plant) is MujocoArm and plant.layout.simple and type(controller).__name__ in KINDS
             and type(controller).__module__.startswith("ioc_mujoco.")
             and controller.n <= 16 and load() is not None)  # fmt: skip
 
