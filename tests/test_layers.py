@@ -22,7 +22,7 @@ LAYERS = {
     "plants": 3, "control": 3,
     "run": 4,
     "logs": 5,
-    "scenario_files": 6, "api": 6, "batch": 6, "env": 6,
+    "scenario_files": 6, "derive": 6, "api": 6, "batch": 6, "env": 6,
     "tools": 7,
     "cli": 8, "__main__": 8,
 }  # fmt: skip

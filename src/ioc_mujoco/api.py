@@ -12,7 +12,8 @@ import numpy as np
 
 from . import scenario as scn
 from . import scenario_files
-from .control.baselines import make_controller
+from .control.protocol import Adapter, signal_columns
+from .control.registry import make_controller, needs_nominal
 from .errors import UserError
 from .logs import rerun_log
 from .logs.mcap_sink import McapSink
@@ -32,11 +33,32 @@ def resolve(
     duration: float | None = None,
     seed: int | None = None,
     overrides: list[str] | dict | None = None,
+    model: str | Path | None = None,
+    notes: list[str] | None = None,
 ) -> scn.Scenario:
-    """A validated Scenario from a name, path, dict or Scenario, with the run's overrides."""
-    s = scenario if isinstance(scenario, scn.Scenario) else scenario_files.load(scenario, overrides)
-    if isinstance(scenario, scn.Scenario) and overrides:
-        s = scenario_files.load(s.to_dict(), overrides)
+    """A validated Scenario from a name, path, dict or Scenario, with the run's overrides.
+
+    ``model`` (an MJCF path or shipped model name) derives the scenario for that arm from
+    ``scenario`` as its base (``derive``); its one-line notes are appended to ``notes``.
+    """
+    if model is not None:
+        from .derive import derive
+
+        if isinstance(scenario, scn.Scenario):
+            base = scenario.to_dict()
+        elif isinstance(scenario, dict):
+            base = scenario_files.load(scenario).to_dict()
+        else:
+            base = scenario_files.read(scenario)[0]
+        pairs = scenario_files.parse_overrides(overrides, "--set")
+        data, said = derive(base, model, pairs)
+        if notes is not None:
+            notes.extend(said)
+        s = scn.build(data, f"--model {Path(str(model)).name}")
+    elif isinstance(scenario, scn.Scenario):
+        s = scenario_files.load(scenario.to_dict(), overrides) if overrides else scenario
+    else:
+        s = scenario_files.load(scenario, overrides)
     changes = {}
     if duration is not None:
         changes["duration"] = float(duration)
@@ -62,6 +84,8 @@ def simulate(
     keep: str | int | None = None,
     mcap_rate: float | None = None,
     rrd_rate: float | None = None,
+    controller=None,
+    model: str | Path | None = None,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
@@ -78,17 +102,23 @@ def simulate(
 
     ``engine``: "c" the compiled loop (``kernel``), "python" the reference loop, "auto" the
     compiled one where it applies (MuJoCo plant, built-in controllers) and builds. Both give
-    bit-identical numbers. ``background_sinks`` writes the logs on a second thread
+    bit-identical numbers. ``controller``: any object following ``control.protocol`` (it
+    replaces ``control.kind``). ``model``: derive the scenario for that MJCF arm (``derive``),
+    ``scenario`` being its base. ``background_sinks`` writes the logs on a second thread
     (``logs.worker``), overlapping the simulation; False writes them inline, between blocks.
     """
-    s = resolve(scenario, duration, seed, overrides)
+    s = resolve(scenario, duration, seed, overrides, model)
     every = keep_rule(keep, s.steps + 1, s.n_joints)
     plant = make_plant(s)
-    controller = build_controller(s, plant)
+    controller = build_controller(s, plant, controller)
+    signals = []
+    if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
+        controller.reset()
+        signals = controller.signal_layout
     out = Path(out) if out is not None else None
     if out is not None:
         check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
-    sinks = _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate)
+    sinks = _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals)
     workers = []
     switch = sys.getswitchinterval()
     running, keeper = RunningSummary(s), Keeper(every)
@@ -162,10 +192,11 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
         step_index = arrays.pop("step_index")
         arrays["t"] = step_index * s.control.period
     kept = {0: "none", 1: "all"}.get(every, f"every {every}")
+    signal_names = tuple(rec.columns[17 * n :])
     return Result(scenario=s, joint_names=joint_names, **arrays, diverged_at=rec.diverged_at,
                   interrupted=rec.interrupted, wall_time_s=rec.wall_time_s, ekf_resets=resets,
                   summary=summary, steps=max(rec.steps_done - 1, 0), kept=kept,
-                  step_index=step_index)  # fmt: skip
+                  step_index=step_index, signal_names=signal_names)  # fmt: skip
 
 
 def diagnose(s: scn.Scenario, plant) -> list[dict]:
@@ -180,12 +211,11 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
     return linear_diagnosis(s, gains[1:], gains[0], damping)
 
 
-def build_controller(s: scn.Scenario, plant):
-    """The scenario's controller; a model-based one is handed the nominal model here."""
-    from .control.baselines import KINDS
-
-    needs = s.control.kind in KINDS and KINDS[s.control.kind].needs_nominal
-    return make_controller(s, plant.torque_limit, nominal_model(s) if needs else None)
+def build_controller(s: scn.Scenario, plant, controller=None):
+    """The scenario's controller (or ``controller``, any object following the protocol of
+    ``control.protocol``); a model-based one is handed the nominal model here."""
+    nominal = nominal_model(s) if controller is None and needs_nominal(s.control.kind) else None
+    return make_controller(s, plant.torque_limit, nominal, plant.joint_names, controller)
 
 
 def _engine(engine: str, plant, controller):
@@ -201,7 +231,7 @@ def _engine(engine: str, plant, controller):
     return loop.run
 
 
-def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate) -> list:
+def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals) -> list:
     sinks: list = []
     recording_id = str(uuid.uuid4())
     try:
@@ -209,18 +239,21 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate) -
             sinks.append(
                 McapSink(out / "run.mcap", s, plant.joint_names, plant.model, plant.xml,
                          measured=s.sensor.noise_std != (0.0, 0.0), recording_id=recording_id,
-                         rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant))
+                         rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant),
+                         signals=signals)
             )  # fmt: skip
         if (out is not None and rrd) or spawn or connect:
             rrd_path = out / "run.rrd" if out is not None and rrd else None
 
             def stream():
                 return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
-                                             spawn=spawn, connect=connect)  # fmt: skip
+                                             spawn=spawn, connect=connect,
+                                             signals=bool(signals))  # fmt: skip
 
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
-                                    rerun_log.envelope_every(s, rrd_rate))
+                                    rerun_log.envelope_every(s, rrd_rate),
+                                    signals=tuple(signal_columns(signals)))
             )  # fmt: skip
     except BaseException:
         for sink in sinks:

@@ -111,7 +111,8 @@ def cmd_run(args) -> int:
     from . import api
     from .run.loop import StopFlag
 
-    scenario = api.resolve(args.scenario, args.duration, args.seed, args.set)
+    notes: list[str] = []
+    scenario = api.resolve(args.scenario, args.duration, args.seed, args.set, args.model, notes)
     out = Path(args.out) if args.out else None
     if out is None:
         out = Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -123,7 +124,15 @@ def cmd_run(args) -> int:
               f"{sizes['rrd'] / 1e6:,.0f} MB (.rrd) expected", file=sys.stderr)  # fmt: skip
     from .plants import make_plant
 
-    for d in api.diagnose(scenario, make_plant(scenario)):
+    plant = make_plant(scenario)
+    for note in notes + list(getattr(plant, "notes", [])):
+        print(f"ioc-mujoco: note: {note}", file=sys.stderr)
+    lay = plant.layout
+    if lay.passive_joints or lay.passive_actuators:
+        print(f"ioc-mujoco: note: passive (left to the physics): joints "
+              f"{', '.join(lay.passive_joints) or 'none'}; actuators at ctrl 0 "
+              f"{', '.join(lay.passive_actuators) or 'none'}", file=sys.stderr)  # fmt: skip
+    for d in api.diagnose(scenario, plant):
         if d["holds"] is False:
             print(f"ioc-mujoco: warning: joint {d['joint'] + 1}: the linear error model predicts "
                   f"divergence (radius {d['radius']:.4g}, start peak {d['peak_speed']:.3g} "
@@ -216,7 +225,7 @@ def cmd_check(args) -> int:
     from .control.stability import format_diagnosis, predicted_stable
     from .plants import make_plant
 
-    s = api.resolve(args.scenario, overrides=args.set)
+    s = api.resolve(args.scenario, overrides=args.set, model=args.model)
     plant = make_plant(s)
     diagnosis = api.diagnose(s, plant)
     print(format_diagnosis(s, diagnosis, plant.joint_names))
@@ -253,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one scenario in closed loop")
     run.add_argument("--scenario", default="default", help="shipped name or TOML path")
+    run.add_argument("--model", metavar="ARM.xml",
+                     help="any MuJoCo arm: derive its scenario (--scenario: the base)")  # fmt: skip
     run.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     run.add_argument("--out", help="output folder (default: runs/<scenario>-<timestamp>)")
     run.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
@@ -297,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     chk = sub.add_parser("check", help="diagnose a scenario's gains without running it")
     chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
     chk.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
+    chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     chk.set_defaults(func=cmd_check)
 
     tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)")

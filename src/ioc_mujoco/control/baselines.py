@@ -23,8 +23,10 @@ import mujoco
 import numpy as np
 
 from ..arms.dynamics import regressor_parameters
+from ..arms.mjcf import home_qpos, layout
 from ..errors import ScenarioError
 from ..scenario import Scenario
+from .protocol import Builtin
 
 N_THETA = 7  # Slotine-Li parameters: D11 constant, m2 l1 lc2, D22, mu1, mu2, fc1, fc2
 
@@ -33,7 +35,7 @@ def _clip(u: float, lim: float) -> float:
     return -lim if u < -lim else (lim if u > lim else u)
 
 
-class _Baseline:
+class _Baseline(Builtin):
     """What the baselines share: torque limits, and NaN in the identifier and cost columns."""
 
     needs_nominal = False
@@ -47,7 +49,7 @@ class _Baseline:
         self.kp = list(scenario.control.kp)
         self.kd = list(scenario.control.kd)
 
-    def reset(self) -> None:
+    def _restart(self) -> None:
         pass
 
     def observe(self, q, dq, row) -> None:
@@ -79,7 +81,7 @@ class PID(_Baseline):
         self.ki = list(scenario.control.ki)
         self.reset()
 
-    def reset(self) -> None:
+    def _restart(self) -> None:
         self.integ = [0.0] * self.n
 
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
@@ -109,23 +111,38 @@ class ComputedTorque(_Baseline):
         super().__init__(scenario, torque_limit)
         self.model = nominal
         self.data = mujoco.MjData(self.model)
+        self.layout = layout(nominal)
+        # Joints it does not control are not measured: the model holds them at their start
+        # pose, at rest.
+        self._home, _ = home_qpos(nominal)
         w = np.array(scenario.control.ct_bandwidth)
         self.kp, self.kd = (w * w).tolist(), (2.0 * w).tolist()
 
-    def reset(self) -> None:
+    def _restart(self) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self._home
 
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
         rq, rdq, acc = ref_now
         d = self.data
-        d.qpos[:] = q
-        d.qvel[:] = dq
-        d.qacc[:] = [
+        qacc = [
             acc[i] + self.kd[i] * (rdq[i] - dq[i]) + self.kp[i] * (rq[i] - q[i])
             for i in range(self.n)
         ]
-        mujoco.mj_inverse(self.model, d)
-        u = [_clip(float(v), lim) for v, lim in zip(d.qfrc_inverse, self.limit, strict=True)]
+        if self.layout.simple:
+            d.qpos[:] = q
+            d.qvel[:] = dq
+            d.qacc[:] = qacc
+            mujoco.mj_inverse(self.model, d)
+            tau = d.qfrc_inverse
+        else:
+            lay = self.layout
+            d.qpos[list(lay.qpos_adr)] = q
+            d.qvel[list(lay.dof_adr)] = dq
+            d.qacc[list(lay.dof_adr)] = qacc
+            mujoco.mj_inverse(self.model, d)
+            tau = d.qfrc_inverse[list(lay.dof_adr)]
+        u = [_clip(float(v), lim) for v, lim in zip(tau, self.limit, strict=True)]
         row += self._pad
         return u
 
@@ -156,7 +173,7 @@ class SlotineLi(_Baseline):
         self.theta0 = regressor_parameters(nominal)
         self.reset()
 
-    def reset(self) -> None:
+    def _restart(self) -> None:
         self.theta = list(self.theta0)
 
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
@@ -184,17 +201,3 @@ class SlotineLi(_Baseline):
 
 
 KINDS = {"pd": PD, "pid": PID, "computed_torque": ComputedTorque, "slotine_li": SlotineLi}
-
-
-def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal=None):
-    """The controller ``control.kind`` names; ``nominal`` is the model-based ones' model."""
-    from .neural import InverseOptimalNeural
-
-    if scenario.control.kind == "inverse_optimal":
-        return InverseOptimalNeural(scenario, torque_limit)
-    cls = KINDS[scenario.control.kind]
-    if cls.needs_nominal:
-        if nominal is None:
-            raise ScenarioError(f"control.kind: {scenario.control.kind} needs a nominal model")
-        return cls(scenario, torque_limit, nominal)
-    return cls(scenario, torque_limit)

@@ -22,17 +22,13 @@ from ..paper.ekf import bound_trace, ekf_update
 from ..paper.inverse_optimal import LAW_GAINS, control, cost_terms, pbar
 from ..paper.rhonn import sigmoid
 from ..scenario import Scenario
+from .protocol import DIAGNOSTICS, Builtin
 
-# Diagnostic columns this controller appends to each step's row, per joint.
-COLUMNS = (
-    "xhat1", "xhat2", "err1", "err2",
-    "w11", "w12", "w21", "w22",
-    "ptrace1", "ptrace2",
-    "V", "dV", "yu", "l",
-)  # fmt: skip
+# Diagnostic columns this controller appends to each step's row, per joint (protocol.DIAGNOSTICS).
+COLUMNS = DIAGNOSTICS
 
 
-class InverseOptimalNeural:
+class InverseOptimalNeural(Builtin):
     """RHONN + EKF identifier feeding the inverse optimal tracking law, one subsystem per joint."""
 
     columns = COLUMNS
@@ -40,6 +36,7 @@ class InverseOptimalNeural:
     def __init__(self, scenario: Scenario, torque_limit: tuple[float, ...]):
         idf, ctl = scenario.identifier, scenario.control
         self.n = scenario.n_joints
+        self.period = ctl.period
         self.alpha, self.gamma = idf.alpha, idf.gamma
         self.beta = list(idf.beta)
         self.w_fixed = [tuple(w) for w in idf.w_fixed]
@@ -54,7 +51,7 @@ class InverseOptimalNeural:
         self._w0 = [tuple(w) for neuron in idf.initial_weights for w in neuron]
         self.reset()
 
-    def reset(self) -> None:
+    def _restart(self) -> None:
         n = self.n
         self.x = [list(x) for x in self._x0]  # predictions x_k per joint [x1, x2]
         self.w = [list(w) for w in self._w0]  # per joint and neuron: [w_j1, w_j2], index 2i+j

@@ -27,6 +27,7 @@ PROFILE = ""  # no well-known profile fits; the `scenario` metadata marks an ioc
 SCENARIO_METADATA = "scenario"
 SUMMARY_METADATA = "summary"
 MODEL_ATTACHMENT = "model.xml"
+SIGNALS_TOPIC = "/controller/signals"
 ASSET_PREFIX = "asset/"  # the model's mesh and texture files, by the names its XML uses
 
 
@@ -63,6 +64,7 @@ class McapSink:
         rate: float | None = None,
         assets: dict[str, bytes] | None = None,
         passive: dict[str, list[str]] | None = None,
+        signals: list[tuple[str, int]] | None = None,
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -89,6 +91,13 @@ class McapSink:
             "foxglove.FrameTransform", schema.frame_transform_descriptor_set()
         )
         self.tf_channel = self.w.register_channel(TF_TOPIC, tf_schema)
+        self.signals = None
+        if signals:  # a protocol controller's signals(), under a schema generated for them
+            self.signals = schema.SignalsLayout(list(signals))
+            sig_schema = self.w.register_schema(
+                f"{schema.PACKAGE}.{schema.SignalsLayout.MESSAGE}", self.signals.descriptor_set()
+            )
+            self.signals_channel = self.w.register_channel(SIGNALS_TOPIC, sig_schema)
         pairs, _, _ = self.kin.frame_tree(np.zeros((1, len(joint_names))))
         self.tf_layouts = [schema.FrameTransformLayout(p, c) for p, c in pairs]
         self.tf_dtype = message_dtype([lay.dtype for lay in self.tf_layouts], len(pairs))
@@ -133,6 +142,13 @@ class McapSink:
                 records["data"][fname] = field_values(arrays, spec)[mask]
             times = fill_headers(records, channel, seq, self.period_ns)
             self.w.write_block(channel, records, times, flush=False)
+        if self.signals is not None and "signals" in arrays:
+            seq = steps[controlled]
+            records = self._template(self.signals_channel, self.signals, len(seq))
+            for fname, values in self.signals.columns(arrays["signals"][controlled]).items():
+                records["data"][fname] = values
+            times = fill_headers(records, self.signals_channel, seq, self.period_ns)
+            self.w.write_block(self.signals_channel, records, times, flush=False)
         self._write_tf(arrays["q"], steps)
         self.w.flush()  # once per block: the block is on disk before the next one starts
 

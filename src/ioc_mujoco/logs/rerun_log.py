@@ -66,7 +66,8 @@ def _series(name: str, origin: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=whole))
 
 
-def blueprint(joint_names: tuple[str, ...], reach: float = 0.52) -> rrb.Blueprint:
+def blueprint(joint_names: tuple[str, ...], reach: float = 0.52,
+              signals: bool = False) -> rrb.Blueprint:  # fmt: skip
     """3D arm and torques on the left, Fig. 1 per joint in the middle, identifier on the right."""
     eye = rrb.EyeControls3D(
         position=[0.0, -1.25 * reach, 1.75 * reach], look_target=[0.0, 0.0, 0.0], eye_up=[0, 0, 1]
@@ -89,6 +90,7 @@ def blueprint(joint_names: tuple[str, ...], reach: float = 0.52) -> rrb.Blueprin
                 rrb.Tabs(
                     _series("identification error", "/identifier/error"),
                     _series("weights", "/identifier/weights"),
+                    *([_series("controller signals", "/controller/signals")] if signals else []),
                 ),
                 _series("V (control Lyapunov function)", "/controller/V"),
                 _series("l(x): (10) holds where ≥ 0", "/controller/l"),
@@ -106,6 +108,7 @@ def open_stream(
     rrd: Path | None = None,
     spawn: bool = False,
     connect: str | None = None,
+    signals: bool = False,
 ) -> rr.RecordingStream:
     """A recording stream to an .rrd file and/or a viewer, with the default blueprint."""
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
@@ -120,7 +123,7 @@ def open_stream(
     if connect is not None:
         sinks.append(rr.GrpcSink(connect))
     if sinks:
-        stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names))
+        stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names, signals=signals))
     return stream
 
 
@@ -151,8 +154,9 @@ class RerunLogger:
     """Logs blocks of a run's arrays (the names of a Result's arrays) to one stream."""
 
     def __init__(self, stream: rr.RecordingStream, model: mujoco.MjModel, joints, period: float,
-                 every: int = 1):  # fmt: skip
+                 every: int = 1, signals: tuple[str, ...] = ()):  # fmt: skip
         self.stream = stream
+        self.signals = tuple(signals)  # a protocol controller's signal columns
         self.joints = tuple(joints)
         self.period_ns = int(round(period * 1e9))
         self.every = every  # > 1: per-bucket min/max envelopes of that many steps
@@ -209,6 +213,8 @@ class RerunLogger:
             ("controller/V", [f"V {j}" for j in joints], colours, flat("V"), True),
             ("controller/l", [f"l {j}" for j in joints], colours, flat("l"), True),
         ]  # fmt: skip
+        if self.signals:
+            out.append(("controller/signals", list(self.signals), None, flat("signals"), True))
         return out
 
     def _times(self, steps: np.ndarray) -> list[rr.TimeColumn]:
@@ -305,8 +311,10 @@ class RerunSink:
     envelopes (``every`` > 1) only whole buckets are sent; the rest waits for the next flush.
     """
 
-    def __init__(self, open_stream, model, joint_names, period, every=1, flush_steps=20000):
-        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every)
+    def __init__(self, open_stream, model, joint_names, period, every=1, flush_steps=20000,
+                 signals: tuple[str, ...] = ()):  # fmt: skip
+        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
+                                         signals)  # fmt: skip
         self.logger: RerunLogger | None = None
         self.every = every
         self.flush_steps = flush_steps

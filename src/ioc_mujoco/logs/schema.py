@@ -193,3 +193,68 @@ def frame_transform_descriptor_set() -> bytes:
     from mcap_protobuf.schema import build_file_descriptor_set
 
     return build_file_descriptor_set(FrameTransform).SerializeToString()
+
+
+def _field_names(names: list[str]) -> list[str]:
+    """Protobuf field names for signal names: identifiers, unique, in order."""
+    out, seen = [], set()
+    for name in names:
+        base = "".join(c if c.isalnum() or c == "_" else "_" for c in name) or "signal"
+        if base[0].isdigit():
+            base = "s_" + base
+        field_name, k = base, 1
+        while field_name in seen:
+            k += 1
+            field_name = f"{base}_{k}"
+        seen.add(field_name)
+        out.append(field_name)
+    return out
+
+
+@dataclass
+class SignalsLayout:
+    """The generated schema and fixed byte layout of a controller's ``signals()``.
+
+    One packed ``repeated double`` field per signal, of its size (a float: size 1); message
+    ``ioc_mujoco.ControllerSignals`` in a file of its own, since every controller has its own.
+    """
+
+    layout: list[tuple[str, int]]  # (signal name, size), as control.protocol.signal_layout
+
+    MESSAGE = "ControllerSignals"
+
+    def __post_init__(self) -> None:
+        self.field_names = _field_names([name for name, _ in self.layout])
+        fields, consts = [], {}
+        for number, (fname, (_, size)) in enumerate(zip(self.field_names, self.layout,
+                                                        strict=True), start=1):  # fmt: skip
+            head = _varint((number << 3) | 2) + _varint(8 * size)
+            fields.append((f"_{fname}", "u1", (len(head),)))
+            consts[f"_{fname}"] = np.frombuffer(head, np.uint8)
+            fields.append((fname, "<f8", (size,)))
+        self.dtype = np.dtype(fields)
+        self._consts = consts
+
+    def fill_constants(self, arr: np.ndarray) -> None:
+        for key, value in self._consts.items():
+            arr[key] = value
+
+    def descriptor_set(self) -> bytes:
+        fd = descriptor_pb2.FileDescriptorProto(
+            name="ioc_mujoco_signals.proto", package=PACKAGE, syntax="proto3"
+        )
+        msg = fd.message_type.add(name=self.MESSAGE)
+        for number, fname in enumerate(self.field_names, start=1):
+            msg.field.add(name=fname, number=number, type=_TYPES["double"],
+                          label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED)  # fmt: skip
+        fds = descriptor_pb2.FileDescriptorSet()
+        fds.file.append(fd)
+        return fds.SerializeToString()
+
+    def columns(self, values: np.ndarray) -> dict[str, np.ndarray]:
+        """A block's signal columns (B, total) split per field."""
+        out, at = {}, 0
+        for fname, (_, size) in zip(self.field_names, self.layout, strict=True):
+            out[fname] = values[:, at : at + size]
+            at += size
+        return out

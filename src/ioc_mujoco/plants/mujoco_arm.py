@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from xml.etree import ElementTree
 
 import mujoco
 import numpy as np
@@ -108,14 +109,17 @@ def assets_of(spec: mujoco.MjSpec, path: Path) -> dict[str, bytes]:
 
 
 def portable_xml(spec: mujoco.MjSpec) -> str:
-    """The spec's XML with every asset file referred to by its bare name (``assets_of``)."""
-    spec.meshdir = ""
-    spec.texturedir = ""
-    for items in (spec.meshes, spec.textures, spec.hfields):
-        for item in items:
-            if item.file:
-                item.file = Path(item.file).name
-    return spec.to_xml()
+    """The spec's XML with every asset file referred to by its bare name (``assets_of``), so
+    that the XML and those files, side by side or as a dict of assets, compile anywhere."""
+    root = ElementTree.fromstring(spec.to_xml())
+    for compiler in root.iter("compiler"):
+        for key in ("meshdir", "texturedir", "assetdir"):
+            compiler.attrib.pop(key, None)
+    for tag in ("mesh", "texture", "hfield", "skin"):
+        for element in root.iter(tag):
+            if "file" in element.attrib:
+                element.set("file", Path(element.get("file")).name)
+    return ElementTree.tostring(root, encoding="unicode")
 
 
 def _perturb(spec: mujoco.MjSpec, joints: list, p, with_payload: bool) -> None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.protocol import ControllerError
 from .inputs import BlockInputs, StepInputs
 
 BLOCK = 1000  # steps between observer calls: 1 s of simulated time at 1 kHz
@@ -117,13 +118,16 @@ def run(
     finite ends the run at that step: its row is written (with NaN controls) and kept.
     """
     n = len(plant.joint_names)
-    cols = columns(n)
-    buf = np.full((block, len(cols)), math.nan)
-    nan_u = [math.nan] * n
-    inf = math.inf
     plant.reset()
     controller.reset()
     inputs.restart()
+    # A user's controller (control.protocol.Adapter) may log signals: columns after u.
+    extra = list(getattr(controller, "extra_columns", ()))
+    cols = columns(n) + extra
+    buf = np.full((block, len(cols)), math.nan)
+    nan_u = [math.nan] * n
+    nan_extra = [math.nan] * len(extra)
+    inf = math.inf
     pending = dict(events)
     diverged_at, interrupted, done, feed = None, False, 0, None
     flag = stop if stop is not None else StopFlag()
@@ -150,13 +154,13 @@ def run(
                     dq = [a + b for a, b in zip(dq, ndq[i], strict=True)]
                 if bad or k == steps:
                     controller.observe(q, dq, row)
-                    buf[i] = row + nan_u
+                    buf[i] = row + nan_u + nan_extra
                     done = k + 1
                     diverged_at = k if bad else None
                     ended = True
                     break
                 u = controller.step(q, dq, (rq[i], rdq[i], rddq[i]), (rq[i + 1], rdq[i + 1]), row)
-                buf[i] = row + u
+                buf[i] = row + u + controller.extra if extra else row + u
                 done = k + 1
                 if any(not abs(v) < inf for v in u):
                     diverged_at = k
@@ -171,6 +175,10 @@ def run(
                 break
     except KeyboardInterrupt:
         interrupted = True
+    except ControllerError:  # the user's controller failed: the rows up to it are kept
+        if feed is not None:
+            hand_over(observers, buf, feed, done)
+        raise
     wall = time.perf_counter() - start
     if feed is not None:  # interrupted inside a block: hand over its rows written so far
         hand_over(observers, buf, feed, done)

@@ -49,12 +49,16 @@ class Result:
     steps: int = 0  # control periods completed (rows of the run minus its final state)
     kept: str = "all"  # which rows the arrays hold: "all", "none" or "every K" (plus the last)
     step_index: np.ndarray | None = None  # the step of each kept row
+    # A protocol controller's signals() per kept row (S, columns), named by signal_names
+    signals: np.ndarray | None = None
+    signal_names: tuple[str, ...] = ()
 
     def drop_arrays(self) -> None:
         """Free the per-step arrays, keeping the summary (for sweeps of many runs)."""
         for name in ARRAY_NAMES:
             setattr(self, name, None)
         self.step_index = None
+        self.signals = None
 
 
 ARRAY_NAMES = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights",
@@ -137,4 +141,5 @@ def split_rows(rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
         "dV": cost[:, :, 1],
         "yu": cost[:, :, 2],
         "l": cost[:, :, 3],
+        **({"signals": rows[:, 17 * n :]} if rows.shape[1] > 17 * n else {}),
     }

@@ -1,0 +1,207 @@
+"""The controller protocol: what any controller implements, and what it may know of the arm.
+
+A controller is an object with
+
+- ``reset(arm)``: called before a run; ``arm`` is an ``Arm`` (below);
+- ``__call__(t, q, dq, q_ref, dq_ref) -> torques``: once a control period, at time t = k T,
+  with the measured joint state and the reference at that step (numpy arrays of n floats);
+  returns n torques (N m; N for a slide joint), held over the period and clipped to
+  ``arm.torque_limit``;
+- optionally ``signals() -> {name: float or array}``: read after each call and logged (MCAP
+  topic ``/controller/signals``, Rerun ``controller/signals``); the names and sizes must be the
+  same at every call, the first one right after ``reset``.
+
+The built-in controllers implement it too (``Builtin``), over the loop's internal interface
+``step(q, dq, ref_now, ref_next, row)`` that the compiled loop transcribes. ``Adapter`` runs any
+protocol controller in that interface.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..errors import UserError
+
+# The neural controller's diagnostic columns per joint (NaN in every other controller's rows)
+DIAGNOSTICS = (
+    "xhat1", "xhat2", "err1", "err2",
+    "w11", "w12", "w21", "w22",
+    "ptrace1", "ptrace2",
+    "V", "dV", "yu", "l",
+)  # fmt: skip
+N_DIAGNOSTICS = len(DIAGNOSTICS)
+
+
+@dataclass(frozen=True)
+class Arm:
+    """What a controller may know of the arm: never its masses or its model."""
+
+    n_joints: int
+    joint_names: tuple[str, ...]
+    period: float  # s, the control period T
+    torque_limit: tuple[float, ...]  # per joint, inf where none
+    # The reference trajectory, known ahead (tracking): times (m,) -> q, dq, ddq (m, n) each.
+    # None when the caller gives only the reference at each step.
+    reference: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = field(
+        default=None, compare=False
+    )
+
+
+@runtime_checkable
+class Controller(Protocol):
+    def reset(self, arm: Arm) -> None: ...
+
+    def __call__(
+        self, t: float, q: np.ndarray, dq: np.ndarray, q_ref: np.ndarray, dq_ref: np.ndarray
+    ) -> Sequence[float]: ...
+
+
+class ControllerError(UserError):
+    """A controller raised, or returned something that is not n finite-or-clipped torques."""
+
+
+class Builtin:
+    """The protocol on top of a built-in controller's ``step`` (mixin).
+
+    ``__call__`` needs the reference's acceleration and its value one period ahead; it takes
+    them from ``arm.reference`` when given, and otherwise assumes zero acceleration.
+    """
+
+    n: int
+    period: float
+    _preview = None
+    _row: list[float] = []  # noqa: RUF012 - replaced, never changed in place
+
+    def reset(self, arm: Arm | None = None) -> None:
+        if arm is not None and arm.n_joints != self.n:
+            raise ControllerError(f"controller: built for {self.n} joints, the arm has "
+                                  f"{arm.n_joints}")  # fmt: skip
+        self._preview = arm.reference if arm is not None else None
+        self._row: list[float] = []
+        self._restart()
+
+    def _restart(self) -> None:  # the controller's own state; see each class
+        pass
+
+    def __call__(self, t, q, dq, q_ref, dq_ref) -> list[float]:
+        q, dq = [float(x) for x in q], [float(x) for x in dq]
+        rq, rdq = [float(x) for x in q_ref], [float(x) for x in dq_ref]
+        if self._preview is not None:
+            rq2, rdq2, acc = self._preview(np.array([t, t + self.period]))
+            ref_now = (rq, rdq, acc[0].tolist())
+            ref_next = (rq2[1].tolist(), rdq2[1].tolist())
+        else:
+            ref_now = (rq, rdq, [0.0] * self.n)
+            ref_next = ([a + self.period * b for a, b in zip(rq, rdq, strict=True)], rdq)
+        self._row = []
+        return self.step(q, dq, ref_now, ref_next, self._row)
+
+    def signals(self) -> dict[str, np.ndarray]:
+        """The diagnostics of the last call, per joint (NaN where a controller has none)."""
+        row = np.full(N_DIAGNOSTICS * self.n, math.nan)
+        row[: len(self._row)] = self._row
+        ident = row[: 10 * self.n].reshape(self.n, 10)
+        cost = row[10 * self.n :].reshape(self.n, 4)
+        out = {c: ident[:, k] for k, c in enumerate(DIAGNOSTICS[:10])}
+        out.update({c: cost[:, k] for k, c in enumerate(DIAGNOSTICS[10:])})
+        return out
+
+
+def signal_layout(values: dict) -> list[tuple[str, int]]:
+    """(name, size) of each signal, from one ``signals()`` answer."""
+    if not isinstance(values, dict):
+        raise ControllerError(f"controller: signals() must return a dict, not "
+                              f"{type(values).__name__}")  # fmt: skip
+    out = []
+    for name, value in values.items():
+        if not isinstance(name, str) or not name:
+            raise ControllerError(f"controller: signal names must be strings, got {name!r}")
+        size = int(np.size(value))
+        if size == 0:
+            raise ControllerError(f"controller: signal '{name}' is empty")
+        out.append((name, size))
+    return out
+
+
+def signal_columns(layout: list[tuple[str, int]]) -> list[str]:
+    return [name if size == 1 else f"{name}[{i}]" for name, size in layout for i in range(size)]
+
+
+class Adapter:
+    """A protocol controller in the loop's internal interface.
+
+    Its rows carry NaN in the neural diagnostics and, after the torques, its signals
+    (``extra_columns``). The torques are clipped to the limits, as the built-ins clip theirs.
+    """
+
+    needs_nominal = False
+
+    def __init__(self, controller, arm: Arm):
+        self.inner, self.arm = controller, arm
+        self.n, self.period = arm.n_joints, arm.period
+        self.limit = [float(x) for x in arm.torque_limit]
+        self.resets = [0] * (2 * self.n)
+        self._pad = [math.nan] * (N_DIAGNOSTICS * self.n)
+        self._name = type(controller).__name__
+        self._signals = callable(getattr(controller, "signals", None))
+        self.signal_layout: list[tuple[str, int]] = []
+        self.extra_columns: list[str] = []
+        self.extra: list[float] = []
+        self.k = 0
+
+    def _fail(self, what: str, exc: BaseException | None = None) -> ControllerError:
+        err = ControllerError(f"controller {self._name}: {what}")
+        err.step = self.k
+        err.__cause__ = exc
+        return err
+
+    def reset(self) -> None:
+        self.k = 0
+        try:
+            self.inner.reset(self.arm)
+            if self._signals:
+                self.signal_layout = signal_layout(self.inner.signals())
+        except ControllerError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"reset raised {type(exc).__name__}: {exc}", exc) from exc
+        self.extra_columns = signal_columns(self.signal_layout)
+        self.extra = [math.nan] * len(self.extra_columns)
+
+    def _read_signals(self) -> list[float]:
+        values = self.inner.signals()
+        if signal_layout(values) != self.signal_layout:
+            raise self._fail("signals() changed its names or sizes")
+        out = []
+        for v in values.values():
+            out.extend(np.asarray(v, dtype=float).ravel().tolist())
+        return out
+
+    def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
+        t = self.k * self.period
+        try:
+            u = self.inner(t, np.array(q), np.array(dq), np.array(ref_now[0]),
+                           np.array(ref_now[1]))  # fmt: skip
+            u = np.asarray(u, dtype=float).ravel()
+            if self._signals:
+                self.extra = self._read_signals()
+        except ControllerError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"raised {type(exc).__name__} at step {self.k} (t = {t:g} s): "
+                             f"{exc}", exc) from exc  # fmt: skip
+        if u.shape != (self.n,):
+            raise self._fail(f"returned {u.size} torques at step {self.k}, not {self.n}")
+        self.k += 1
+        row += self._pad
+        return [-lim if v < -lim else (lim if v > lim else float(v))
+                for v, lim in zip(u.tolist(), self.limit, strict=True)]  # fmt: skip
+
+    def observe(self, q, dq, row) -> None:
+        row += self._pad
+        self.extra = [math.nan] * len(self.extra_columns)

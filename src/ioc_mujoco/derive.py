@@ -1,0 +1,209 @@
+"""A scenario for any MuJoCo arm: ``ioc-mujoco run --model PATH.xml``.
+
+From a base scenario (``default``, or ``--scenario``) and an MJCF file, per joint:
+- the initial pose from the ``home`` keyframe, or qpos0; at rest;
+- sine references around that pose, scaled to each joint's range, blended in from rest;
+- torque limits from the model (ctrlrange x gear, forcerange, actuatorfrcrange);
+- the integrator, and the timestep when it divides the control period, as the file has them;
+- gains designed from a short **identification experiment on the plant**: one control period
+  from rest at the initial pose under a torque pulse of +d and of -d on each joint alone; the
+  difference of the speeds it reaches is b_i = T [D(q0)^-1]_ii, the one-period gain from torque
+  to speed, measured, not read from the model. (Gravity and the other drifts are the same in
+  both pulses and cancel.)
+
+The gains, for a common design bandwidth w (``BANDWIDTH``), with m_i = T / b_i the effective
+inertia the experiment found:
+- inverse optimal (eq. 38): w'2_i = b_i; Pbar's ratio c = b12/b22 = w/2 and the scale
+  x = w'2^2 Pbar22 such that the law's velocity correction per period is 2wT (x = 2 phi /
+  (2 gain - phi), phi = 2 w T); the identifier's values are the base's first joint's;
+- PD and PID: kp = m w^2, kd = 2 m w (critically damped at w), PID ki = m w^3 / 10;
+- computed torque: bandwidth w (it has the model, it needs no experiment).
+So every controller starts from the same measured number and the same target bandwidth; the
+controllers never read the model (the model-based baselines get the nominal one, as always).
+
+Everything else comes from the base scenario (the identifier's hyperparameters, the law, the
+controller kind, the duration, perturbations...); its per-joint values that do not have one
+entry per joint of the model are broadcast from its first joint. ``--set`` overrides win over
+both the base and the derivation.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .arms.mjcf import home_qpos, joint_ranges, layout, servo_kind
+from .errors import ScenarioError
+from .paper.inverse_optimal import LAW_GAINS
+from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, model_file
+from .scenario import build, set_path
+
+BANDWIDTH = 20.0  # rad/s: the closed-loop bandwidth every derived design aims at
+PULSE = 0.01  # the identification pulse, as a fraction of the torque limit
+PULSE_UNLIMITED = 1.0  # N m, when the joint has no torque limit
+SINE_FRACTION = 0.25  # reference amplitude: this fraction of the joint's half-range
+SINE_UNLIMITED = {"hinge": 0.5, "slide": 0.05}  # rad or m, for a joint without a range
+SINE_MAX = {"hinge": 0.8, "slide": 0.1}
+BLEND_S = 1.0  # the references are blended in from rest over this long
+
+_PER_JOINT = {  # section -> fields with a leading joint dimension
+    "plant": ("initial_q", "initial_dq", "torque_limit", "mass_scale", "inertia_scale",
+              "damping_scale", "coulomb_friction"),
+    "identifier": ("beta", "w_fixed", "eta", "initial_state", "initial_weights", "P0", "Q", "R"),
+    "control": ("P", "K", "kp", "kd", "ki", "ct_bandwidth", "sl_lambda", "sl_kd"),
+    "disturbance": ("torque",),
+}  # fmt: skip
+
+
+def derive(base: dict, model: str | Path, overrides=()) -> tuple[dict, list[str]]:
+    """The plain data of a scenario for the arm in ``model`` (see the module's docstring), and
+    one-line notes on what was derived. ``overrides`` ((path, value) pairs) are applied before
+    the identification experiment, so that it runs on the plant the run will drive."""
+    data = copy.deepcopy(base)
+    path = model_file(str(model))
+    spec = _spec(path)
+    plant = data.setdefault("plant", {})
+    plant["model"] = str(path)
+    notes = []
+    m = spec.compile()
+    servos = [a for a in range(m.nu) if servo_kind(
+        m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
+        m.actuator_biasprm[a], m.actuator_dyntype[a]) in ("position", "velocity")]  # fmt: skip
+    motors = [a for a in range(m.nu) if servo_kind(
+        m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
+        m.actuator_biasprm[a], m.actuator_dyntype[a]) == "motor"]  # fmt: skip
+    if servos and not motors and plant.get("actuation", "motor") == "motor":
+        plant["actuation"] = "torque"
+        notes.append(f"{path.name}: driven by servos; plant.actuation = torque (servos become "
+                     "torque motors)")  # fmt: skip
+    if plant.get("actuation") == "torque":
+        from .arms.mjcf import to_torque
+
+        to_torque(spec)
+        m = spec.compile()
+    lay = layout(m, f"--model {path.name}")
+    n = lay.n_joints
+    home, where = home_qpos(m)
+    q0 = [home[a] for a in lay.qpos_adr]
+    period = float(data.get("control", {}).get("period", 0.001))
+    _timing(data, spec, period, path, notes)
+    _broadcast(data, n)
+    plant["initial_q"] = q0
+    plant["initial_dq"] = [0.0] * n
+    plant["torque_limit"] = list(lay.model_limit)
+    notes.append(f"{path.name}: {n} joints driven ({', '.join(lay.joint_names)}), start at "
+                 f"{where}")  # fmt: skip
+    data["reference"] = _references(m, lay, q0)
+    data["reference_blend"] = max(float(data.get("reference_blend", 0.0)), BLEND_S)
+    for p, v in overrides:
+        set_path(data, p, v, f"--model {path.name}")
+    b = identify(data)
+    notes.append(f"{path.name}: identification experiment: b = T D^-1_ii = "
+                 + ", ".join(f"{x:.3g}" for x in b))  # fmt: skip
+    _design(data, b, period)
+    for p, v in overrides:  # the user's values win over the design
+        set_path(data, p, v, f"--model {path.name}")
+    return data, notes
+
+
+def _spec(path: Path) -> mujoco.MjSpec:
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:
+        raise ScenarioError(f"--model: cannot parse {path}: {exc}".splitlines()[0]) from None
+
+
+def _timing(data: dict, spec: mujoco.MjSpec, period: float, path: Path, notes: list) -> None:
+    plant = data["plant"]
+    names = {v: k for k, v in _INTEGRATORS.items()}
+    if spec.option.integrator in names:
+        plant["integrator"] = names[spec.option.integrator]
+    ratio = period / spec.option.timestep
+    if abs(ratio - round(ratio)) < 1e-9 * ratio and round(ratio) >= 1:
+        plant["timestep"] = float(spec.option.timestep)  # else the scenario's (the plant notes it)
+    if plant.get("kind", "mujoco") != "mujoco":
+        plant["kind"] = "mujoco"
+
+
+def _broadcast(data: dict, n: int) -> None:
+    """Per-joint fields that do not fit n joints: the first joint's value for every joint."""
+    for section, keys in _PER_JOINT.items():
+        table = data.get(section)
+        if not isinstance(table, dict):
+            continue
+        for key in keys:
+            value = table.get(key)
+            if isinstance(value, list) and value and len(value) != n:
+                table[key] = [copy.deepcopy(value[0]) for _ in range(n)]
+
+
+def _references(m: mujoco.MjModel, lay, q0: list[float]) -> list[dict]:
+    out = []
+    for i, (rng, kind) in enumerate(zip(joint_ranges(m, lay), lay.joint_kinds, strict=True)):
+        if rng is None:
+            amp = SINE_UNLIMITED[kind]
+        else:  # room on both sides of the start, within the range
+            room = min(q0[i] - rng[0], rng[1] - q0[i])
+            amp = min(SINE_FRACTION * (rng[1] - rng[0]) / 2, 0.9 * max(room, 0.0))
+        amp = min(amp, SINE_MAX[kind])
+        omega = 0.5 + 0.1 * i  # distinct frequencies: the joints do not move in lockstep
+        out.append({"kind": "sine", "amplitude": float(amp), "omega": omega, "phase": 0.0,
+                    "offset": float(q0[i])})  # fmt: skip
+    return out
+
+
+def identify(data: dict) -> np.ndarray:
+    """b_i = (dq_i(+d) - dq_i(-d)) / 2d after one control period from rest at the initial
+    pose, joint i pulsed alone: an experiment on the plant, through its step interface."""
+    probe = copy.deepcopy(data)
+    n = len(probe["plant"]["initial_q"])
+    probe["plant"]["initial_dq"] = [0.0] * n
+    probe.setdefault("identifier", {})["w_fixed"] = [[0.001, 1.0]] * n  # placeholders
+    probe["event"] = []
+    probe["duration"] = max(float(probe.get("duration", 1.0)), 1.0)
+    arm = MujocoArm(build(probe, "identification experiment"))
+    limits = arm.torque_limit
+    b = np.empty(n)
+    for i in range(n):
+        d = PULSE * limits[i] if math.isfinite(limits[i]) else PULSE_UNLIMITED
+        speeds = []
+        for sign in (1.0, -1.0):
+            arm.reset()
+            u = [0.0] * n
+            u[i] = sign * d
+            arm.step(u)
+            speeds.append(arm.state()[1][i])
+        b[i] = (speeds[0] - speeds[1]) / (2 * d)
+    if not np.all(np.isfinite(b)) or np.any(b <= 0):
+        bad = int(np.flatnonzero(~(np.isfinite(b) & (b > 0)))[0])
+        raise ScenarioError(f"--model: the identification experiment found no positive torque "
+                            f"-> speed gain on joint {arm.joint_names[bad]} "
+                            f"(b = {b[bad]:g})")  # fmt: skip
+    return b
+
+
+def _design(data: dict, b: np.ndarray, period: float) -> None:
+    n = len(b)
+    w = BANDWIDTH
+    mass = period / b
+    ctl = data.setdefault("control", {})
+    idf = data.setdefault("identifier", {})
+    gain = LAW_GAINS[ctl.get("law", "eq9")]
+    phi = 2.0 * w * period
+    x = 2.0 * phi / (2.0 * gain - phi)
+    c = w / 2.0
+    w1 = idf.get("w_fixed", [[period, 1.0]])[0][0]
+    idf["w_fixed"] = [[w1, float(bi)] for bi in b]
+    # Pbar = K' P K with K = diag(k11, 1) and P = p [[1, r], [r, 1]]: b22 = p, b12 = k11 p r
+    r = 0.5
+    p = [x / (bi * bi) for bi in b]
+    ctl["P"] = [[[pi, r * pi], [r * pi, pi]] for pi in p]
+    ctl["K"] = [[[c / r, 0.0], [0.0, 1.0]] for _ in range(n)]
+    ctl["kp"] = [float(mi * w * w) for mi in mass]
+    ctl["kd"] = [float(2.0 * mi * w) for mi in mass]
+    ctl["ki"] = [float(mi * w**3 / 10.0) for mi in mass]
+    ctl["ct_bandwidth"] = [w] * n
