@@ -24,7 +24,13 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from ..errors import LogError
 from . import schema
-from .mcap_sink import ASSET_PREFIX, MODEL_ATTACHMENT, SCENARIO_METADATA, SUMMARY_METADATA
+from .mcap_sink import (
+    ASSET_PREFIX,
+    MODEL_ATTACHMENT,
+    SCENARIO_METADATA,
+    SIGNALS_TOPIC,
+    SUMMARY_METADATA,
+)
 from .mcap_writer import message_dtype
 from .topics import MEASUREMENT, TF_TOPIC, TOPICS, Topic
 
@@ -49,6 +55,7 @@ class RunLog:
     problem: str | None = None  # what was wrong with a recovered file
     counts: dict[str, int] = field(default_factory=dict)
     assets: dict[str, bytes] = field(default_factory=dict)  # the model's mesh/texture files
+    signal_names: tuple[str, ...] = ()  # columns of arrays["signals"], a controller's signals()
 
     @property
     def t(self) -> np.ndarray:
@@ -216,6 +223,7 @@ def read_log(path: str | Path) -> RunLog:
             shape = (len(steps), n) + tuple(_TRAILING.get(name, ()))
             arr = arrays.setdefault(name, np.full(shape, np.nan))
             arr[(rows[ok], slice(None)) + idx] = values[fname][ok]
+    signal_names = _signals(meta, channels, steps, arrays, counts)
     if TF_TOPIC in channels.seq:
         counts[TF_TOPIC] = sum(len(s) for s in channels.seq[TF_TOPIC])
     if "held" in arrays:
@@ -242,8 +250,32 @@ def read_log(path: str | Path) -> RunLog:
         counts=counts,
         assets={
             k[len(ASSET_PREFIX) :]: v for k, v in attachments.items() if k.startswith(ASSET_PREFIX)
-        },  # fmt: skip
+        },
+        signal_names=signal_names,
     )
+
+
+def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict) -> tuple:
+    """A protocol controller's signals: arrays["signals"] (S, columns), NaN where none."""
+    if SIGNALS_TOPIC not in channels.seq:
+        return ()
+    from ..control.protocol import signal_columns
+
+    layout = [(str(a), int(b)) for a, b in json.loads(meta.get("signals", "[]"))]
+    sig = schema.SignalsLayout(layout)
+    seq = np.concatenate(channels.seq[SIGNALS_TOPIC])
+    counts[SIGNALS_TOPIC] = len(seq)
+    blobs = [p if isinstance(p, np.ndarray) else np.frombuffer(b"".join(p), np.uint8)
+             for p in channels.payload[SIGNALS_TOPIC]]  # fmt: skip
+    records = np.frombuffer(np.concatenate([b.ravel() for b in blobs]).tobytes(), sig.dtype)
+    values = np.concatenate([records[f].reshape(len(records), -1) for f in sig.field_names],
+                            axis=1)  # fmt: skip
+    rows = np.minimum(np.searchsorted(steps, seq), len(steps) - 1)
+    ok = steps[rows] == seq
+    out = np.full((len(steps), values.shape[1]), np.nan)
+    out[rows[ok]] = values[ok]
+    arrays["signals"] = out
+    return tuple(signal_columns(layout))
 
 
 _TRAILING = {"xhat": (2,), "ident_error": (2,), "ptrace": (2,), "weights": (2, 2)}

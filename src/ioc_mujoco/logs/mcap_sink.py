@@ -112,6 +112,7 @@ class McapSink:
                 "mcap_every": str(self.every),
                 "rerun_recording_id": recording_id,
                 "passive": json.dumps(passive or {}),
+                "signals": json.dumps([list(x) for x in signals or []]),
                 **versions(),
             },
         )

@@ -47,6 +47,7 @@ class RunSpec:
     scenario: str
     overrides: tuple[str, ...]
     duration: float | None
+    model: str | None = None  # an MJCF arm: the scenario is derived for it (run --model)
 
 
 def _fail(path: Path, msg: str):
@@ -62,8 +63,8 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         _fail(path, "no such file")
     except tomllib.TOMLDecodeError as exc:
         _fail(path, f"not valid TOML: {exc}")
-    allowed = {"name", "description", "scenario", "duration", "seeds", "controllers", "case",
-               "grid", "random"}  # fmt: skip
+    allowed = {"name", "description", "scenario", "model", "duration", "seeds", "controllers",
+               "case", "grid", "random"}  # fmt: skip
     unknown = sorted(set(spec) - allowed)
     if unknown:
         _fail(path, f"{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -112,11 +113,25 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
             _fail(path, f"controllers.{cname}: must be a table")
         overrides = tuple([str(v) for v in ctl.get("set", [])] + sets)
         scenario = str(ctl.get("scenario", base))
-        key = json.dumps([cname, case, seed, scenario, overrides, spec.get("duration")])
+        model = ctl.get("model", spec.get("model"))
+        model = _resolve_model(path, model) if model is not None else None
+        key = [cname, case, seed, scenario, overrides, spec.get("duration")]
+        key = json.dumps(key + ([model] if model else []))
         run_id = hashlib.sha1(key.encode()).hexdigest()[:12]
         runs.append(RunSpec(len(runs), run_id, cname, case, seed, scenario, overrides,
-                            spec.get("duration")))  # fmt: skip
+                            spec.get("duration"), model))  # fmt: skip
     return spec, runs
+
+
+def _resolve_model(spec_path: Path, model) -> str:
+    """A shipped model name as it is; a path relative to the spec file."""
+    from ..resources import shipped_models
+
+    if not isinstance(model, str):
+        _fail(spec_path, "model: must be a shipped model name or an MJCF path")
+    if model in shipped_models() or Path(model).is_absolute():
+        return model
+    return str((spec_path.parent / model).resolve())
 
 
 def _toml(v) -> str:
@@ -285,7 +300,7 @@ def _resolve(run: RunSpec):
     """The run's scenario, resolved once (``_compiled`` and ``run_one`` both need it)."""
     from .. import api
 
-    return api.resolve(run.scenario, run.duration, run.seed, list(run.overrides))
+    return api.resolve(run.scenario, run.duration, run.seed, list(run.overrides), run.model)
 
 
 def _compiled(run: RunSpec) -> bool:
@@ -296,7 +311,9 @@ def _compiled(run: RunSpec) -> bool:
         s = _resolve(run)
     except Exception:  # a bad run: run_one will record why, in a process of its own
         return False
-    return s.plant.kind == "mujoco" and kernel.load() is not None  # every built-in kind
+    from ..control.registry import is_builtin
+
+    return s.plant.kind == "mujoco" and is_builtin(s.control.kind) and kernel.load() is not None
 
 
 def _execute_dask(todo, executor, workers, logs):

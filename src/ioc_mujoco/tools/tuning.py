@@ -116,7 +116,42 @@ def space(kind: str, trial) -> list[str]:
                 f"control.sl_lambda={_pair(lambda i: _log(trial, f'lam_{i + 1}', 0.5, 200.0))}",
                 f"control.sl_kd={_pair(lambda i: _log(trial, f'kds_{i + 1}', 1e-1, 1e4))}",
                 f"control.sl_gain={json.dumps(gains)}"]  # fmt: skip
+    if ":" in kind:  # a user's class: its own search_space over control.params
+        space_of, _ = user_space(kind)
+        params = {}
+        for name, (lo, hi, scale) in space_of.items():
+            params[name] = (_log(trial, name, lo, hi) if scale == "log"
+                            else trial.suggest_float(name, lo, hi))  # fmt: skip
+        table = ", ".join(f"{k} = {v!r}" for k, v in params.items())
+        return [f'control.kind="{kind}"', f"control.params={{{table}}}"]
     raise UserError(f"tune: no search space for controller kind {kind!r}")
+
+
+def user_space(kind: str) -> tuple[dict, dict]:
+    """A user's controller class's ``search_space`` ({param: (low, high, "log" | "linear")})
+    and its first trial: the constructor's defaults, clipped into the space."""
+    import inspect
+
+    from ..control.registry import load_class
+
+    cls = load_class(kind)
+    found = getattr(cls, "search_space", None)
+    if not isinstance(found, dict) or not found:
+        raise UserError(f"tune: {kind} has no search_space = {{param: (low, high, 'log' | "
+                        "'linear')}} class attribute")  # fmt: skip
+    defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()
+                if p.default is not inspect.Parameter.empty}  # fmt: skip
+    start = {}
+    for name, bounds in found.items():
+        ok = (isinstance(bounds, tuple | list) and len(bounds) == 3
+              and bounds[2] in ("log", "linear") and bounds[0] < bounds[1]
+              and (bounds[2] == "linear" or bounds[0] > 0))  # fmt: skip
+        if not ok:
+            raise UserError(f"tune: {kind}.search_space[{name!r}] must be (low, high, 'log' "
+                            "or 'linear')")  # fmt: skip
+        lo, hi = float(bounds[0]), float(bounds[1])
+        start[name] = min(max(float(defaults.get(name, (lo + hi) / 2)), lo), hi)
+    return dict(found), start
 
 
 # Each kind's first trial: its shipped configuration (the neural one is `default`).
@@ -180,9 +215,10 @@ def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
         raise UserError("tune: needs optuna (pip install 'ioc-mujoco[studies]')") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     plants = list(TRAINING.values()) if robust else [TRAINING["nominal"]]
+    first = user_space(kind)[1] if ":" in kind else START[kind]
     study = optuna.create_study(direction="minimize",
-                                sampler=_sampler(sampler, seed, trials, START[kind]))  # fmt: skip
-    study.enqueue_trial(START[kind])
+                                sampler=_sampler(sampler, seed, trials, first))  # fmt: skip
+    study.enqueue_trial(first)
     start = time.perf_counter()
     done = 0
     while done < trials:
@@ -195,13 +231,16 @@ def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
             study.tell(trial, sum(score(r) for r in mine) / len(mine))
         done += len(asked)
         if progress:
-            print(f"  {SHORT[kind]}{' robust' if robust else ''}: {done}/{trials} trials, best "
+            print(f"  {SHORT.get(kind, kind)}{' robust' if robust else ''}: {done}/{trials} "
+                  "trials, best "
                   f"{10 ** study.best_value * 1e3:.4g} mrad (geometric mean), "
                   f"{time.perf_counter() - start:.0f} s", file=sys.stderr)  # fmt: skip
     return study
 
 
 def scenario_name(kind: str, robust: bool) -> str:
+    if ":" in kind:
+        return f"tuned_{kind.rpartition(':')[2].lower()}" + ("_robust" if robust else "")
     name = "tuned" if kind == "inverse_optimal" else f"tuned_{SHORT[kind]}"
     return name + ("_robust" if robust else "")
 
@@ -222,7 +261,8 @@ def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampl
             f"seed {seed}): {kind}, tuned {how}.\n"
             f"# Objective: mean log10 of the larger joint's RMS error over [5, 20] s = "
             f"{study.best_value:.4f} ({10 ** study.best_value * 1e3:.4g} mrad).\n")  # fmt: skip
-    path = scenarios_dir() / f"{name}.toml"
+    # A user's controller's winner goes to the working directory, not into the package.
+    path = (Path.cwd() if ":" in kind else scenarios_dir()) / f"{name}.toml"
     path.write_text(head + "\n".join(lines) + "\n")
     return path
 
@@ -231,6 +271,8 @@ def _toml(v) -> str:
     """A TOML literal on one line (numbers, strings, nested arrays)."""
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, float) and math.isinf(v):
@@ -241,8 +283,11 @@ def _toml(v) -> str:
 def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str], tunings: list[str],
               batch: int, sampler: str, write: bool) -> int:  # fmt: skip
     for kind in kinds:
-        if kind not in KINDS:
-            raise UserError(f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)}")
+        if kind not in KINDS and ":" not in kind:
+            raise UserError(f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)} nor "
+                            "'package.module:Class'")  # fmt: skip
+        if ":" in kind:
+            user_space(kind)  # a bad class or space is refused before any trial
     for kind in kinds:
         for tuning in tunings:
             robust = tuning == "robust"
