@@ -1,8 +1,9 @@
 """A controller from outside the package: model-free sliding-mode control with a boundary layer.
 
-    ioc-mujoco run --model seven_joint_arm --set 'control.kind="examples/sliding_mode.py:SlidingMode"'
+    ioc-mujoco run --model seven_joint_arm \
+        --set 'control.kind="examples/sliding_mode.py:SlidingMode"'
     ioc-mujoco run --set 'control.kind="examples/sliding_mode.py:SlidingMode"' \
-        --set 'control.params={lam = 20.0, k = 60.0, width = 0.05}'
+        --set 'control.params={lam = 40.0, k = 0.3, width = 0.2}'
 
 It follows ioc-mujoco's controller protocol (``ioc_mujoco.control.protocol``) and imports
 nothing from ioc-mujoco: with s = (dq - dq_ref) + lam (q - q_ref) per joint,

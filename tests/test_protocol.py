@@ -112,7 +112,8 @@ set = ["control.kind=pd"]
     results = sweep(spec, tmp_path / "out", workers=2)
     import csv
 
-    rows = list(csv.DictReader(open(results)))
+    with open(results) as f:
+        rows = list(csv.DictReader(f))
     assert [r["status"] for r in rows] == ["ok", "ok", "ok"], rows
     rms = {r["controller"]: float(r["rms_error_rad_1"]) for r in rows}
     assert rms["smc"] != rms["smc_stiff"]  # the params reached the constructor
@@ -134,8 +135,8 @@ class Bad:
     cmd = CLI + ["run", "--duration", "3", "--out", "o", "--set", f'control.kind="{path}:Bad"']
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1].startswith("ioc-mujoco: controller Bad: raised "
-                                                           "ZeroDivisionError at step 1500")  # fmt: skip
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("ioc-mujoco: controller Bad: raised ZeroDivisionError at step 1500")
     assert "Traceback" not in proc.stderr
     log = read_log(tmp_path / "o" / "run.mcap")  # readable up to that step
     assert log.recovered is False and log.steps[-1] == 1499
