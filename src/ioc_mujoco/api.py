@@ -110,6 +110,7 @@ def simulate(
     s = resolve(scenario, duration, seed, overrides, model)
     every = keep_rule(keep, s.steps + 1, s.n_joints)
     plant = make_plant(s)
+    given = controller is not None
     controller = build_controller(s, plant, controller)
     signals = []
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
@@ -130,6 +131,11 @@ def simulate(
         # Python's default 5 ms switch interval (a whole block of simulation).
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     feeds = tuple(workers) if workers else (running, keeper, *sinks)
+    diagnosis: list = []
+    if workers and not s.event:  # it reads the model, which an event would change meanwhile
+        # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
+        # thread it overlaps the loop instead of adding to it.
+        workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
     summary = None
     try:
         rec = _engine(engine, plant, controller)(
@@ -143,8 +149,11 @@ def simulate(
         for worker in workers:  # every block folded into the summary before it is read
             worker.drain()
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
-        summary = running.finish(rec, plant.joint_names, resets, diagnose(s, plant))
+        summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
         summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
+        if given:  # the object's class ran, whatever control.kind says
+            cls = type(controller.inner)
+            summary["controller"] = f"{cls.__module__}:{cls.__qualname__}"
         result = _result(s, plant.joint_names, rec, keeper, every, resets, summary)
     finally:
         for worker in workers:

@@ -68,6 +68,9 @@ def derive(base: dict, model: str | Path, overrides=()) -> tuple[dict, list[str]
     spec = _spec(path)
     plant = data.setdefault("plant", {})
     plant["model"] = str(path)
+    data["name"] = f"{data.get('name', 'scenario')}-{path.stem}"
+    data["description"] = (f"{data.get('name')}: derived for {path.name} by ioc-mujoco run "
+                           "--model (derive.py)")  # fmt: skip
     notes = []
     m = spec.compile()
     servos = [a for a in range(m.nu) if servo_kind(

@@ -5,6 +5,7 @@ On the same compiled model and the same number of physics steps:
 (b) a Python loop of ``mj_step``;
 (c) the full closed loop (identifier + controller + physics), no logging;
 (d) the same with MCAP + Rerun logging to a temporary folder;
+(c) and (d) as ``ioc-mujoco run`` runs them: the summary streamed, no per-step arrays kept;
 plus the Python reference engine and inline (same-thread) sinks for comparison, and a batched
 section: ``simulate_batch`` of B arms against a batched ``mujoco.rollout`` of the same B x steps
 on all cores. Times are per 1 ms control step, median and range over repeats; the ratios are
@@ -100,10 +101,13 @@ def run_bench(
     cases = {
         "a_rollout": a,
         "b_python_mj_step": b,
-        "c_closed_loop": lambda: api.simulate(s),
-        "d_closed_loop_logged": lambda: api.simulate(s, out=tmp / "d"),
-        "d_inline_sinks": lambda: api.simulate(s, out=tmp / "e", background_sinks=False),
-        "c_python_engine": lambda: api.simulate(s, engine="python"),
+        # as `ioc-mujoco run` does them: no per-step arrays kept (the logs hold them)
+        "c_closed_loop": lambda: api.simulate(s, keep="none"),
+        "d_closed_loop_logged": lambda: api.simulate(s, out=tmp / "d", keep="none"),
+        "d_inline_sinks": lambda: api.simulate(
+            s, out=tmp / "e", background_sinks=False, keep="none"
+        ),
+        "c_python_engine": lambda: api.simulate(s, engine="python", keep="none"),
     }
     times: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(repeats):  # interleaved, so that drifts of the machine hit every case alike
