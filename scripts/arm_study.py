@@ -1,6 +1,6 @@
 """Every controller on every arm of the open testbed, each scenario derived by ``--model``.
 
-    python scripts/arm_study.py [--duration 20] [--base default] [--markdown]
+    python scripts/arm_study.py [--duration 20] [--base default] [--bandwidth 20]
 
 Prints, per arm and controller, the RMS tracking error over the evaluation window (largest
 joint and mean over joints, mrad), the largest torque relative to its limit, and whether the
@@ -26,12 +26,20 @@ ARMS = {
     "vertical (gravity in the plane)": str(ROOT / "tests/data/arms/vertical.xml"),
     "servo (5 servos -> torque)": str(ROOT / "tests/data/arms/servo.xml"),
 }
-KINDS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
+KINDS = (
+    "inverse_optimal",
+    "pd",
+    "pid",
+    "computed_torque",
+    "slotine_li",
+    f"{ROOT / 'examples' / 'sliding_mode.py'}:SlidingMode",
+)  # a user's controller
 
 
-def run(model: str, kind: str, base: str, duration: float) -> dict:
+def run(model: str, kind: str, base: str, duration: float, bandwidth: float) -> dict:
     try:
-        s = api.resolve(base, duration=duration, overrides=[f"control.kind={kind}"], model=model)
+        s = api.resolve(base, duration=duration, overrides=[f'control.kind="{kind}"'], model=model,
+                        bandwidth=bandwidth)  # fmt: skip
         r = api.simulate(s, keep="none")
     except UserError as exc:
         return {"error": str(exc).split(": ")[-1]}
@@ -44,17 +52,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--base", default="default", help="the base scenario (--scenario)")
-    ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--bandwidth", type=float, default=20.0, help="the design's w, rad/s")
     args = ap.parse_args()
     print(f"RMS error over [5, {args.duration:g}] s, mrad: largest joint / mean of joints; "
-          f"base scenario {args.base}")  # fmt: skip
-    head = "| arm | " + " | ".join(KINDS) + " |"
+          f"base scenario {args.base}, design bandwidth {args.bandwidth:g} rad/s")  # fmt: skip
+    head = "| arm | " + " | ".join(k.rpartition("/")[2] for k in KINDS) + " |"
     print(head)
     print("|---" * (len(KINDS) + 1) + "|")
     for label, model in ARMS.items():
         cells = []
         for kind in KINDS:
-            out = run(model, kind, args.base, args.duration)
+            out = run(model, kind, args.base, args.duration, args.bandwidth)
             if "error" in out:
                 cells.append("refused")
             elif out["diverged"] or not math.isfinite(out["max"]):

@@ -35,14 +35,16 @@ def resolve(
     overrides: list[str] | dict | None = None,
     model: str | Path | None = None,
     notes: list[str] | None = None,
+    bandwidth: float | None = None,
 ) -> scn.Scenario:
     """A validated Scenario from a name, path, dict or Scenario, with the run's overrides.
 
     ``model`` (an MJCF path or shipped model name) derives the scenario for that arm from
-    ``scenario`` as its base (``derive``); its one-line notes are appended to ``notes``.
+    ``scenario`` as its base (``derive``; ``bandwidth``: its design's w in rad/s); its
+    one-line notes are appended to ``notes``.
     """
     if model is not None:
-        from .derive import derive
+        from .derive import BANDWIDTH, derive
 
         if isinstance(scenario, scn.Scenario):
             base = scenario.to_dict()
@@ -51,7 +53,7 @@ def resolve(
         else:
             base = scenario_files.read(scenario)[0]
         pairs = scenario_files.parse_overrides(overrides, "--set")
-        data, said = derive(base, model, pairs)
+        data, said = derive(base, model, pairs, BANDWIDTH if bandwidth is None else bandwidth)
         if notes is not None:
             notes.extend(said)
         s = scn.build(data, f"--model {Path(str(model)).name}")
@@ -257,7 +259,7 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
             def stream():
                 return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
                                              spawn=spawn, connect=connect,
-                                             signals=bool(signals))  # fmt: skip
+                                             signals=bool(signals), model=plant.model)  # fmt: skip
 
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,

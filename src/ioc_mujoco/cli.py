@@ -112,7 +112,10 @@ def cmd_run(args) -> int:
     from .run.loop import StopFlag
 
     notes: list[str] = []
-    scenario = api.resolve(args.scenario, args.duration, args.seed, args.set, args.model, notes)
+    if args.bandwidth is not None and args.model is None:
+        raise UserError("--bandwidth: only with --model (it sets the derived gains' design)")
+    scenario = api.resolve(args.scenario, args.duration, args.seed, args.set, args.model, notes,
+                           args.bandwidth)  # fmt: skip
     out = Path(args.out) if args.out else None
     if out is None:
         out = Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -264,6 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="default", help="shipped name or TOML path")
     run.add_argument("--model", metavar="ARM.xml",
                      help="any MuJoCo arm: derive its scenario (--scenario: the base)")  # fmt: skip
+    run.add_argument("--bandwidth", type=float, metavar="RAD_S",
+                     help="with --model: the design bandwidth of the gains (20 rad/s)")  # fmt: skip
     run.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     run.add_argument("--out", help="output folder (default: runs/<scenario>-<timestamp>)")
     run.add_argument("--seed", type=int, help="random seed (default: the scenario's)")

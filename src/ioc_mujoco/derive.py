@@ -59,10 +59,12 @@ _PER_JOINT = {  # section -> fields with a leading joint dimension
 }  # fmt: skip
 
 
-def derive(base: dict, model: str | Path, overrides=()) -> tuple[dict, list[str]]:
+def derive(base: dict, model: str | Path, overrides=(),
+           bandwidth: float = BANDWIDTH) -> tuple[dict, list[str]]:  # fmt: skip
     """The plain data of a scenario for the arm in ``model`` (see the module's docstring), and
     one-line notes on what was derived. ``overrides`` ((path, value) pairs) are applied before
-    the identification experiment, so that it runs on the plant the run will drive."""
+    the identification experiment, so that it runs on the plant the run will drive;
+    ``bandwidth`` (rad/s) is the design's w."""
     data = copy.deepcopy(base)
     path = model_file(str(model))
     spec = _spec(path)
@@ -107,7 +109,10 @@ def derive(base: dict, model: str | Path, overrides=()) -> tuple[dict, list[str]
     b = identify(data)
     notes.append(f"{path.name}: identification experiment: b = T D^-1_ii = "
                  + ", ".join(f"{x:.3g}" for x in b))  # fmt: skip
-    _design(data, b, period)
+    if not 0 < bandwidth < 1.0 / (2.0 * period):
+        raise ScenarioError(f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
+                            "(the velocity correction per period, 2 w T, below 1)")  # fmt: skip
+    _design(data, b, period, bandwidth)
     for p, v in overrides:  # the user's values win over the design
         set_path(data, p, v, f"--model {path.name}")
     return data, notes
@@ -189,9 +194,8 @@ def identify(data: dict) -> np.ndarray:
     return b
 
 
-def _design(data: dict, b: np.ndarray, period: float) -> None:
+def _design(data: dict, b: np.ndarray, period: float, w: float) -> None:
     n = len(b)
-    w = BANDWIDTH
     mass = period / b
     ctl = data.setdefault("control", {})
     idf = data.setdefault("identifier", {})

@@ -66,12 +66,26 @@ def _series(name: str, origin: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=whole))
 
 
-def blueprint(joint_names: tuple[str, ...], reach: float = 0.52,
-              signals: bool = False) -> rrb.Blueprint:  # fmt: skip
+def view_of(model: mujoco.MjModel | None) -> tuple[list[float], list[float]]:
+    """Where the 3D view's eye stands and where it looks, from MuJoCo's extent and centre of
+    the model: from above and in front for an arm in the horizontal plane (every hinge about
+    z; for the planar arm this is the view the default blueprint was tuned with), from the
+    front and a little above for any other."""
+    if model is None:
+        return [0.0, -0.65, 0.91], [0.0, 0.0, 0.0]
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    axes = [model.jnt_axis[j] for j in range(model.njnt) if int(model.jnt_type[j]) == hinge]
+    planar = bool(axes) and all(abs(abs(float(a[2])) - 1.0) < 1e-9 for a in axes)
+    r, c = float(model.stat.extent), [float(x) for x in model.stat.center]
+    if planar:
+        return [c[0], c[1] - 1.11 * r, c[2] + 1.56 * r], c
+    return [c[0] + 0.9 * r, c[1] - 1.3 * r, c[2] + 0.6 * r], c
+
+
+def blueprint(joint_names: tuple[str, ...], signals: bool = False,
+              eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0))) -> rrb.Blueprint:  # fmt: skip
     """3D arm and torques on the left, Fig. 1 per joint in the middle, identifier on the right."""
-    eye = rrb.EyeControls3D(
-        position=[0.0, -1.25 * reach, 1.75 * reach], look_target=[0.0, 0.0, 0.0], eye_up=[0, 0, 1]
-    )
+    eye = rrb.EyeControls3D(position=list(eye[0]), look_target=list(eye[1]), eye_up=[0, 0, 1])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -109,6 +123,7 @@ def open_stream(
     spawn: bool = False,
     connect: str | None = None,
     signals: bool = False,
+    model: mujoco.MjModel | None = None,
 ) -> rr.RecordingStream:
     """A recording stream to an .rrd file and/or a viewer, with the default blueprint."""
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
@@ -123,7 +138,8 @@ def open_stream(
     if connect is not None:
         sinks.append(rr.GrpcSink(connect))
     if sinks:
-        stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names, signals=signals))
+        stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names, signals,
+                                                             view_of(model)))  # fmt: skip
     return stream
 
 

@@ -38,14 +38,21 @@ def replay(
         raise LogError(f"{log.path}: ioc-mujoco log without topics {', '.join(missing)}")
     model = compile_model(log)
     stream = rerun_log.open_stream(
-        log.metadata.get("rerun_recording_id") or None, log.joint_names, rrd, spawn, connect
+        log.metadata.get("rerun_recording_id") or None,
+        log.joint_names,
+        rrd,
+        spawn,
+        connect,
+        signals=bool(log.signal_names),
+        model=model,
     )
     # as the live run drew it: every step up to FULL_RATE_S, min/max envelopes beyond
     last = int(log.steps[-1]) if len(log.steps) else 0
     every = 1
     if last * log.period > rerun_log.FULL_RATE_S:
         every = max(1, int(round(1.0 / (rerun_log.ENVELOPE_HZ * log.period))))
-    logger = rerun_log.RerunLogger(stream, model, log.joint_names, log.period, every)
+    logger = rerun_log.RerunLogger(stream, model, log.joint_names, log.period, every,
+                                   log.signal_names)  # fmt: skip
     logger.log_static()
     span = every * max(1, block // every)  # whole envelope buckets per call
     edges = np.searchsorted(log.steps, np.arange(0, last + span + 1, span))
