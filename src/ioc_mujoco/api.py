@@ -13,7 +13,7 @@ import numpy as np
 from . import scenario as scn
 from . import scenario_files
 from .control.protocol import Adapter, signal_columns
-from .control.registry import make_controller, needs_nominal
+from .control.registry import instantiate, is_builtin, make_controller, needs_nominal
 from .errors import UserError
 from .logs import rerun_log
 from .logs.mcap_sink import McapSink
@@ -225,6 +225,8 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
 def build_controller(s: scn.Scenario, plant, controller=None):
     """The scenario's controller (or ``controller``, any object following the protocol of
     ``control.protocol``); a model-based one is handed the nominal model here."""
+    if controller is None and not is_builtin(s.control.kind):  # "module:Class": imported here
+        controller = instantiate(scenario_files.load_class(s.control.kind), s)
     nominal = nominal_model(s) if controller is None and needs_nominal(s.control.kind) else None
     return make_controller(s, plant.torque_limit, nominal, plant.joint_names, controller)
 

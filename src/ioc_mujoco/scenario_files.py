@@ -1,4 +1,5 @@
-"""Scenario files: TOML scenarios (with ``base`` chains), a run's MCAP log, and overrides.
+"""Scenario files: TOML scenarios (with ``base`` chains), a run's MCAP log, overrides, and the
+user's controller modules a scenario names.
 
 The front end of the scenario schema: it reads files and ``PATH=VALUE`` override strings and
 hands plain data to ``scenario.build``, which validates it.
@@ -7,6 +8,10 @@ hands plain data to ``scenario.build``, which validates it.
 from __future__ import annotations
 
 import copy
+import hashlib
+import importlib
+import importlib.util
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -98,3 +103,39 @@ def parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
             value = text.strip()  # a bare word: a string such as an integrator name
         parsed.append((path.strip(), value))
     return parsed
+
+
+def load_class(kind: str) -> type:
+    """The class of ``"package.module:Class"`` or ``"path/to/file.py:Class"``."""
+    where, _, name = kind.rpartition(":")
+    if where.endswith(".py"):
+        path = Path(where).expanduser()
+        if not path.is_file():
+            raise ScenarioError(f"control.kind: no such file {where}")
+        digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
+        module_name = f"ioc_mujoco_user_{digest}"
+        module = sys.modules.get(module_name)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(module_name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[module_name] = module  # dataclasses and pickling look it up there
+            try:
+                spec.loader.exec_module(module)
+            except Exception as exc:
+                del sys.modules[module_name]
+                raise ScenarioError(f"control.kind: {where} fails to import: "
+                                    f"{type(exc).__name__}: {exc}") from None  # fmt: skip
+    else:
+        if "" not in sys.path and str(Path.cwd()) not in sys.path:
+            sys.path.insert(0, str(Path.cwd()))  # as `python -m` would: the user's own modules
+        try:
+            module = importlib.import_module(where)
+        except ImportError as exc:
+            raise ScenarioError(f"control.kind: cannot import {where}: {exc}") from None
+        except Exception as exc:
+            raise ScenarioError(f"control.kind: {where} fails to import: "
+                                f"{type(exc).__name__}: {exc}") from None  # fmt: skip
+    cls = getattr(module, name, None)
+    if cls is None:
+        raise ScenarioError(f"control.kind: {where} has no {name}")
+    return cls

@@ -1,18 +1,12 @@
-"""The controller a scenario names: a built-in kind, or a user's class.
+"""The controller a scenario names: a built-in kind, or a user's object.
 
-``control.kind`` is one of the built-in kinds, or ``"package.module:Class"`` (imported; the
-working directory is on the path, as for ``python -m``) or ``"path/to/file.py:Class"``. A user's
-class is constructed with ``control.params`` as keyword arguments and must follow the protocol
-of ``control.protocol``; it runs in the loop through ``protocol.Adapter``.
+``control.kind`` is one of the built-in kinds, or a user's class (``"package.module:Class"`` or
+``"path/to/file.py:Class"``), which the front end imports (``scenario_files.load_class``) and
+builds with ``control.params`` (``instantiate``). A user's object must follow the protocol of
+``control.protocol``; it runs in the loop through ``protocol.Adapter``.
 """
 
 from __future__ import annotations
-
-import hashlib
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
 
 from ..errors import ScenarioError
 from ..scenario import Scenario
@@ -53,12 +47,19 @@ def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal
                 raise ScenarioError(f"control.kind: {kind} needs a nominal model")
             return cls(scenario, torque_limit, nominal)
         return cls(scenario, torque_limit)
-    cls = load_class(kind)
+    raise ScenarioError(
+        f"control.kind: {kind} is a user's class: the front end loads it "
+        "(scenario_files.load_class) and passes the object as controller="
+    )
+
+
+def instantiate(cls: type, scenario: Scenario):
+    """A user's controller class built with ``control.params``."""
     try:
-        obj = cls(**scenario.control.params)
+        return cls(**scenario.control.params)
     except TypeError as exc:
-        raise ScenarioError(f"control.params: {kind} does not take them: {exc}") from None
-    return wrap(obj, arm_of(scenario, names, torque_limit))
+        raise ScenarioError(f"control.params: {scenario.control.kind} does not take them: "
+                            f"{exc}") from None  # fmt: skip
 
 
 def wrap(controller, arm: Arm) -> Adapter:
@@ -70,40 +71,4 @@ def wrap(controller, arm: Arm) -> Adapter:
     return Adapter(controller, arm)
 
 
-def load_class(kind: str) -> type:
-    """The class of ``"package.module:Class"`` or ``"path/to/file.py:Class"``."""
-    where, _, name = kind.rpartition(":")
-    if where.endswith(".py"):
-        path = Path(where).expanduser()
-        if not path.is_file():
-            raise ScenarioError(f"control.kind: no such file {where}")
-        digest = hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
-        module_name = f"ioc_mujoco_user_{digest}"
-        module = sys.modules.get(module_name)
-        if module is None:
-            spec = importlib.util.spec_from_file_location(module_name, path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[module_name] = module  # dataclasses and pickling look it up there
-            try:
-                spec.loader.exec_module(module)
-            except Exception as exc:
-                del sys.modules[module_name]
-                raise ScenarioError(f"control.kind: {where} fails to import: "
-                                    f"{type(exc).__name__}: {exc}") from None  # fmt: skip
-    else:
-        if "" not in sys.path and str(Path.cwd()) not in sys.path:
-            sys.path.insert(0, str(Path.cwd()))  # as `python -m` would: the user's own modules
-        try:
-            module = importlib.import_module(where)
-        except ImportError as exc:
-            raise ScenarioError(f"control.kind: cannot import {where}: {exc}") from None
-        except Exception as exc:
-            raise ScenarioError(f"control.kind: {where} fails to import: "
-                                f"{type(exc).__name__}: {exc}") from None  # fmt: skip
-    cls = getattr(module, name, None)
-    if cls is None:
-        raise ScenarioError(f"control.kind: {where} has no {name}")
-    return cls
-
-
-__all__ = ["Arm", "Controller", "arm_of", "is_builtin", "load_class", "make_controller", "wrap"]
+__all__ = ["Arm", "Controller", "arm_of", "instantiate", "is_builtin", "make_controller", "wrap"]

@@ -132,7 +132,7 @@ def user_space(kind: str) -> tuple[dict, dict]:
     and its first trial: the constructor's defaults, clipped into the space."""
     import inspect
 
-    from ..control.registry import load_class
+    from ..scenario_files import load_class
 
     cls = load_class(kind)
     found = getattr(cls, "search_space", None)
