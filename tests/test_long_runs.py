@@ -184,9 +184,34 @@ def test_a_long_decimated_log_replays_as_envelopes(tmp_path):
 
     ioc_mujoco.simulate("default", duration=700.0, out=tmp_path, rrd=False, mcap_rate=50.0,
                         keep="none")  # fmt: skip
-    log, _ = replay(tmp_path / "run.mcap", rrd=tmp_path / "replay.rrd")
-    assert log.steps[-1] == 700_000 and len(log.steps) == 35_001
+    done, _ = replay(tmp_path / "run.mcap", rrd=tmp_path / "replay.rrd")
+    assert done.last_step == 700_000 and done.states == 35_001
     verify = subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "replay.rrd")],
                             capture_output=True)  # fmt: skip
     assert verify.returncode == 0
     assert (tmp_path / "replay.rrd").stat().st_size < 20e6
+
+
+def test_a_log_read_piece_by_piece_equals_the_whole(tmp_path):
+    """iter_log's pieces (what replay and plot read, in constant memory) put together are
+    read_log's arrays, with sensor noise, a controller's signals and a torn end."""
+    from test_protocol import Recorder
+
+    from ioc_mujoco.logs.mcap_read import iter_log
+
+    ioc_mujoco.simulate("default", duration=3.0, out=tmp_path, rrd=False, controller=Recorder(),
+                        overrides=["sensor.noise_std=[1e-4, 1e-3]"], keep="none")  # fmt: skip
+    path = tmp_path / "run.mcap"
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    for f in (path, torn):
+        whole = read_log(f)
+        pieces = list(iter_log(f, rows=700, align=7))
+        assert len(pieces) >= 2
+        assert all((p.steps[-1] + 1) % 7 == 0 for p in pieces[:-1])
+        np.testing.assert_array_equal(np.concatenate([p.steps for p in pieces]), whole.steps)
+        assert set(pieces[0].arrays) == set(whole.arrays) >= {"q_meas", "signals"}
+        for key, arr in whole.arrays.items():
+            got = np.concatenate([p.arrays[key] for p in pieces])
+            np.testing.assert_array_equal(got, arr, err_msg=key)
+        assert pieces[-1].recovered == whole.recovered == (f == torn)

@@ -178,11 +178,11 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
-def _warn_recovered(log) -> None:
+def _warn_recovered(log, states: int, last_step: int) -> None:
     if log.recovered:
         print(
             f"ioc-mujoco: warning: {log.path} is truncated ({log.problem}); recovered "
-            f"{len(log.steps)} states, up to step {int(log.steps[-1])}",
+            f"{states} states, up to step {last_step}",
             file=sys.stderr,
         )
 
@@ -194,20 +194,20 @@ def cmd_replay(args) -> int:
     rrd = Path(args.rrd) if args.rrd else None
     if rrd is None and not args.spawn and not args.connect:
         rrd = path.with_name(path.stem + "-replay.rrd")
-    log, seconds = replay(path, rrd=rrd, spawn=args.spawn, connect=args.connect)
-    _warn_recovered(log)
+    done, seconds = replay(path, rrd=rrd, spawn=args.spawn, connect=args.connect)
+    _warn_recovered(done, done.states, done.last_step)
     where = f" -> {rrd}" if rrd else ""
-    print(f"replayed {len(log.steps)} states of {path} in {seconds:.2f} s{where}")
+    print(f"replayed {done.states} states of {path} in {seconds:.2f} s{where}")
     return EXIT_OK
 
 
 def cmd_plot(args) -> int:
-    from .logs.mcap_read import read_log
+    from .logs.mcap_read import read_log_thinned
     from .tools.plot import plot_log
 
     path = Path(args.log)
-    log = read_log(path)
-    _warn_recovered(log)
+    log = read_log_thinned(path)  # a figure needs no more than 200,000 states of a long run
+    _warn_recovered(log, len(log.steps), int(log.steps[-1]))
     out = plot_log(log, Path(args.output) if args.output else path.with_suffix(".png"))
     print(f"wrote {out}")
     return EXIT_OK

@@ -9,6 +9,7 @@ record-by-record path and protobuf decoding.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 import zlib
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from ..errors import LogError
@@ -69,6 +70,7 @@ class _Channels:
         self.topic: dict[int, str] = {}
         self.seq: dict[str, list[np.ndarray]] = defaultdict(list)
         self.payload: dict[str, list] = defaultdict(list)  # np (m, size) arrays or bytes lists
+        self.reached: dict[str, int] = {}  # per topic: one past the last step read so far
 
     def add_chunk(self, chunk: Chunk) -> bool:
         """The vectorized path; False when the chunk is not one channel of fixed-size records."""
@@ -99,6 +101,7 @@ class _Channels:
         data = np.frombuffer(raw, np.uint8).reshape(len(recs), size)[:, size - payload :]
         self.seq[topic].append(recs["sequence"].astype(np.int64))
         self.payload[topic].append(data)
+        self.reached[topic] = int(self.seq[topic][-1][-1]) + 1
         return True
 
     def add_message(self, msg: Message) -> None:
@@ -106,39 +109,87 @@ class _Channels:
         if topic is not None:
             self.seq[topic].append(np.array([msg.sequence], np.int64))
             self.payload[topic].append([msg.data])
+            self.reached[topic] = msg.sequence + 1
+
+    def rows(self, topic: str) -> int:
+        return sum(len(s) for s in self.seq.get(topic, ()))
+
+    def frontier(self) -> int:
+        """The first step some topic has not reached yet: every message of a step before it
+        has been read (each topic is written in step order)."""
+        topics = set(self.topic.values()) - {TF_TOPIC}
+        return min((self.reached.get(t, 0) for t in topics), default=0)
+
+    def take(self, cut: int) -> _Channels:
+        """Move the messages of steps before ``cut`` into a new set of channels."""
+        out = _Channels()
+        out.topic, out.reached = self.topic, self.reached
+        for topic in list(self.seq):
+            seqs, pays = self.seq[topic], self.payload[topic]
+            keep_s, keep_p = [], []
+            for seq, pay in zip(seqs, pays, strict=True):
+                k = int(np.searchsorted(seq, cut))
+                if k:
+                    out.seq[topic].append(seq[:k])
+                    out.payload[topic].append(pay[:k])
+                if k < len(seq):
+                    keep_s.append(seq[k:])
+                    keep_p.append(pay[k:])
+            self.seq[topic], self.payload[topic] = keep_s, keep_p
+        return out
+
+
+class _Scan:
+    """What the records read so far hold: metadata, attachments, messages, completeness."""
+
+    def __init__(self):
+        self.metadata, self.attachments = {}, {}
+        self.channels = _Channels()
+        self.complete, self.problem = False, None
+
+    def records(self, path: Path):
+        """Feed every record of the file; yields after each chunk or message (a torn record
+        ends the file: what came before it is kept)."""
+        with open(path, "rb") as f:
+            reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
+            try:
+                for record in reader.records:
+                    if self._feed(record):
+                        yield
+            except Exception as exc:
+                self.problem = ("the file ends inside a record" if isinstance(exc, EndOfFile)
+                                else str(exc))  # fmt: skip
+
+    def _feed(self, record) -> bool:
+        channels = self.channels
+        if isinstance(record, Channel):
+            channels.topic[record.id] = record.topic
+        elif isinstance(record, Chunk):
+            if not channels.add_chunk(record):
+                for inner in breakup_chunk(record, validate_crc=True):
+                    if isinstance(inner, Channel):
+                        channels.topic[inner.id] = inner.topic
+                    elif isinstance(inner, Message):
+                        channels.add_message(inner)
+            return True
+        elif isinstance(record, Message):
+            channels.add_message(record)
+            return True
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            self.attachments[record.name] = record.data
+        elif isinstance(record, Footer):
+            self.complete = True
+        return False
 
 
 def _scan(path: Path) -> tuple[dict, dict, _Channels, bool, str | None]:
     """All records of the file; returns metadata, attachments, messages, complete?, problem."""
-    metadata, attachments = {}, {}
-    channels = _Channels()
-    complete, problem = False, None
-    with open(path, "rb") as f:
-        reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
-        try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    continue
-                if isinstance(record, Channel):
-                    channels.topic[record.id] = record.topic
-                elif isinstance(record, Chunk):
-                    if not channels.add_chunk(record):
-                        for inner in breakup_chunk(record, validate_crc=True):
-                            if isinstance(inner, Channel):
-                                channels.topic[inner.id] = inner.topic
-                            elif isinstance(inner, Message):
-                                channels.add_message(inner)
-                elif isinstance(record, Message):
-                    channels.add_message(record)
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Attachment):
-                    attachments[record.name] = record.data
-                elif isinstance(record, Footer):
-                    complete = True
-        except Exception as exc:  # a torn record: keep what came before it
-            problem = "the file ends inside a record" if isinstance(exc, EndOfFile) else str(exc)
-    return metadata, attachments, channels, complete, problem
+    scan = _Scan()
+    for _ in scan.records(path):
+        pass
+    return scan.metadata, scan.attachments, scan.channels, scan.complete, scan.problem
 
 
 def _decode(topic: Topic, n: int, names: tuple[str, ...], payloads: list) -> dict[str, np.ndarray]:
@@ -172,9 +223,7 @@ def _decode_protobuf(topic: Topic, n: int, part) -> dict[str, np.ndarray]:
     return out
 
 
-def read_log(path: str | Path) -> RunLog:
-    """Read an ioc-mujoco MCAP log; raises LogError (one line) for a file that is not one."""
-    path = Path(path)
+def _check_file(path: Path) -> None:
     if not path.exists():
         raise LogError(f"{path}: no such file")
     if path.is_dir():
@@ -188,7 +237,10 @@ def read_log(path: str | Path) -> RunLog:
         raise LogError(f"{path}: empty file")
     if head != MAGIC:
         raise LogError(f"{path}: not an MCAP file (bad magic bytes)")
-    metadata, attachments, channels, complete, problem = _scan(path)
+
+
+def _header(path: Path, metadata: dict, attachments: dict) -> dict:
+    """The RunLog fields that the file's first records give: scenario, names, model."""
     meta = metadata.get(SCENARIO_METADATA)
     if meta is None or "toml" not in meta:
         raise LogError(f"{path}: an MCAP file, but not an ioc-mujoco log (no 'scenario' metadata)")
@@ -200,6 +252,15 @@ def read_log(path: str | Path) -> RunLog:
         period = int(meta["control_period_ns"]) * 1e-9
     except (KeyError, ValueError) as exc:
         raise LogError(f"{path}: corrupt 'scenario' metadata: {exc}") from None
+    assets = {k[len(ASSET_PREFIX) :]: v for k, v in attachments.items()
+              if k.startswith(ASSET_PREFIX)}  # fmt: skip
+    return dict(path=path, scenario=scenario, scenario_toml=meta["toml"], metadata=meta,
+                model_xml=attachments[MODEL_ATTACHMENT].decode(), joint_names=names,
+                period=period, assets=assets)  # fmt: skip
+
+
+def _assemble(meta: dict, names: tuple, channels: _Channels, path: Path):
+    """steps, arrays, message counts and signal names of the messages in ``channels``."""
     n = len(names)
     state_topic = TOPICS[0].name
     if not channels.seq.get(state_topic):
@@ -209,8 +270,13 @@ def read_log(path: str | Path) -> RunLog:
     steps = steps[order]
     arrays: dict[str, np.ndarray] = {}
     counts = {}
+    registered = set(channels.topic.values())
     for topic in TOPICS + (MEASUREMENT,):
-        if topic.name not in channels.seq:
+        if not channels.seq.get(topic.name):
+            if topic.name in registered:  # none in this piece (the final state has no cost)
+                for name, _ in topic.fields.values():
+                    shape = (len(steps), n) + tuple(_TRAILING.get(name, ()))
+                    arrays.setdefault(name, np.full(shape, np.nan))
             continue
         seq = np.concatenate(channels.seq[topic.name])
         counts[topic.name] = len(seq)
@@ -224,44 +290,124 @@ def read_log(path: str | Path) -> RunLog:
             arr = arrays.setdefault(name, np.full(shape, np.nan))
             arr[(rows[ok], slice(None)) + idx] = values[fname][ok]
     signal_names = _signals(meta, channels, steps, arrays, counts)
-    if TF_TOPIC in channels.seq:
+    if channels.seq.get(TF_TOPIC):
         counts[TF_TOPIC] = sum(len(s) for s in channels.seq[TF_TOPIC])
     if "held" in arrays:
         arrays["held"] = arrays["held"] > 0.5
-    summary = None
+    return steps, arrays, counts, signal_names
+
+
+def _summary(metadata: dict) -> dict | None:
     if SUMMARY_METADATA in metadata:
         try:
-            summary = json.loads(metadata[SUMMARY_METADATA]["json"])
+            return json.loads(metadata[SUMMARY_METADATA]["json"])
         except (KeyError, ValueError):
-            summary = None
-    return RunLog(
-        path=path,
-        scenario=scenario,
-        scenario_toml=meta["toml"],
-        metadata=meta,
-        model_xml=attachments[MODEL_ATTACHMENT].decode(),
-        joint_names=names,
-        period=period,
-        steps=steps,
-        arrays=arrays,
-        summary=summary,
-        recovered=not complete,
-        problem=problem if not complete else None,
-        counts=counts,
-        assets={
-            k[len(ASSET_PREFIX) :]: v for k, v in attachments.items() if k.startswith(ASSET_PREFIX)
-        },
-        signal_names=signal_names,
-    )
+            return None
+    return None
+
+
+def read_log(path: str | Path) -> RunLog:
+    """Read an ioc-mujoco MCAP log; raises LogError (one line) for a file that is not one.
+
+    It holds every step in memory; ``iter_log`` reads a log of any length piece by piece.
+    """
+    path = Path(path)
+    _check_file(path)
+    metadata, attachments, channels, complete, problem = _scan(path)
+    head = _header(path, metadata, attachments)
+    steps, arrays, counts, signal_names = _assemble(head["metadata"], head["joint_names"],
+                                                    channels, path)  # fmt: skip
+    return RunLog(**head, steps=steps, arrays=arrays, summary=_summary(metadata),
+                  recovered=not complete, problem=problem if not complete else None,
+                  counts=counts, signal_names=signal_names)  # fmt: skip
+
+
+def read_log_thinned(path: str | Path, max_rows: int = 200_000) -> RunLog:
+    """A log read in constant memory, keeping at most about ``max_rows`` evenly spaced states
+    (every one, for a log that short) and the last: what a figure of a long run needs."""
+    head = log_header(path)
+    every = int(head["metadata"].get("mcap_every", "1") or 1)
+    total = float(head["scenario"].get("duration", 0.0)) / head["period"] / every
+    stride = max(1, int(np.ceil(total / max_rows))) * every
+    kept, last, parts = {}, None, []
+    for part in iter_log(path):
+        pick = part.steps % stride == 0
+        parts.append((part.steps[pick], {k: v[pick] for k, v in part.arrays.items()}))
+        last = part
+        kept.update(part.counts)
+    if len(last.steps) and (not parts[-1][0].size or parts[-1][0][-1] != last.steps[-1]):
+        parts.append((last.steps[-1:], {k: v[-1:] for k, v in last.arrays.items()}))
+    steps = np.concatenate([p[0] for p in parts])
+    arrays = {k: np.concatenate([p[1][k] for p in parts]) for k in parts[0][1]}
+    return dataclasses.replace(last, steps=steps, arrays=arrays, counts=kept)
+
+
+def log_header(path: str | Path) -> dict:
+    """The scenario, joint names, period and model of a log, from its first records."""
+    path = Path(path)
+    _check_file(path)
+    scan = _Scan()
+    for _ in scan.records(path):
+        break  # the first message: every header record comes before it
+    return _header(path, scan.metadata, scan.attachments)
+
+
+def iter_log(path: str | Path, rows: int = 20_000, align: int = 1):
+    """A log read piece by piece, in constant memory: RunLogs of consecutive steps, about
+    ``rows`` states each, every piece but the last ending on a multiple of ``align`` steps.
+
+    The last piece carries the summary, ``recovered`` and ``problem``; ``counts`` are each
+    piece's own.
+    """
+    path = Path(path)
+    _check_file(path)
+    scan = _Scan()
+    head = None
+    done = 0  # pieces handed out
+
+    def piece(chans: _Channels, final: bool) -> RunLog:
+        steps, arrays, counts, signal_names = _assemble(head["metadata"], head["joint_names"],
+                                                        chans, path)  # fmt: skip
+        return RunLog(**head, steps=steps, arrays=arrays,
+                      summary=_summary(scan.metadata) if final else None,
+                      recovered=final and not scan.complete,
+                      problem=scan.problem if final and not scan.complete else None,
+                      counts=counts, signal_names=signal_names)  # fmt: skip
+
+    state = TOPICS[0].name
+    for _ in scan.records(path):
+        if head is None:
+            head = _header(path, scan.metadata, scan.attachments)
+        if scan.channels.rows(state) < rows + 1:
+            continue
+        cut = scan.channels.frontier()
+        cut -= cut % align
+        if cut <= 0:
+            continue
+        chans = scan.channels.take(cut)
+        if chans.rows(state):
+            done += 1
+            yield piece(chans, final=False)
+    if head is None:
+        head = _header(path, scan.metadata, scan.attachments)
+    if scan.channels.rows(state) or not done:
+        yield piece(scan.channels, final=True)
+
+
+_TRAILING = {"xhat": (2,), "ident_error": (2,), "ptrace": (2,), "weights": (2, 2)}
 
 
 def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict) -> tuple:
     """A protocol controller's signals: arrays["signals"] (S, columns), NaN where none."""
-    if SIGNALS_TOPIC not in channels.seq:
-        return ()
     from ..control.protocol import signal_columns
 
     layout = [(str(a), int(b)) for a, b in json.loads(meta.get("signals", "[]"))]
+    if not layout:
+        return ()
+    width = sum(size for _, size in layout)
+    arrays["signals"] = np.full((len(steps), width), np.nan)
+    if not channels.seq.get(SIGNALS_TOPIC):
+        return tuple(signal_columns(layout))
     sig = schema.SignalsLayout(layout)
     seq = np.concatenate(channels.seq[SIGNALS_TOPIC])
     counts[SIGNALS_TOPIC] = len(seq)
@@ -272,13 +418,8 @@ def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict
                             axis=1)  # fmt: skip
     rows = np.minimum(np.searchsorted(steps, seq), len(steps) - 1)
     ok = steps[rows] == seq
-    out = np.full((len(steps), values.shape[1]), np.nan)
-    out[rows[ok]] = values[ok]
-    arrays["signals"] = out
+    arrays["signals"][rows[ok]] = values[ok]
     return tuple(signal_columns(layout))
-
-
-_TRAILING = {"xhat": (2,), "ident_error": (2,), "ptrace": (2,), "weights": (2, 2)}
 
 
 def scenario_from_log(path: str | Path) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..errors import LogError
 from ..logs import rerun_log
-from ..logs.mcap_read import RunLog, read_log
+from ..logs.mcap_read import RunLog, iter_log, log_header
 from ..logs.topics import TOPICS
 
 
@@ -23,42 +24,65 @@ def compile_model(log: RunLog) -> mujoco.MjModel:
         ) from None
 
 
+@dataclass
+class Replayed:
+    """What a replay read: how many states, up to which step, and whether the log was torn."""
+
+    path: Path
+    states: int
+    last_step: int
+    recovered: bool
+    problem: str | None
+    summary: dict | None
+
+
 def replay(
     path: str | Path,
     rrd: Path | None = None,
     spawn: bool = False,
     connect: str | None = None,
     block: int = 1000,
-) -> tuple[RunLog, float]:
-    """Log a recording from ``path``; returns the log and the seconds it took."""
+) -> tuple[Replayed, float]:
+    """Log a recording from ``path``; returns what was read and the seconds it took.
+
+    The log is read piece by piece (``iter_log``), so a replay of any length runs in constant
+    memory, as the live recording did.
+    """
     start = time.perf_counter()
-    log = read_log(path)
-    missing = [t.name for t in TOPICS if t.name not in log.counts]
-    if missing:
-        raise LogError(f"{log.path}: ioc-mujoco log without topics {', '.join(missing)}")
-    model = compile_model(log)
-    stream = rerun_log.open_stream(
-        log.metadata.get("rerun_recording_id") or None,
-        log.joint_names,
-        rrd,
-        spawn,
-        connect,
-        signals=bool(log.signal_names),
-        model=model,
-    )
+    path = Path(path)
+    head = log_header(path)
     # as the live run drew it: every step up to FULL_RATE_S, min/max envelopes beyond
-    last = int(log.steps[-1]) if len(log.steps) else 0
     every = 1
-    if last * log.period > rerun_log.FULL_RATE_S:
-        every = max(1, int(round(1.0 / (rerun_log.ENVELOPE_HZ * log.period))))
-    logger = rerun_log.RerunLogger(stream, model, log.joint_names, log.period, every,
-                                   log.signal_names)  # fmt: skip
-    logger.log_static()
+    if float(head["scenario"].get("duration", 0.0)) > rerun_log.FULL_RATE_S:
+        every = max(1, int(round(1.0 / (rerun_log.ENVELOPE_HZ * head["period"]))))
     span = every * max(1, block // every)  # whole envelope buckets per call
-    edges = np.searchsorted(log.steps, np.arange(0, last + span + 1, span))
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        if hi > lo:
-            part = {k: v[lo:hi] for k, v in log.arrays.items()}
-            logger.log_block(part, log.steps[lo:hi])
-    rerun_log.finish(stream)
-    return log, time.perf_counter() - start
+    stream = logger = last = None
+    states = 0
+    try:
+        for part in iter_log(path, align=span):
+            if logger is None:
+                missing = [t.name for t in TOPICS if t.name not in part.counts]
+                if missing:
+                    raise LogError(f"{path}: ioc-mujoco log without topics {', '.join(missing)}")
+                model = compile_model(part)
+                stream = rerun_log.open_stream(
+                    part.metadata.get("rerun_recording_id") or None, part.joint_names, rrd,
+                    spawn, connect, signals=bool(part.signal_names), model=model,
+                )  # fmt: skip
+                logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
+                                               every, part.signal_names)  # fmt: skip
+                logger.log_static()
+            steps = part.steps
+            edges = np.searchsorted(steps, np.arange(steps[0] - steps[0] % span,
+                                                     steps[-1] + span + 1, span))  # fmt: skip
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                if hi > lo:
+                    logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()},
+                                     steps[lo:hi])  # fmt: skip
+            states += len(steps)
+            last = part
+    finally:
+        if stream is not None:
+            rerun_log.finish(stream)
+    done = Replayed(path, states, int(last.steps[-1]), last.recovered, last.problem, last.summary)
+    return done, time.perf_counter() - start
