@@ -185,3 +185,39 @@ def test_meshes_travel_with_the_log_and_are_drawn(tmp_path):
     assert log.counts["/tf"] > 0
     rerun_scenario = api.resolve(tmp_path / "run.mcap")  # a re-run from the log alone
     assert rerun_scenario.n_joints == 7
+
+
+def test_derived_references_stay_inside_the_joint_ranges_and_sets_win():
+    s = api.resolve(model="seven_joint_arm", overrides=["control.kp=7.0", "duration=3"])
+    m = make_plant(s).model
+    t = np.linspace(0.0, 60.0, 6001)
+    q = s.reference_at(t)[0]
+    for i, name in enumerate(make_plant(s).joint_names):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        lo, hi = m.jnt_range[j]
+        assert lo < q[:, i].min() and q[:, i].max() < hi, name
+    np.testing.assert_array_equal(q[0], s.plant.initial_q)  # blended in from the start pose
+    assert s.control.kp == (7.0,) * 7  # a --set wins over the design
+    assert s.duration == 3.0 and s.name == "default-seven_joint_arm"
+
+
+def test_a_sweep_runs_on_a_model(tmp_path):
+    import csv
+
+    from ioc_mujoco.tools.sweep import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f"""
+model = "{DATA / "vertical.xml"}"
+duration = 1.0
+[controllers.pd]
+set = ["control.kind=pd"]
+[controllers.pid]
+set = ["control.kind=pid"]
+""")
+    with open(sweep(spec, tmp_path / "out", workers=1)) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert "rms_error_rad_2" in rows[0] and "rms_error_rad_3" not in rows[0]  # the arm's 2 joints
+    pd, pid = (float(r["max_abs_error_rad_1"]) for r in rows)
+    assert pid < pd  # gravity: the integral helps

@@ -129,19 +129,16 @@ def run(
     nan_extra = [math.nan] * len(extra)
     inf = math.inf
     pending = dict(events)
-    diverged_at, interrupted, done, feed = None, False, 0, None
-    flag = stop if stop is not None else StopFlag()
-    start = time.perf_counter()
-    try:
-        for lo, hi in block_ranges(steps, block, events):
-            if flag.set:
-                interrupted = True
-                break
-            feed = inputs.block(lo, hi)
-            rq, rdq, rddq = feed.q_ref.tolist(), feed.dq_ref.tolist(), feed.ddq_ref.tolist()
-            nq, ndq = (feed.noise[0].tolist(), feed.noise[1].tolist()) if feed.noise else (0, 0)
-            dist = feed.disturbance.tolist() if feed.disturbance is not None else None
-            ended = False
+    diverged_at = None
+
+    def run_block(feed: BlockInputs, progress: Progress) -> bool:
+        nonlocal diverged_at
+        lo, hi = feed.lo, feed.hi
+        rq, rdq, rddq = feed.q_ref.tolist(), feed.dq_ref.tolist(), feed.ddq_ref.tolist()
+        nq, ndq = (feed.noise[0].tolist(), feed.noise[1].tolist()) if feed.noise else (0, 0)
+        dist = feed.disturbance.tolist() if feed.disturbance is not None else None
+        done = progress.done
+        try:
             for k in range(lo, hi):
                 i = k - lo
                 if k in pending:
@@ -157,19 +154,53 @@ def run(
                     buf[i] = row + nan_u + nan_extra
                     done = k + 1
                     diverged_at = k if bad else None
-                    ended = True
-                    break
+                    return True
                 u = controller.step(q, dq, (rq[i], rdq[i], rddq[i]), (rq[i + 1], rdq[i + 1]), row)
                 buf[i] = row + u + controller.extra if extra else row + u
                 done = k + 1
                 if any(not abs(v) < inf for v in u):
                     diverged_at = k
-                    ended = True
-                    break
+                    return True
                 if dist is not None:
                     plant.external_torque(dist[i])
                 plant.step(u)
-            hand_over(observers, buf, feed, done)
+            return False
+        finally:
+            progress.done = done  # also when a step is interrupted or a controller fails
+
+    done, interrupted, wall = drive(inputs, steps, block, events, stop, observers, buf, run_block)
+    return Record(done, cols, diverged_at, interrupted, wall)
+
+
+class Progress:
+    """Rows written so far by a block runner (read when the block ends or is cut short)."""
+
+    __slots__ = ("done",)
+
+    def __init__(self) -> None:
+        self.done = 0
+
+
+def drive(inputs: StepInputs, steps: int, block: int, events, stop: StopFlag | None,
+          observers, buf: np.ndarray, run_block) -> tuple[int, bool, float]:  # fmt: skip
+    """The blocks of a run in order, shared by both engines: ``run_block(feed, progress)`` runs
+    one block's steps into ``buf`` (True: the run ended), then its rows are handed over.
+
+    A stop flag ends the run between blocks; Ctrl-C or a failing user's controller inside a
+    block hands over the rows written so far. Returns (rows written, interrupted, seconds).
+    """
+    progress = Progress()
+    flag = stop if stop is not None else StopFlag()
+    interrupted, feed = False, None
+    start = time.perf_counter()
+    try:
+        for lo, hi in block_ranges(steps, block, events):
+            if flag.set:
+                interrupted = True
+                break
+            feed = inputs.block(lo, hi)
+            ended = run_block(feed, progress)
+            hand_over(observers, buf, feed, progress.done)
             feed = None
             if ended:
                 break
@@ -177,12 +208,12 @@ def run(
         interrupted = True
     except ControllerError:  # the user's controller failed: the rows up to it are kept
         if feed is not None:
-            hand_over(observers, buf, feed, done)
+            hand_over(observers, buf, feed, progress.done)
         raise
     wall = time.perf_counter() - start
     if feed is not None:  # interrupted inside a block: hand over its rows written so far
-        hand_over(observers, buf, feed, done)
-    return Record(done, cols, diverged_at, interrupted, wall)
+        hand_over(observers, buf, feed, progress.done)
+    return progress.done, interrupted, wall
 
 
 def hand_over(observers, buf: np.ndarray, feed: BlockInputs, done: int) -> None:

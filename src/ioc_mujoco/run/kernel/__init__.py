@@ -19,7 +19,6 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-import time
 from pathlib import Path
 
 import mujoco
@@ -180,7 +179,7 @@ def run(
     plant, controller, inputs, steps, max_speed, observers=(), block=1000, stop=None, events=(),
 ):  # fmt: skip
     """``loop.run`` on the compiled kernel; same arguments, same Record, the same rows."""
-    from ..loop import Record, StopFlag, block_ranges, columns, hand_over
+    from ..loop import Record, columns, drive
 
     lib = load()
     n = controller.n
@@ -203,42 +202,32 @@ def run(
     )  # fmt: skip
     pending = dict(events)
     last, diverged = ctypes.c_int64(0), ctypes.c_int64(0)
-    flag = stop if stop is not None else StopFlag()
-    done, ended, interrupted, feed = 0, False, False, None
-    start = time.perf_counter()
-    try:
-        for lo, hi in block_ranges(steps, block, events):
-            if flag.set:
-                interrupted = True
-                break
-            if lo in pending:  # events apply before their step runs
-                plant.apply_event(pending.pop(lo))
-            feed = inputs.block(lo, hi)
-            # this block's inputs, indexed from its first step (ctx.k_base)
-            arrays = {"q_ref": f64(feed.q_ref), "dq_ref": f64(feed.dq_ref),
-                      "ddq_ref": f64(feed.ddq_ref)}  # fmt: skip
-            if feed.noise is not None:
-                arrays.update(noise_q=f64(feed.noise[0]), noise_dq=f64(feed.noise[1]))
-            if feed.disturbance is not None:
-                arrays["dist"] = f64(feed.disturbance)
-            for name in ("q_ref", "dq_ref", "ddq_ref", "noise_q", "noise_dq", "dist"):
-                setattr(ctx, name, _ptr(arrays[name]) if name in arrays else None)
-            ctx.k_base = lo
-            ended = bool(lib.ioc_run_block(ctypes.byref(ctx), lo, hi,
-                                           ctypes.byref(last), ctypes.byref(diverged)))  # fmt: skip
-            done = last.value + 1
-            hand_over(observers, buf, feed, done)
-            feed = None
-            if ended:
-                break
-    except KeyboardInterrupt:
-        interrupted = True
-    wall = time.perf_counter() - start
-    if feed is not None:
-        hand_over(observers, buf, feed, done)
+    outcome = {"ended": False}
+
+    def run_block(feed, progress) -> bool:
+        lo, hi = feed.lo, feed.hi
+        if lo in pending:  # events apply before their step runs
+            plant.apply_event(pending.pop(lo))
+        # this block's inputs, indexed from its first step (ctx.k_base)
+        arrays = {"q_ref": f64(feed.q_ref), "dq_ref": f64(feed.dq_ref),
+                  "ddq_ref": f64(feed.ddq_ref)}  # fmt: skip
+        if feed.noise is not None:
+            arrays.update(noise_q=f64(feed.noise[0]), noise_dq=f64(feed.noise[1]))
+        if feed.disturbance is not None:
+            arrays["dist"] = f64(feed.disturbance)
+        for name in ("q_ref", "dq_ref", "ddq_ref", "noise_q", "noise_dq", "dist"):
+            setattr(ctx, name, _ptr(arrays[name]) if name in arrays else None)
+        ctx.k_base = lo
+        ended = bool(lib.ioc_run_block(ctypes.byref(ctx), lo, hi,
+                                       ctypes.byref(last), ctypes.byref(diverged)))  # fmt: skip
+        progress.done = last.value + 1
+        outcome["ended"] = ended
+        return ended
+
+    done, interrupted, wall = drive(inputs, steps, block, events, stop, observers, buf, run_block)
     # Hand the controller's final state back, as the Python loop leaves it.
     for name in ("resets", "x", "w", "P", "integ", "theta"):
         if name in keep and hasattr(controller, name):
             setattr(controller, name, keep[name].tolist())
-    diverged_at = last.value if ended and diverged.value else None
+    diverged_at = last.value if outcome["ended"] and diverged.value else None
     return Record(done, cols, diverged_at, interrupted, wall)
