@@ -221,3 +221,17 @@ set = ["control.kind=pid"]
     assert "rms_error_rad_2" in rows[0] and "rms_error_rad_3" not in rows[0]  # the arm's 2 joints
     pd, pid = (float(r["max_abs_error_rad_1"]) for r in rows)
     assert pid < pd  # gravity: the integral helps
+
+
+@pytest.mark.parametrize("bandwidth", [20.0, 60.0])
+def test_under_gravity_the_neural_law_is_the_pd_times_one_minus_2wt(bandwidth):
+    """README "The open testbed": with the derived design, the law cancels only the fraction
+    phi = 2 w T of the drift its identifier predicts, so under gravity its error is the PD's
+    times 1 - phi (0.96 at 20 rad/s, 0.88 at 60)."""
+    rms = {}
+    for kind in ("inverse_optimal", "pd"):
+        s = api.resolve(model=str(DATA / "vertical.xml"), bandwidth=bandwidth,
+                        overrides=[f"control.kind={kind}"])  # fmt: skip
+        rms[kind] = max(api.simulate(s, keep="none").summary["rms_error_rad"])
+    phi = 2.0 * bandwidth * 0.001
+    assert rms["inverse_optimal"] / rms["pd"] == pytest.approx(1.0 - phi, abs=0.01)

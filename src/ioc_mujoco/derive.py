@@ -1,7 +1,8 @@
 """A scenario for any MuJoCo arm: ``ioc-mujoco run --model PATH.xml``.
 
 From a base scenario (``default``, or ``--scenario``) and an MJCF file, per joint:
-- the initial pose from the ``home`` keyframe, or qpos0; at rest;
+- the initial pose from the ``home`` keyframe, or qpos0; at rest; the identifier starting from
+  it (its state, and the bias weight of each position neuron);
 - sine references around that pose, scaled to each joint's range, blended in from rest;
 - torque limits from the model (ctrlrange x gear, forcerange, actuatorfrcrange);
 - the integrator, and the timestep when it divides the control period, as the file has them;
@@ -102,6 +103,12 @@ def derive(base: dict, model: str | Path, overrides=(),
     plant["torque_limit"] = list(lay.model_limit)
     notes.append(f"{path.name}: {n} joints driven ({', '.join(lay.joint_names)}), start at "
                  f"{where}")  # fmt: skip
+    # The identifier starts predicting the start pose (its bias weight and state), so that the
+    # first step does not see an error of the whole pose: with zero weights the seven-joint
+    # arm's first torques hit 56 N m, with these 1.5, for the same tracking afterwards.
+    idf = data.setdefault("identifier", {})
+    idf["initial_state"] = [[float(q), 0.0] for q in q0]
+    idf["initial_weights"] = [[[0.0, float(q)], [0.0, 0.0]] for q in q0]
     data["reference"] = _references(m, lay, q0)
     data["reference_blend"] = max(float(data.get("reference_blend", 0.0)), BLEND_S)
     for p, v in overrides:

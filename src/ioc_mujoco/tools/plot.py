@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+COLUMNS = 4  # joints side by side; more wrap onto further rows
+
 
 def plot_log(log, out: Path) -> Path:
     """Fig. 1 (q_ref, q and the neural state x̂1 per joint) over Fig. 2 (u per joint), as PNG."""
@@ -16,9 +18,18 @@ def plot_log(log, out: Path) -> Path:
 
     a, t, names = log.arrays, log.t, log.joint_names
     n = len(names)
-    fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 6.5), sharex=True, squeeze=False)
+    cols = min(n, COLUMNS)  # a long chain wraps: Fig. 1 over Fig. 2 for each row of joints
+    rows = -(-n // cols)
+    fig, grid = plt.subplots(2 * rows, cols, figsize=(5.5 * cols, 6.5 * rows), sharex=True,
+                             squeeze=False)  # fmt: skip
+    for ax in grid.ravel():  # the cells past the last joint stay empty
+        ax.set_visible(False)
     for i, name in enumerate(names):
-        ax = axes[0, i]
+        r, c = divmod(i, cols)
+        top, bottom = grid[2 * r, c], grid[2 * r + 1, c]
+        top.set_visible(True)
+        bottom.set_visible(True)
+        ax = top
         ax.plot(t, a["q_ref"][:, i], color="0.55", lw=2.2, label="reference")
         ax.plot(t, a["q"][:, i], color="tab:blue", lw=1.0, label="plant q")
         ax.plot(t, a["xhat"][:, i, 0], color="tab:orange", lw=0.8, ls="--", label="neural x̂1")
@@ -26,7 +37,7 @@ def plot_log(log, out: Path) -> Path:
         ax.set_ylabel("position (rad)")
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
-        ax = axes[1, i]
+        ax = bottom
         u = a["u"][:, i]
         ax.plot(t[~np.isnan(u)], u[~np.isnan(u)], color="tab:green", lw=0.8)
         ax.set_title(f"Fig. 2 — u{i + 1} ({name})")
