@@ -37,10 +37,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .arms.mjcf import home_qpos, joint_ranges, layout, servo_kind
+from .arms.mjcf import actuator_kind, home_qpos, joint_ranges, layout, to_torque
 from .errors import ScenarioError
 from .paper.inverse_optimal import LAW_GAINS
-from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, model_file
+from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, load_spec, model_file
 from .scenario import build, set_path
 
 BANDWIDTH = 20.0  # rad/s: the closed-loop bandwidth every derived design aims at
@@ -67,8 +67,12 @@ def derive(base: dict, model: str | Path, overrides=(),
     the identification experiment, so that it runs on the plant the run will drive;
     ``bandwidth`` (rad/s) is the design's w."""
     data = copy.deepcopy(base)
+    period = float(data.get("control", {}).get("period", 0.001))
+    if not 0 < bandwidth < 1.0 / (2.0 * period):  # before any work on the model
+        raise ScenarioError(f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
+                            "(the velocity correction per period, 2 w T, below 1)")  # fmt: skip
     path = model_file(str(model))
-    spec = _spec(path)
+    spec = load_spec(path, "--model")
     plant = data.setdefault("plant", {})
     plant["model"] = str(path)
     data["name"] = f"{data.get('name', 'scenario')}-{path.stem}"
@@ -76,27 +80,20 @@ def derive(base: dict, model: str | Path, overrides=(),
                            "--model (derive.py)")  # fmt: skip
     notes = []
     m = spec.compile()
-    servos = [a for a in range(m.nu) if servo_kind(
-        m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
-        m.actuator_biasprm[a], m.actuator_dyntype[a]) in ("position", "velocity")]  # fmt: skip
-    motors = [a for a in range(m.nu) if servo_kind(
-        m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
-        m.actuator_biasprm[a], m.actuator_dyntype[a]) == "motor"]  # fmt: skip
-    if servos and not motors and plant.get("actuation", "motor") == "motor":
+    kinds = {actuator_kind(m, a) for a in range(m.nu)}
+    servos = bool(kinds & {"position", "velocity"})
+    if servos and "motor" not in kinds and plant.get("actuation", "motor") == "motor":
         plant["actuation"] = "torque"
         notes.append(f"{path.name}: driven by servos; plant.actuation = torque (servos become "
                      "torque motors)")  # fmt: skip
     if plant.get("actuation") == "torque":
-        from .arms.mjcf import to_torque
-
         to_torque(spec)
         m = spec.compile()
     lay = layout(m, f"--model {path.name}")
     n = lay.n_joints
     home, where = home_qpos(m)
     q0 = [home[a] for a in lay.qpos_adr]
-    period = float(data.get("control", {}).get("period", 0.001))
-    _timing(data, spec, period, path, notes)
+    _timing(data, spec, period)
     _broadcast(data, n)
     plant["initial_q"] = q0
     plant["initial_dq"] = [0.0] * n
@@ -116,23 +113,14 @@ def derive(base: dict, model: str | Path, overrides=(),
     b = identify(data)
     notes.append(f"{path.name}: identification experiment: b = T D^-1_ii = "
                  + ", ".join(f"{x:.3g}" for x in b))  # fmt: skip
-    if not 0 < bandwidth < 1.0 / (2.0 * period):
-        raise ScenarioError(f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
-                            "(the velocity correction per period, 2 w T, below 1)")  # fmt: skip
     _design(data, b, period, bandwidth)
     for p, v in overrides:  # the user's values win over the design
         set_path(data, p, v, f"--model {path.name}")
     return data, notes
 
 
-def _spec(path: Path) -> mujoco.MjSpec:
-    try:
-        return mujoco.MjSpec.from_file(str(path))
-    except Exception as exc:
-        raise ScenarioError(f"--model: cannot parse {path}: {exc}".splitlines()[0]) from None
-
-
-def _timing(data: dict, spec: mujoco.MjSpec, period: float, path: Path, notes: list) -> None:
+def _timing(data: dict, spec: mujoco.MjSpec, period: float) -> None:
+    """The file's integrator, its timestep where it divides the period, and the MuJoCo plant."""
     plant = data["plant"]
     names = {v: k for k, v in _INTEGRATORS.items()}
     if spec.option.integrator in names:
@@ -140,8 +128,7 @@ def _timing(data: dict, spec: mujoco.MjSpec, period: float, path: Path, notes: l
     ratio = period / spec.option.timestep
     if abs(ratio - round(ratio)) < 1e-9 * ratio and round(ratio) >= 1:
         plant["timestep"] = float(spec.option.timestep)  # else the scenario's (the plant notes it)
-    if plant.get("kind", "mujoco") != "mujoco":
-        plant["kind"] = "mujoco"
+    plant["kind"] = "mujoco"
 
 
 def _broadcast(data: dict, n: int) -> None:

@@ -51,9 +51,8 @@ class TrackingEnv(gym.Env):
                  out: str | Path | None = None, mcap: bool = True, rrd: bool = True,
                  velocity_weight: float = 0.01):  # fmt: skip
         self.scenario = api.resolve(scenario, overrides=overrides, model=model)
-        self._base_seed = self.scenario.seed
         self.plant = make_plant(self.scenario)
-        s, n = self.scenario, self.scenario.n_joints
+        n = self.scenario.n_joints
         self.n = n
         self.velocity_weight = float(velocity_weight)
         limit = np.array(self.plant.torque_limit, dtype=np.float64)
@@ -67,9 +66,7 @@ class TrackingEnv(gym.Env):
         self._cols = columns(n)
         self._pad = [math.nan] * (N_DIAGNOSTICS * n)
         self._k = 0
-        self._feed = None
-        self._inputs = StepInputs(s)
-        self._events = dict(s.event_steps())
+        self._feed = None  # the current block's inputs; None until reset()
 
     # ------------------------------------------------------------------ Gymnasium API
 

@@ -1,2 +1,3 @@
-"""Arms: what a controller may know of one (``protocol.Arm``), the MJCF conventions that make a
-MuJoCo file a controllable arm (``mjcf``) and dynamics read off a compiled model (``dynamics``)."""
+"""Arms: the MJCF conventions that make a MuJoCo file a controllable arm (``mjcf``) and
+dynamics read off a compiled model (``dynamics``). What a controller may know of an arm is
+``control.protocol.Arm``."""

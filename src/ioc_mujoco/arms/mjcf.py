@@ -50,6 +50,12 @@ def servo_kind(gaintype, biastype, gainprm, biasprm, dyntype) -> str:
     return "other"
 
 
+def actuator_kind(m: mujoco.MjModel, a: int) -> str:
+    """``servo_kind`` of actuator a of a compiled model."""
+    return servo_kind(m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
+                      m.actuator_biasprm[a], m.actuator_dyntype[a])  # fmt: skip
+
+
 def to_torque(spec: mujoco.MjSpec) -> list[str]:
     """Turn the position and velocity servos on joints into motors on the same joints.
 
@@ -103,8 +109,7 @@ def layout(m: mujoco.MjModel, where: str = "plant.model") -> ArmLayout:
     for a in range(m.nu):
         name = _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
         trn = m.actuator_trntype[a]
-        kind = servo_kind(m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
-                          m.actuator_biasprm[a], m.actuator_dyntype[a])  # fmt: skip
+        kind = actuator_kind(m, a)
         if trn != mujoco.mjtTrn.mjTRN_JOINT:
             what = {int(mujoco.mjtTrn.mjTRN_TENDON): "a tendon",
                     int(mujoco.mjtTrn.mjTRN_SITE): "a site",

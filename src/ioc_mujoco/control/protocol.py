@@ -139,8 +139,6 @@ class Adapter:
     (``extra_columns``). The torques are clipped to the limits, as the built-ins clip theirs.
     """
 
-    needs_nominal = False
-
     def __init__(self, controller, arm: Arm):
         self.inner, self.arm = controller, arm
         self.n, self.period = arm.n_joints, arm.period
@@ -154,11 +152,8 @@ class Adapter:
         self.extra: list[float] = []
         self.k = 0
 
-    def _fail(self, what: str, exc: BaseException | None = None) -> ControllerError:
-        err = ControllerError(f"controller {self._name}: {what}")
-        err.step = self.k
-        err.__cause__ = exc
-        return err
+    def _fail(self, what: str) -> ControllerError:
+        return ControllerError(f"controller {self._name}: {what}")
 
     def reset(self) -> None:
         self.k = 0
@@ -169,7 +164,7 @@ class Adapter:
         except ControllerError:
             raise
         except Exception as exc:
-            raise self._fail(f"reset raised {type(exc).__name__}: {exc}", exc) from exc
+            raise self._fail(f"reset raised {type(exc).__name__}: {exc}") from exc
         self.extra_columns = signal_columns(self.signal_layout)
         self.extra = [math.nan] * len(self.extra_columns)
 
@@ -194,7 +189,7 @@ class Adapter:
             raise
         except Exception as exc:
             raise self._fail(f"raised {type(exc).__name__} at step {self.k} (t = {t:g} s): "
-                             f"{exc}", exc) from exc  # fmt: skip
+                             f"{exc}") from exc  # fmt: skip
         if u.shape != (self.n,):
             raise self._fail(f"returned {u.size} torques at step {self.k}, not {self.n}")
         self.k += 1

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..arms.mjcf import home_qpos
+
 
 @dataclass(frozen=True)
 class Geom:
@@ -77,8 +79,7 @@ class ArmKinematics:
     def __init__(self, model: mujoco.MjModel, joint_names=None):
         self.model = model
         self.data = mujoco.MjData(model)
-        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
-        self.qpos0 = np.array(model.key_qpos[key] if key >= 0 else model.qpos0)
+        self.qpos0 = np.array(home_qpos(model)[0])
         if joint_names is None:
             self.qadr = None
         else:

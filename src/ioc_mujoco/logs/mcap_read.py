@@ -334,7 +334,8 @@ def read_log_thinned(path: str | Path, max_rows: int = 200_000) -> RunLog:
         pick = part.steps % stride == 0
         parts.append((part.steps[pick], {k: v[pick] for k, v in part.arrays.items()}))
         last = part
-        kept.update(part.counts)
+        for topic, count in part.counts.items():  # messages read, over every piece
+            kept[topic] = kept.get(topic, 0) + count
     if len(last.steps) and (not parts[-1][0].size or parts[-1][0][-1] != last.steps[-1]):
         parts.append((last.steps[-1:], {k: v[-1:] for k, v in last.arrays.items()}))
     steps = np.concatenate([p[0] for p in parts])

@@ -137,21 +137,21 @@ class McapSink:
         controlled = ~np.isnan(arrays["u"][:, 0])
         for topic, channel, layout in self.topics:
             mask = controlled if topic.controlled_only else slice(None)
-            seq = steps[mask]
-            records = self._template(channel, layout, len(seq))
-            for fname, spec in topic.fields.items():
-                records["data"][fname] = field_values(arrays, spec)[mask]
-            times = fill_headers(records, channel, seq, self.period_ns)
-            self.w.write_block(channel, records, times, flush=False)
+            values = {f: field_values(arrays, spec)[mask] for f, spec in topic.fields.items()}
+            self._emit(channel, layout, steps[mask], values)
         if self.signals is not None and "signals" in arrays:
-            seq = steps[controlled]
-            records = self._template(self.signals_channel, self.signals, len(seq))
-            for fname, values in self.signals.columns(arrays["signals"][controlled]).items():
-                records["data"][fname] = values
-            times = fill_headers(records, self.signals_channel, seq, self.period_ns)
-            self.w.write_block(self.signals_channel, records, times, flush=False)
+            values = self.signals.columns(arrays["signals"][controlled])
+            self._emit(self.signals_channel, self.signals, steps[controlled], values)
         self._write_tf(arrays["q"], steps)
         self.w.flush()  # once per block: the block is on disk before the next one starts
+
+    def _emit(self, channel: int, layout, seq: np.ndarray, values: dict) -> None:
+        """One block of one channel's messages: the steps ``seq`` and each field's values."""
+        records = self._template(channel, layout, len(seq))
+        for fname, column in values.items():
+            records["data"][fname] = column
+        times = fill_headers(records, channel, seq, self.period_ns)
+        self.w.write_block(channel, records, times, flush=False)
 
     def _template(self, channel: int, layout, count: int) -> np.ndarray:
         """A fresh block of records with the protobuf constants already in place."""

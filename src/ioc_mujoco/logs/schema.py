@@ -76,8 +76,28 @@ def _varint(value: int) -> bytes:
             return bytes(out)
 
 
+def _packed(number: int, fname: str, ftype: str, count: int) -> tuple[list, dict]:
+    """The dtype entries and constant header bytes of one packed repeated field of ``count``
+    values: its tag and length are constants, its values a slot named after the field."""
+    width = 8 if ftype == "double" else 1
+    head = _varint((number << 3) | 2) + _varint(width * count)  # wire type 2: packed
+    entries = [(f"_{fname}", "u1", (len(head),)),
+               (fname, "<f8" if ftype == "double" else "u1", (count,))]  # fmt: skip
+    return entries, {f"_{fname}": np.frombuffer(head, np.uint8)}
+
+
+class _FixedLayout:
+    """A message whose every instance has the same bytes but for its value slots."""
+
+    _consts: dict[str, np.ndarray]
+
+    def fill_constants(self, arr: np.ndarray) -> None:
+        for key, value in self._consts.items():
+            arr[key] = value
+
+
 @dataclass
-class TopicLayout:
+class TopicLayout(_FixedLayout):
     """Fixed byte layout of one message type for n joints: constant headers, value slots.
 
     ``dtype`` is a packed numpy structured dtype whose itemsize is the message length; value
@@ -97,18 +117,12 @@ class TopicLayout:
                 fields.append((f"_{fname}", "u1", (len(blob),)))
                 consts[f"_{fname}"] = np.frombuffer(blob, np.uint8)
                 continue
-            width = 8 if ftype == "double" else 1
-            head = tag + _varint(width * self.n)
-            fields.append((f"_{fname}", "u1", (len(head),)))
-            consts[f"_{fname}"] = np.frombuffer(head, np.uint8)
-            fields.append((fname, "<f8" if ftype == "double" else "u1", (self.n,)))
+            entries, const = _packed(number, fname, ftype, self.n)
+            fields += entries
+            consts.update(const)
         self.dtype = np.dtype(fields)
         self.size = self.dtype.itemsize
         self._consts = consts
-
-    def fill_constants(self, arr: np.ndarray) -> None:
-        for key, value in self._consts.items():
-            arr[key] = value
 
     def encode(self, **values: np.ndarray) -> np.ndarray:
         """Messages for a block: each value (B, n); returns a (B,) array of this dtype."""
@@ -212,7 +226,7 @@ def _field_names(names: list[str]) -> list[str]:
 
 
 @dataclass
-class SignalsLayout:
+class SignalsLayout(_FixedLayout):
     """The generated schema and fixed byte layout of a controller's ``signals()``.
 
     One packed ``repeated double`` field per signal, of its size (a float: size 1); message
@@ -228,16 +242,11 @@ class SignalsLayout:
         fields, consts = [], {}
         for number, (fname, (_, size)) in enumerate(zip(self.field_names, self.layout,
                                                         strict=True), start=1):  # fmt: skip
-            head = _varint((number << 3) | 2) + _varint(8 * size)
-            fields.append((f"_{fname}", "u1", (len(head),)))
-            consts[f"_{fname}"] = np.frombuffer(head, np.uint8)
-            fields.append((fname, "<f8", (size,)))
+            entries, const = _packed(number, fname, "double", size)
+            fields += entries
+            consts.update(const)
         self.dtype = np.dtype(fields)
         self._consts = consts
-
-    def fill_constants(self, arr: np.ndarray) -> None:
-        for key, value in self._consts.items():
-            arr[key] = value
 
     def descriptor_set(self) -> bytes:
         fd = descriptor_pb2.FileDescriptorProto(

@@ -44,10 +44,7 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
     """
     p = scenario.plant
     path = model_file(p.model)
-    try:  # <include>, meshes and textures resolve relative to the file, as MuJoCo does
-        spec = mujoco.MjSpec.from_file(str(path))
-    except Exception as exc:  # MuJoCo raises ValueError with its own parser message
-        raise ScenarioError(f"plant.model: cannot parse {path}: {exc}".splitlines()[0]) from None
+    spec = load_spec(path, "plant.model")
     notes = []
     if abs(spec.option.timestep - p.timestep) > 1e-15:
         notes.append(f"{path.name}: timestep {spec.option.timestep:g} s replaced by the "
@@ -81,6 +78,14 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
     return spec, notes
 
 
+def load_spec(path: Path, where: str) -> mujoco.MjSpec:
+    """The MJCF file as an MjSpec; ``where`` names the field or option in the error."""
+    try:  # <include>, meshes and textures resolve relative to the file, as MuJoCo does
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # MuJoCo raises ValueError with its own parser message
+        raise ScenarioError(f"{where}: cannot parse {path}: {exc}".splitlines()[0]) from None
+
+
 def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
     try:
         return spec.compile()
@@ -90,11 +95,11 @@ def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
         ) from None
 
 
-def assets_of(spec: mujoco.MjSpec, path: Path) -> dict[str, bytes]:
+def assets_of(spec: mujoco.MjSpec) -> dict[str, bytes]:
     """The mesh, texture and height-field files a model reads, by the names its XML gives
     them after ``portable_xml``: what a log must carry to be replayed elsewhere."""
     out = {}
-    root = Path(spec.modelfiledir or path.parent)
+    root = Path(spec.modelfiledir)  # the folder of the file it was read from
     for items, folder in ((spec.meshes, spec.meshdir), (spec.textures, spec.texturedir),
                           (spec.hfields, spec.meshdir)):  # fmt: skip
         for item in items:
@@ -125,8 +130,7 @@ def portable_xml(spec: mujoco.MjSpec) -> str:
 def _perturb(spec: mujoco.MjSpec, joints: list, p, with_payload: bool) -> None:
     """Payload, mass, inertia, damping and Coulomb friction of the "unknown" plant."""
     for joint, scale, friction in zip(joints, p.damping_scale, p.coulomb_friction, strict=True):
-        joint.damping = np.asarray(joint.damping) * scale if np.ndim(joint.damping) else (
-            joint.damping * scale)  # fmt: skip
+        joint.damping = joint.damping * scale
         joint.frictionloss = friction
     bodies = [j.parent for j in joints]  # the link each joint moves, in joint order
     for body, ms, js in zip(bodies, p.mass_scale, p.inertia_scale, strict=True):
@@ -156,8 +160,7 @@ class MujocoArm:
     def __init__(self, scenario: Scenario):
         self.spec, self.notes = build_spec(scenario)
         self.model = _compile(self.spec)
-        path = model_file(scenario.plant.model)
-        self.assets = assets_of(self.spec, path)
+        self.assets = assets_of(self.spec)
         self.xml = portable_xml(self.spec)
         self.data = mujoco.MjData(self.model)
         self.layout = layout(self.model)
@@ -186,10 +189,6 @@ class MujocoArm:
         if self.layout.simple:
             return self._qpos.tolist(), self._qvel.tolist()
         return self._qpos[self._qadr].tolist(), self._qvel[self._dadr].tolist()
-
-    def full_qpos(self) -> np.ndarray:
-        """Every joint's position, passive ones included (for drawing)."""
-        return self._qpos.copy()
 
     def external_torque(self, tau: list[float]) -> None:
         """A disturbance torque per joint, held until changed (``qfrc_applied``)."""

@@ -24,6 +24,7 @@ nominal winner is ``tuned``), each ``base = "default"`` with its control and ide
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -127,6 +128,7 @@ def space(kind: str, trial) -> list[str]:
     raise UserError(f"tune: no search space for controller kind {kind!r}")
 
 
+@functools.lru_cache(maxsize=16)  # asked once per trial: import and check the class once
 def user_space(kind: str) -> tuple[dict, dict]:
     """A user's controller class's ``search_space`` ({param: (low, high, "log" | "linear")})
     and its first trial: the constructor's defaults, clipped into the space."""

@@ -201,8 +201,7 @@ def run(
         rows=_ptr(buf), qfrc_applied=_ptr(d.qfrc_applied),
     )  # fmt: skip
     pending = dict(events)
-    last, diverged = ctypes.c_int64(0), ctypes.c_int64(0)
-    outcome = {"ended": False}
+    last, diverged = ctypes.c_int64(0), ctypes.c_int64(0)  # diverged: set only as a run ends
 
     def run_block(feed, progress) -> bool:
         lo, hi = feed.lo, feed.hi
@@ -221,7 +220,6 @@ def run(
         ended = bool(lib.ioc_run_block(ctypes.byref(ctx), lo, hi,
                                        ctypes.byref(last), ctypes.byref(diverged)))  # fmt: skip
         progress.done = last.value + 1
-        outcome["ended"] = ended
         return ended
 
     done, interrupted, wall = drive(inputs, steps, block, events, stop, observers, buf, run_block)
@@ -229,5 +227,5 @@ def run(
     for name in ("resets", "x", "w", "P", "integ", "theta"):
         if name in keep and hasattr(controller, name):
             setattr(controller, name, keep[name].tolist())
-    diverged_at = last.value if outcome["ended"] and diverged.value else None
+    diverged_at = last.value if diverged.value else None
     return Record(done, cols, diverged_at, interrupted, wall)
