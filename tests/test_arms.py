@@ -131,9 +131,10 @@ BAD = {
         <site name="a"/></body><site name="b" pos="1 0 0"/></worldbody>
         <tendon><spatial name="t"><site site="a"/><site site="b"/></spatial></tendon>
         <actuator><motor name="pull" tendon="t"/></actuator></mujoco>""",
-                        "actuator 'pull' acts on a tendon"),
+                        "no controllable joint remains (joint 'h': no actuator; actuator 'pull' "
+                        "acts on a tendon)"),
     "no actuator": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
-        </worldbody></mujoco>""", "no joint is driven by a motor"),
+        </worldbody></mujoco>""", "no controllable joint remains (joint 'h': no actuator)"),
     "two motors": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
         </worldbody><actuator><motor name="a" joint="h"/><motor name="b" joint="h"/>
         </actuator></mujoco>""", "has two motors"),

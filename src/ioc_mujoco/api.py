@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import uuid
 from collections.abc import Callable
@@ -16,6 +17,7 @@ from .control.protocol import Adapter, signal_columns
 from .control.registry import instantiate, is_builtin, make_controller, needs_nominal
 from .errors import UserError
 from .logs import rerun_log
+from .logs.contacts import ContactScanner
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .plants import make_plant, nominal_model
@@ -53,6 +55,8 @@ def resolve(
         else:
             base = scenario_files.read(scenario)[0]
         pairs = scenario_files.parse_overrides(overrides, "--set")
+        if duration is not None:  # the references are checked over the run's whole length
+            base = {**base, "duration": float(duration)}
         data, said = derive(base, model, pairs, BANDWIDTH if bandwidth is None else bandwidth)
         if notes is not None:
             notes.extend(said)
@@ -125,14 +129,16 @@ def simulate(
     workers = []
     switch = sys.getswitchinterval()
     running, keeper = RunningSummary(s), Keeper(every)
+    # first: it hands each block's contact points on to the sinks (block.contacts)
+    contacts = ContactScanner(plant.model, plant.joint_names)
     if background_sinks and sinks:  # one writer thread, at most MAX_LAG blocks behind the loop
         # The summary and the kept rows are folded there too, so that between blocks the loop
         # does as little as it can while holding the GIL.
-        workers = [SinkWorker([running, keeper, *sinks], max_pending=MAX_LAG)]
+        workers = [SinkWorker([contacts, running, keeper, *sinks], max_pending=MAX_LAG)]
         # Between blocks the loop needs the GIL back from the writers at once, not after
         # Python's default 5 ms switch interval (a whole block of simulation).
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-    feeds = tuple(workers) if workers else (running, keeper, *sinks)
+    feeds = tuple(workers) if workers else (contacts, running, keeper, *sinks)
     diagnosis: list = []
     if workers and not s.event:  # it reads the model, which an event would change meanwhile
         # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
@@ -153,6 +159,12 @@ def simulate(
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
         summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
         summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
+        summary["torque_unlimited"] = [
+            j
+            for j, lim in zip(plant.joint_names, plant.torque_limit, strict=True)
+            if math.isinf(lim)
+        ]
+        summary.update(contacts.summary())
         if given:  # the object's class ran, whatever control.kind says
             cls = type(controller.inner)
             summary["controller"] = f"{cls.__module__}:{cls.__qualname__}"
@@ -275,10 +287,13 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
     return sinks
 
 
-def passive_parts(plant) -> dict[str, list[str]]:
-    """The joints and actuators of the plant's model that no controller drives."""
+def passive_parts(plant) -> dict:
+    """The joints and actuators of the plant's model that no controller drives: names, why
+    each joint is left out, and the ctrl each actuator holds."""
     lay = plant.layout
-    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators)}
+    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators),
+            "why": dict(lay.left_out),
+            "ctrl": dict(zip(lay.passive_actuators, lay.passive_ctrl, strict=True))}  # fmt: skip
 
 
 def write_summary(result: Result, out: Path) -> Path:

@@ -73,6 +73,11 @@ def print_summary(summary: dict, out: Path | None) -> None:
             f"{s['wall_time_s']:.3f}  (real-time factor {s['real_time_factor']:.1f})",
         ),
     ]
+    if s.get("torque_unlimited"):
+        lines.append(("torque unlimited (no force limit)", ", ".join(s["torque_unlimited"])))
+    if "contacts" in s:
+        pairs = [f"{c['geoms'][0]} | {c['geoms'][1]}: {c['steps']}" for c in s["contacts"]]
+        lines.append(("steps in contact, per geom pair", "; ".join(pairs) or "none"))
     if s["interrupted"]:
         lines.append(("interrupted", "yes: the logs hold the steps done"))
     if out is not None:
@@ -132,9 +137,11 @@ def cmd_run(args) -> int:
         print(f"ioc-mujoco: note: {note}", file=sys.stderr)
     lay = plant.layout
     if lay.passive_joints or lay.passive_actuators:
-        print(f"ioc-mujoco: note: passive (left to the physics): joints "
-              f"{', '.join(lay.passive_joints) or 'none'}; actuators at ctrl 0 "
-              f"{', '.join(lay.passive_actuators) or 'none'}", file=sys.stderr)  # fmt: skip
+        joints = ", ".join(f"{j} ({why})" for j, why in lay.left_out) or "none"
+        acts = ", ".join(f"{a} at {c:g}" for a, c in zip(lay.passive_actuators, lay.passive_ctrl,
+                                                          strict=True)) or "none"  # fmt: skip
+        print(f"ioc-mujoco: note: left to the physics: joints {joints}; actuators (ctrl) "
+              f"{acts}", file=sys.stderr)  # fmt: skip
     for d in api.diagnose(scenario, plant):
         if d["holds"] is False:
             print(f"ioc-mujoco: warning: joint {d['joint'] + 1}: the linear error model predicts "
@@ -166,6 +173,11 @@ def cmd_run(args) -> int:
             rrd_rate=args.rrd_rate,
         )
     print_summary(result.summary, out)
+    from .logs.contacts import contact_note
+
+    touched = contact_note(result.summary)
+    if touched:
+        print(f"ioc-mujoco: note: {touched}", file=sys.stderr)
     if result.interrupted:
         print("ioc-mujoco: interrupted; logs kept up to the last step", file=sys.stderr)
         return signals.code or EXIT_SIGINT

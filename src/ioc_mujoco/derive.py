@@ -37,11 +37,21 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .arms.mjcf import actuator_kind, home_qpos, joint_ranges, layout, to_torque
+from .arms.mjcf import (
+    actuator_kind,
+    choose_joints,
+    home_qpos,
+    joint_name,
+    joint_ranges,
+    layout,
+    to_torque,
+)
+from .arms.reach import check_references
 from .errors import ScenarioError
 from .paper.inverse_optimal import LAW_GAINS
-from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, load_spec, model_file
+from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, exclude_contacts, load_spec, model_file
 from .scenario import build, set_path
+from .scenario.schema import validate_strings
 
 BANDWIDTH = 20.0  # rad/s: the closed-loop bandwidth every derived design aims at
 PULSE = 0.01  # the identification pulse, as a fraction of the torque limit
@@ -79,17 +89,21 @@ def derive(base: dict, model: str | Path, overrides=(),
     data["description"] = (f"{data.get('name')}: derived for {path.name} by ioc-mujoco run "
                            "--model (derive.py)")  # fmt: skip
     notes = []
+    given = _given(data, overrides)
+    exclude_contacts(spec, given["plant.exclude_contacts"])
     m = spec.compile()
-    kinds = {actuator_kind(m, a) for a in range(m.nu)}
+    kinds = {actuator_kind(m, a) for a in range(m.nu)
+             if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}  # fmt: skip
     servos = bool(kinds & {"position", "velocity"})
     if servos and "motor" not in kinds and plant.get("actuation", "motor") == "motor":
         plant["actuation"] = "torque"
         notes.append(f"{path.name}: driven by servos; plant.actuation = torque (servos become "
                      "torque motors)")  # fmt: skip
-    if plant.get("actuation") == "torque":
-        to_torque(spec)
+    if plant.get("actuation") == "torque":  # the servos of the joints to control only
+        chosen, _ = choose_joints(m, given["plant.joints"], servos=True)
+        to_torque(spec, {joint_name(m, j) for j in chosen})
         m = spec.compile()
-    lay = layout(m, f"--model {path.name}")
+    lay = layout(m, f"--model {path.name}", given["plant.joints"])
     n = lay.n_joints
     home, where = home_qpos(m)
     q0 = [home[a] for a in lay.qpos_adr]
@@ -108,6 +122,12 @@ def derive(base: dict, model: str | Path, overrides=(),
     idf["initial_weights"] = [[[0.0, float(q)], [0.0, 0.0]] for q in q0]
     data["reference"] = _references(m, lay, q0)
     data["reference_blend"] = max(float(data.get("reference_blend", 0.0)), BLEND_S)
+    reach = check_references(m, lay, q0, [r["amplitude"] for r in data["reference"]],
+                             [r["omega"] for r in data["reference"]], given["duration"],
+                             data["reference_blend"], f"{path.name}: ")  # fmt: skip
+    for r, amplitude in zip(data["reference"], reach.amplitudes, strict=True):
+        r["amplitude"] = amplitude
+    notes += reach.notes
     for p, v in overrides:
         set_path(data, p, v, f"--model {path.name}")
     b = identify(data)
@@ -117,6 +137,29 @@ def derive(base: dict, model: str | Path, overrides=(),
     for p, v in overrides:  # the user's values win over the design
         set_path(data, p, v, f"--model {path.name}")
     return data, notes
+
+
+def _given(data: dict, overrides) -> dict:
+    """The fields the derivation needs before the overrides are applied: which joints, which
+    contacts to leave out, and the duration the references are checked over."""
+    probe = {"plant": dict(data.get("plant", {})), "duration": data.get("duration", 20.0)}
+    for p, v in overrides:
+        if p in ("plant.joints", "plant.exclude_contacts", "duration"):
+            set_path(probe, p, v, "--set")
+    plant = probe["plant"]
+    out = {"duration": probe["duration"]}
+    for key in ("joints", "exclude_contacts"):  # validated as the schema will
+        raw = plant.get(key, [])
+        out[f"plant.{key}"] = validate_strings(raw, 1 if key == "joints" else 2, f"plant.{key}",
+                                       _fail)  # fmt: skip
+    if isinstance(out["duration"], bool) or not isinstance(out["duration"], int | float) or (
+            not out["duration"] > 0):  # fmt: skip
+        _fail("duration", f"must be a positive number, got {out['duration']!r}")
+    return out
+
+
+def _fail(path: str, msg: str) -> None:
+    raise ScenarioError(f"--model: {path}: {msg}")
 
 
 def _timing(data: dict, spec: mujoco.MjSpec, period: float) -> None:

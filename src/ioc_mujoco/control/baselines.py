@@ -111,7 +111,7 @@ class ComputedTorque(_Baseline):
         super().__init__(scenario, torque_limit)
         self.model = nominal
         self.data = mujoco.MjData(self.model)
-        self.layout = layout(nominal)
+        self.layout = layout(nominal, joints=scenario.plant.joints)
         # Joints it does not control are not measured: the model holds them at their start
         # pose, at rest.
         self._home, _ = home_qpos(nominal)

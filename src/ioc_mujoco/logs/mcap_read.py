@@ -33,7 +33,7 @@ from .mcap_sink import (
     SUMMARY_METADATA,
 )
 from .mcap_writer import message_dtype
-from .topics import MEASUREMENT, TF_TOPIC, TOPICS, Topic
+from .topics import CONTACTS_TOPIC, MEASUREMENT, TF_TOPIC, TOPICS, Topic
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -117,7 +117,7 @@ class _Channels:
     def frontier(self) -> int:
         """The first step some topic has not reached yet: every message of a step before it
         has been read (each topic is written in step order)."""
-        topics = set(self.topic.values()) - {TF_TOPIC}
+        topics = set(self.topic.values()) - {TF_TOPIC, CONTACTS_TOPIC}  # sparse ones
         return min((self.reached.get(t, 0) for t in topics), default=0)
 
     def take(self, cut: int) -> _Channels:

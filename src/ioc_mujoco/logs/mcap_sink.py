@@ -10,10 +10,12 @@ import mujoco
 import numpy as np
 import tomli_w
 
+from ..arms.contacts import geom_label
 from . import schema
 from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
 from .topics import (
+    CONTACTS_TOPIC,
     MEASUREMENT,
     TF_EVERY,
     TF_TOPIC,
@@ -91,6 +93,8 @@ class McapSink:
             "foxglove.FrameTransform", schema.frame_transform_descriptor_set()
         )
         self.tf_channel = self.w.register_channel(TF_TOPIC, tf_schema)
+        self.contacts_channel = self.w.register_channel(CONTACTS_TOPIC, ids["Contacts"])
+        self._contact_layouts: dict[int, schema.ContactsLayout] = {}
         self.signals = None
         if signals:  # a protocol controller's signals(), under a schema generated for them
             self.signals = schema.SignalsLayout(list(signals))
@@ -113,6 +117,7 @@ class McapSink:
                 "rerun_recording_id": recording_id,
                 "passive": json.dumps(passive or {}),
                 "signals": json.dumps([list(x) for x in signals or []]),
+                "contact_geoms": json.dumps([geom_label(model, g) for g in range(model.ngeom)]),
                 **versions(),
             },
         )
@@ -130,7 +135,35 @@ class McapSink:
             steps = steps[pick]
             if not len(steps):
                 return
+        if block.contacts is not None:
+            self._write_contacts(block.contacts, steps)
         self._write(arrays, steps)
+
+    def _write_contacts(self, cp, steps: np.ndarray) -> None:
+        """The contacts of the kept steps, one message per step in contact, as runs of steps
+        with equal counts (one message layout per run)."""
+        cp_steps = cp.step
+        keep = np.isin(cp_steps, steps)
+        if not keep.any():
+            return
+        cp_steps = cp_steps[keep]
+        geom, pos, dist = cp.geom[keep], cp.pos[keep], cp.dist[keep]
+        seq, first, counts = np.unique(cp_steps, return_index=True, return_counts=True)
+        cuts = np.flatnonzero(np.diff(counts)) + 1  # where the count changes
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(seq)], strict=True):
+            c = int(counts[lo])
+            rows = (first[lo:hi, None] + np.arange(c)).ravel()  # contacts of these steps
+            m = hi - lo
+            values = {"geom1": geom[rows, 0].reshape(m, c), "geom2": geom[rows, 1].reshape(m, c),
+                      "position": pos[rows].reshape(m, 3 * c),
+                      "distance": dist[rows].reshape(m, c)}  # fmt: skip
+            layout = self._contact_layouts.setdefault(c, schema.ContactsLayout(c))
+            records = np.zeros(m, message_dtype(layout.dtype))  # the template cache is per
+            layout.fill_constants(records["data"])  # channel and length, not per layout
+            for fname, column in values.items():
+                records["data"][fname] = column
+            times = fill_headers(records, self.contacts_channel, seq[lo:hi], self.period_ns)
+            self.w.write_block(self.contacts_channel, records, times, flush=False)
 
     def _write(self, arrays: dict, steps: np.ndarray) -> None:
         arrays["held"] = arrays["l"] >= 0

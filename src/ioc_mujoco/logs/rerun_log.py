@@ -28,6 +28,7 @@ POSE_EVERY = 20  # steps between 3D poses of a full-rate recording (50 Hz)
 TRAIL_EVERY = 100  # steps between frames of the tip's trace (10 Hz)
 TRAIL_SAMPLES = 100  # 3D samples (100 Hz) a trace frame spans: the last 1 s
 GHOST_ALPHA = 0.25
+CONTACTS_ENTITY = "arm/contact_points"  # world positions of the contacts (logs.contacts)
 TRACKING = ("q_ref", "q (plant)", "x̂1 (neural)")  # the columns of tracking/<joint>
 TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
@@ -180,6 +181,7 @@ class RerunLogger:
         self.kin = ArmKinematics(model, self.joints)
         self._tips: list[np.ndarray] = []  # 3D samples of the tip, for the trace
         self._tip_steps: list[int] = []
+        self._touching = False  # the last step drawn had contacts (the next one clears them)
 
     @staticmethod
     def pose_steps(every: int, period: float) -> int:
@@ -198,6 +200,8 @@ class RerunLogger:
                 rgba = (np.array(geom.rgba) * [1, 1, 1, alpha] * 255).astype(np.uint8)
                 log(f"{root}/{geom.body}/{leaf}", *_draw(geom, rgba), static=True)
         log("arm/tip_trace", rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
+            static=True)  # fmt: skip
+        log(CONTACTS_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[[255, 0, 200]]),
             static=True)  # fmt: skip
         for entity, names, colors, _, _ in self._series():
             if self.every > 1:  # min and max of each bucket, in the series' colour
@@ -278,6 +282,27 @@ class RerunLogger:
             if root == "arm":
                 self._trace(s3, tip)
 
+    def log_contacts(self, cp, steps: np.ndarray) -> None:
+        """The contact points (``arms.contacts.ContactPoints``) of the steps of a block: at
+        every step in contact and at the first step after (an empty set clears them); with
+        envelopes, at the 3D poses' steps only."""
+        counts = cp.counts(steps)
+        touching = counts > 0
+        if self.every > 1:
+            draw = steps % self.pose_every == 0
+        else:
+            before = np.r_[self._touching, touching[:-1]]
+            draw = touching | before
+        if len(steps):
+            self._touching = bool(touching[-1])
+        if not draw.any():
+            return
+        rows = np.isin(cp.step, steps[draw])
+        self.stream.send_columns(
+            CONTACTS_ENTITY, indexes=self._times(steps[draw]),
+            columns=rr.Points3D.columns(positions=cp.pos[rows]).partition(counts[draw]),
+        )  # fmt: skip
+
     def _envelopes(self, a: dict, steps: np.ndarray, controlled: np.ndarray) -> None:
         """Per bucket of ``every`` steps, the min and max of each series, at the bucket's start.
 
@@ -345,7 +370,9 @@ class RerunSink:
         return self.logger
 
     def __call__(self, block) -> None:
-        self._started()
+        logger = self._started()
+        if block.contacts is not None:  # independent of the series' buckets: sent at once
+            logger.log_contacts(block.contacts, block.steps)
         self._blocks.append((block.arrays(), block.steps))
         self._pending += block.hi - block.lo
         if self._pending >= self.flush_steps:

@@ -26,13 +26,19 @@ MESSAGES: dict[str, list[tuple[str, str]]] = {
     "Covariance": [("trace1", "double"), ("trace2", "double")],
     "CostTerms": [("V", "double"), ("dV", "double"), ("yu", "double"), ("l", "double"),
                   ("condition10_held", "bool")],
+    # the contact points of one step: geom ids (names: the log's contact_geoms metadata),
+    # world positions (x, y, z per contact) and signed distances (< 0: penetration)
+    "Contacts": [("geom1", "fixed32"), ("geom2", "fixed32"), ("position", "double"),
+                 ("distance", "double")],
 }  # fmt: skip
 
 _TYPES = {
     "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
     "bool": descriptor_pb2.FieldDescriptorProto.TYPE_BOOL,
     "string": descriptor_pb2.FieldDescriptorProto.TYPE_STRING,
+    "fixed32": descriptor_pb2.FieldDescriptorProto.TYPE_FIXED32,
 }
+_WIRE = {"double": (8, "<f8"), "bool": (1, "u1"), "fixed32": (4, "<u4")}  # bytes, dtype
 
 
 def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
@@ -79,10 +85,9 @@ def _varint(value: int) -> bytes:
 def _packed(number: int, fname: str, ftype: str, count: int) -> tuple[list, dict]:
     """The dtype entries and constant header bytes of one packed repeated field of ``count``
     values: its tag and length are constants, its values a slot named after the field."""
-    width = 8 if ftype == "double" else 1
+    width, dtype = _WIRE[ftype]
     head = _varint((number << 3) | 2) + _varint(width * count)  # wire type 2: packed
-    entries = [(f"_{fname}", "u1", (len(head),)),
-               (fname, "<f8" if ftype == "double" else "u1", (count,))]  # fmt: skip
+    entries = [(f"_{fname}", "u1", (len(head),)), (fname, dtype, (count,))]
     return entries, {f"_{fname}": np.frombuffer(head, np.uint8)}
 
 
@@ -132,6 +137,26 @@ class TopicLayout(_FixedLayout):
         for key, value in values.items():
             arr[key] = value
         return arr
+
+
+@dataclass
+class ContactsLayout(_FixedLayout):
+    """Fixed byte layout of an ``ioc_mujoco.Contacts`` message of ``count`` contact points.
+
+    Messages of one count share it: a block's contacts are written as runs of equal counts.
+    """
+
+    count: int
+
+    def __post_init__(self) -> None:
+        sizes = {"geom1": 1, "geom2": 1, "position": 3, "distance": 1}
+        fields, consts = [], {}
+        for number, (fname, ftype) in enumerate(MESSAGES["Contacts"], start=1):
+            entries, const = _packed(number, fname, ftype, sizes[fname] * self.count)
+            fields += entries
+            consts.update(const)
+        self.dtype = np.dtype(fields)
+        self._consts = consts
 
 
 def padded_varint(values: np.ndarray, width: int = 5) -> np.ndarray:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from ..errors import UserError
 
 TF_TOPIC = "/tf"
+CONTACTS_TOPIC = "/arm/contacts"  # ioc_mujoco.Contacts, only at steps with contacts
 TF_EVERY = 10  # /tf at 100 Hz: Foxglove's 3D panel needs no more, and it is 3 messages a sample
 
 

@@ -9,7 +9,7 @@ from xml.etree import ElementTree
 import mujoco
 import numpy as np
 
-from ..arms.mjcf import home_qpos, layout, to_torque
+from ..arms.mjcf import choose_joints, home_qpos, joint_name, layout, to_torque
 from ..errors import ScenarioError
 from ..resources import models_dir, shipped_models
 from ..scenario import Scenario
@@ -51,12 +51,15 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
                      f"scenario's {p.timestep:g} s (control period / substeps)")  # fmt: skip
     spec.option.timestep = p.timestep
     spec.option.integrator = _INTEGRATORS[p.integrator]
-    if p.actuation == "torque":
-        changed = to_torque(spec)
+    exclude_contacts(spec, p.exclude_contacts)
+    if p.actuation == "torque":  # only the servos of the joints to control become motors
+        m0 = _compile(spec)
+        chosen, _ = choose_joints(m0, p.joints, servos=True)
+        changed = to_torque(spec, {joint_name(m0, j) for j in chosen})
         if changed:
             notes.append(f"{path.name}: servos {', '.join(changed)} are torque motors "
                          "(plant.actuation = torque)")  # fmt: skip
-    lay = layout(_compile(spec), "plant.model")
+    lay = layout(_compile(spec), "plant.model", p.joints)
     n = scenario.n_joints
     if lay.n_joints != n:
         raise ScenarioError(
@@ -67,6 +70,11 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
     joints = [by_name[name] for name in lay.joint_names]
     if perturbed:
         _perturb(spec, joints, p, with_payload=p.payload_mass > 0 or bool(scenario.event))
+    unlimited = [j for j, limit in zip(lay.joint_names, p.torque_limit, strict=True)
+                 if math.isinf(limit)]  # fmt: skip
+    if unlimited and perturbed:
+        notes.append(f"{path.name}: no force limit on {', '.join(unlimited)}: the torque there "
+                     "is unlimited")  # fmt: skip
     acts = list(spec.actuators)
     for a, gear, limit in zip(lay.actuators, lay.gear, p.torque_limit, strict=True):
         motor = acts[a]
@@ -76,6 +84,17 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             motor.ctrlrange = [-limit / abs(gear), limit / abs(gear)]
     return spec, notes
+
+
+def exclude_contacts(spec: mujoco.MjSpec, pairs) -> None:
+    """No contact between each pair of bodies (``plant.exclude_contacts``), as MJCF's
+    <contact><exclude> does."""
+    bodies = {b.name for b in spec.bodies}
+    for i, pair in enumerate(pairs):
+        for name in pair:
+            if name not in bodies:
+                raise ScenarioError(f"plant.exclude_contacts[{i}]: no body {name!r} in the model")
+        spec.add_exclude(bodyname1=pair[0], bodyname2=pair[1])
 
 
 def load_spec(path: Path, where: str) -> mujoco.MjSpec:
@@ -155,7 +174,8 @@ def _perturb(spec: mujoco.MjSpec, joints: list, p, with_payload: bool) -> None:
 
 class MujocoArm:
     """MuJoCo plant; the torque is applied through the motors' ``ctrl`` (torque / gear), held
-    for n substeps. Passive joints move under the physics alone; other actuators stay at 0."""
+    for n substeps. Passive joints move under the physics alone; other actuators hold their
+    stated ctrl (``ArmLayout.passive_ctrl``)."""
 
     def __init__(self, scenario: Scenario):
         self.spec, self.notes = build_spec(scenario)
@@ -163,8 +183,11 @@ class MujocoArm:
         self.assets = assets_of(self.spec)
         self.xml = portable_xml(self.spec)
         self.data = mujoco.MjData(self.model)
-        self.layout = layout(self.model)
+        self.layout = layout(self.model, joints=scenario.plant.joints)
         lay = self.layout
+        # Gripper servos, tendon actuators and motors of joints left out hold a stated ctrl
+        self._passive_act = list(lay.passive_actuator_ids)
+        self._passive_ctrl = list(lay.passive_ctrl)
         self.joint_names = lay.joint_names
         self.torque_limit = tuple(float(x) for x in scenario.plant.torque_limit)
         self.n_substeps = int(round(scenario.control.period / scenario.plant.timestep))
@@ -183,6 +206,7 @@ class MujocoArm:
         self.data.qpos[:] = self._home  # passive joints start where the file puts them
         self.data.qpos[self._qadr] = self._q0
         self.data.qvel[self._dadr] = self._dq0
+        self.data.ctrl[self._passive_act] = self._passive_ctrl
         mujoco.mj_forward(self.model, self.data)
 
     def state(self) -> tuple[list[float], list[float]]:

@@ -29,6 +29,7 @@ class Block:
     hi: int
     rows: np.ndarray  # (hi - lo, columns), owned by the block
     inputs: BlockInputs
+    contacts: object = None  # the states' contact points (logs.contacts.ContactScanner sets it)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The named arrays of a Result for these steps (``result.split_rows``), references and

@@ -60,6 +60,11 @@ class PlantSpec:
     coulomb_friction: tuple = field(
         default=0.0, **_meta(shape=("N",), nonnegative=True, broadcast=True)
     )
+    # The joints to control: names, shell-style globs ("joint[1-7]") or "re:REGEX" patterns;
+    # empty: every joint with a motor but for those coupled to another (arms.mjcf)
+    joints: tuple = field(default=(), **_meta(strings=1))
+    # [[body, body], ...]: pairs of bodies whose contacts the plant leaves out
+    exclude_contacts: tuple = field(default=(), **_meta(strings=2))
 
 
 @dataclass(frozen=True)
@@ -374,6 +379,8 @@ def _value(raw: Any, f, path: str, n: int, fail) -> Any:
         value = _number(raw, path, fail, allow_inf)
         _check_sign(np.array(value), meta, path, fail)
         return value
+    if "strings" in meta:
+        return validate_strings(raw, meta["strings"], path, fail)
     shape = tuple(n if d == "N" else d for d in meta["shape"])
     if meta.get("broadcast") and isinstance(raw, int | float) and not isinstance(raw, bool):
         raw = [raw] * shape[0]  # one number for every joint
@@ -392,6 +399,24 @@ def _value(raw: Any, f, path: str, n: int, fail) -> Any:
         if meta.get("nonsingular") and abs(np.linalg.det(mat)) <= 1e-300:
             fail(f"{path}[{i}]", "must be nonsingular (Pbar = K'PK must be positive definite)")
     return _tuple(arr)
+
+
+def validate_strings(raw: Any, width: int, path: str, fail) -> tuple:
+    """An array of strings (width 1), or of arrays of ``width`` strings each."""
+    if not isinstance(raw, list):
+        fail(path, f"must be an array, got {type(raw).__name__} {raw!r}")
+    out = []
+    for i, item in enumerate(raw):
+        where = f"{path}[{i}]"
+        items = [item] if width == 1 else item
+        if width > 1 and (not isinstance(item, list) or len(item) != width):
+            fail(where, f"must be an array of {width} strings, got {item!r}")
+        for k, s in enumerate(items):
+            if not isinstance(s, str) or not s:
+                fail(where if width == 1 else f"{where}[{k}]",
+                     f"must be a non-empty string, got {s!r}")  # fmt: skip
+        out.append(item if width == 1 else tuple(item))
+    return tuple(out)
 
 
 def _array(raw: Any, shape: tuple, path: str, fail, allow_inf: bool) -> np.ndarray:

@@ -9,6 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..arms.contacts import ContactProbe
 from ..errors import LogError
 from ..logs import rerun_log
 from ..logs.mcap_read import RunLog, iter_log, log_header
@@ -72,6 +73,7 @@ def replay(
                 logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
                                                every, part.signal_names)  # fmt: skip
                 logger.log_static()
+                probe = ContactProbe(model, part.joint_names)  # as the live run found them
             steps = part.steps
             edges = np.searchsorted(steps, np.arange(steps[0] - steps[0] % span,
                                                      steps[-1] + span + 1, span))  # fmt: skip
@@ -79,6 +81,8 @@ def replay(
                 if hi > lo:
                     logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()},
                                      steps[lo:hi])  # fmt: skip
+                    logger.log_contacts(probe.at(part.arrays["q"][lo:hi], steps[lo:hi]),
+                                        steps[lo:hi])  # fmt: skip
             states += len(steps)
             last = part
     finally:
