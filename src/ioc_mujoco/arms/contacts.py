@@ -99,26 +99,29 @@ class ContactProbe:
         if not self.active or not len(q):
             return ContactPoints.empty()
         m, d = self.model, self.data
-        full = self.qpos0.copy()
-        out_step, out_geom, out_pos, out_dist = [], [], [], []
-        for k, row in enumerate(q):
-            if not np.all(np.isfinite(row)):
-                continue
-            full[self.qadr] = row
-            d.qpos[:] = full
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
+        poses = np.tile(self.qpos0, (len(q), 1))
+        poses[:, self.qadr] = q
+        ok = np.isfinite(q).all(axis=1)
+        rows, counts, geom, pos, dist = [], [], [], [], []
+        kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
+        qpos = d.qpos
+        for k in np.flatnonzero(ok).tolist():  # the per-pose work kept to MuJoCo's own calls
+            qpos[:] = poses[k]
+            kinematics(m, d)
+            collision(m, d)
             count = d.ncon
             if count:
-                c = d.contact
-                out_step.append(np.full(count, steps[k], np.int64))
-                out_geom.append(np.sort(c.geom[:count], axis=1))
-                out_pos.append(c.pos[:count].copy())
-                out_dist.append(c.dist[:count].copy())
-        if not out_step:
+                c = d.contact  # ncon long; views into MjData: copied
+                rows.append(k)
+                counts.append(count)
+                geom.append(c.geom.copy())
+                pos.append(c.pos.copy())
+                dist.append(c.dist.copy())
+        if not rows:
             return ContactPoints.empty()
-        return ContactPoints(np.concatenate(out_step), np.concatenate(out_geom).astype(np.int32),
-                             np.concatenate(out_pos), np.concatenate(out_dist))  # fmt: skip
+        return ContactPoints(np.repeat(steps[rows], counts).astype(np.int64),
+                             np.sort(np.concatenate(geom), axis=1).astype(np.int32),
+                             np.concatenate(pos), np.concatenate(dist))  # fmt: skip
 
     def pairs_at(self, q: np.ndarray) -> set[tuple[int, int]]:
         """The geom pairs in contact at any row of q."""

@@ -185,6 +185,9 @@ def choose_joints(m: mujoco.MjModel, patterns=(), servos: bool = False,
         for j, reason in coupled.items():  # the coupling says more than a missing actuator
             why[j] = reason + (f"; {why[j]}" if j in why else "")
         return chosen, why
+    for j in why:
+        if j in coupled:
+            why[j] = f"{coupled[j]}; {why[j]}"
     chosen_set: set[int] = set()
     for i, pattern in enumerate(patterns):
         try:
@@ -200,9 +203,7 @@ def choose_joints(m: mujoco.MjModel, patterns=(), servos: bool = False,
                 raise ScenarioError(f"{where}[{i}]: joint '{names[j]}' cannot be controlled: "
                                     f"{why[j]}")  # fmt: skip
         chosen_set.update(hits)
-    for j in range(m.njnt):
-        if j not in chosen_set:
-            why.setdefault(j, "not in plant.joints")
+    why = {j: "not in plant.joints" for j in range(m.njnt) if j not in chosen_set}
     return sorted(chosen_set), why
 
 

@@ -71,3 +71,27 @@ def contact_note(summary: dict) -> str | None:
                       for c in hits[:4])  # fmt: skip
     more = f", and {len(hits) - 4} more pairs" if len(hits) > 4 else ""
     return f"the arm touched itself or the world: {shown}{more} (summary: contacts)"
+
+
+def decode_contacts(seqs: list, payloads: list) -> ContactPoints:
+    """The contact points of /arm/contacts messages (their steps and raw payloads, as the MCAP
+    reader gathers them: arrays of fixed-size rows or lists of bytes), in step order."""
+    from .schema import message_class
+
+    cls = message_class("Contacts")
+    steps, geoms, pos, dist = [], [], [], []
+    for seq, part in zip(seqs, payloads, strict=True):
+        rows = [bytes(r) for r in part] if isinstance(part, np.ndarray) else part
+        for k, data in zip(np.asarray(seq).tolist(), rows, strict=True):
+            msg = cls.FromString(data)
+            count = len(msg.geom1)
+            steps += [k] * count
+            geoms += list(zip(msg.geom1, msg.geom2, strict=True))
+            pos += list(msg.position)
+            dist += list(msg.distance)
+    if not steps:
+        return ContactPoints.empty()
+    order = np.argsort(np.array(steps), kind="stable")
+    return ContactPoints(np.array(steps, np.int64)[order],
+                         np.array(geoms, np.int32).reshape(-1, 2)[order],
+                         np.array(pos).reshape(-1, 3)[order], np.array(dist)[order])  # fmt: skip

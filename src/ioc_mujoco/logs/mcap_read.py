@@ -57,6 +57,7 @@ class RunLog:
     counts: dict[str, int] = field(default_factory=dict)
     assets: dict[str, bytes] = field(default_factory=dict)  # the model's mesh/texture files
     signal_names: tuple[str, ...] = ()  # columns of arrays["signals"], a controller's signals()
+    contacts: object = None  # arms.contacts.ContactPoints of /arm/contacts (None: no topic)
 
     @property
     def t(self) -> np.ndarray:
@@ -319,7 +320,17 @@ def read_log(path: str | Path) -> RunLog:
                                                     channels, path)  # fmt: skip
     return RunLog(**head, steps=steps, arrays=arrays, summary=_summary(metadata),
                   recovered=not complete, problem=problem if not complete else None,
-                  counts=counts, signal_names=signal_names)  # fmt: skip
+                  counts=counts, signal_names=signal_names,
+                  contacts=_contacts(channels))  # fmt: skip
+
+
+def _contacts(channels: _Channels):
+    if CONTACTS_TOPIC not in channels.topic.values():
+        return None
+    from .contacts import decode_contacts
+
+    return decode_contacts(channels.seq.get(CONTACTS_TOPIC, []),
+                           channels.payload.get(CONTACTS_TOPIC, []))  # fmt: skip
 
 
 def read_log_thinned(path: str | Path, max_rows: int = 200_000) -> RunLog:
@@ -373,7 +384,8 @@ def iter_log(path: str | Path, rows: int = 20_000, align: int = 1):
                       summary=_summary(scan.metadata) if final else None,
                       recovered=final and not scan.complete,
                       problem=scan.problem if final and not scan.complete else None,
-                      counts=counts, signal_names=signal_names)  # fmt: skip
+                      counts=counts, signal_names=signal_names,
+                      contacts=_contacts(chans))  # fmt: skip
 
     state = TOPICS[0].name
     for _ in scan.records(path):

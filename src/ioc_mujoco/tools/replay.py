@@ -9,7 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ..arms.contacts import ContactProbe
+from ..arms.contacts import ContactPoints, ContactProbe
 from ..errors import LogError
 from ..logs import rerun_log
 from ..logs.mcap_read import RunLog, iter_log, log_header
@@ -23,6 +23,17 @@ def compile_model(log: RunLog) -> mujoco.MjModel:
         raise LogError(
             f"{log.path}: its model.xml does not compile: {exc}".splitlines()[0]
         ) from None
+
+
+def contacts(part: RunLog, lo: int, hi: int, probe: ContactProbe) -> ContactPoints:
+    """The contact points of rows lo..hi of a piece of a log: those it logged, else found again
+    from its positions."""
+    steps = part.steps[lo:hi]
+    if part.contacts is None:
+        return probe.at(part.arrays["q"][lo:hi], steps)
+    cp = part.contacts
+    keep = (cp.step >= steps[0]) & (cp.step <= steps[-1])
+    return ContactPoints(cp.step[keep], cp.geom[keep], cp.pos[keep], cp.dist[keep])
 
 
 @dataclass
@@ -73,7 +84,7 @@ def replay(
                 logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
                                                every, part.signal_names)  # fmt: skip
                 logger.log_static()
-                probe = ContactProbe(model, part.joint_names)  # as the live run found them
+                probe = ContactProbe(model, part.joint_names)  # for a log without contacts
             steps = part.steps
             edges = np.searchsorted(steps, np.arange(steps[0] - steps[0] % span,
                                                      steps[-1] + span + 1, span))  # fmt: skip
@@ -81,8 +92,7 @@ def replay(
                 if hi > lo:
                     logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()},
                                      steps[lo:hi])  # fmt: skip
-                    logger.log_contacts(probe.at(part.arrays["q"][lo:hi], steps[lo:hi]),
-                                        steps[lo:hi])  # fmt: skip
+                    logger.log_contacts(contacts(part, lo, hi, probe), steps[lo:hi])
             states += len(steps)
             last = part
     finally:

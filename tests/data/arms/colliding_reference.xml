@@ -7,7 +7,7 @@
   <default>
     <joint damping="0.5" armature="0.02"/>
     <geom type="capsule" size="0.025" rgba="0.6 0.6 0.7 1"/>
-    <motor ctrlrange="-1 1" gear="30"/>
+    <motor ctrlrange="-30 30"/>
   </default>
   <worldbody>
     <geom name="post" type="cylinder" fromto="0 0 0 0 0 0.25" size="0.05" rgba="0.3 0.3 0.3 1"/>
