@@ -3,17 +3,21 @@ joint ranges and self-collision, by kinematics only (``contacts.ContactProbe``),
 
 A derived reference is ``q0_i + s(t) a_i sin(w_i t)`` (``s``: the blend from rest), linear in
 each amplitude a_i. The trajectory is sampled so that no joint moves more than ``SAMPLE_STEP``
-between two checked poses. Where a pose brings two geoms into contact that were not in contact
-at the start pose, the amplitude of one controlled joint between their two bodies shrinks by
-``SHRINK``: the joint whose shrinking frees most of the colliding poses. Rounds repeat until the
-trajectory is free (or ``MAX_ROUNDS``). Contacts present at the start pose are not avoided:
-they are reported, and ``plant.exclude_contacts`` leaves them out when the user asks.
+between two checked poses, over the blend and one common period of the sines after it (the
+derived frequencies are multiples of 0.1 rad/s: the trajectory repeats every 62.8 s). Where a
+pose brings two geoms into contact that were not in contact at the start pose, the amplitude of
+one controlled joint between their two bodies shrinks by ``SHRINK``: the joint whose shrinking
+frees most of the colliding poses (one joint a round, so that the shrinking is shared among
+the joints that cause it); rounds repeat until the trajectory is free (or ``MAX_ROUNDS``).
+Contacts present at the start pose are not avoided: they are reported, and
+``plant.exclude_contacts`` leaves them out when the user asks.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import mujoco
 import numpy as np
@@ -38,12 +42,34 @@ class ReachCheck:
     samples: int  # poses checked per round
 
 
+def period(omegas, limit: int = 1000) -> float:
+    """The common period of sines of these angular frequencies (inf: none found with
+    frequencies that are fractions of denominator up to ``limit``)."""
+    fracs = [Fraction(float(w)).limit_denominator(limit) for w in omegas if w != 0]
+    if not fracs or any(abs(float(f) - w) > 1e-12 for f, w in zip(fracs, omegas, strict=False)):
+        return math.inf
+    den = math.lcm(*(f.denominator for f in fracs))
+    step = math.gcd(*(f.numerator * (den // f.denominator) for f in fracs))
+    return 2.0 * math.pi * den / step  # the largest w0 with every w a multiple: 2 pi / w0
+
+
 def _times(amps, omegas, duration: float, blend: float) -> np.ndarray:
-    # the quintic blend's slope peaks at 1.875 / blend: a bound on each joint's speed
-    speed = max([abs(a) * (w + (1.875 / blend if blend > 0 else 0.0))
-                 for a, w in zip(amps, omegas, strict=True)] + [1e-12])  # fmt: skip
-    count = int(math.ceil(duration * speed / SAMPLE_STEP)) + 1
-    return np.linspace(0.0, duration, max(count, 2))
+    """Times to check: no joint moves more than SAMPLE_STEP between two, over the blend (its
+    quintic's slope peaks at 1.875 / blend) and over one common period of the sines after it
+    (the trajectory repeats from there), or the run where it is shorter."""
+    end = min(duration, blend + period(omegas))
+    speed = max([abs(a) * w for a, w in zip(amps, omegas, strict=True)] + [1e-12])
+    parts, start = [], 0.0
+    if blend > 0:
+        stop = min(blend, end)
+        fast = max([abs(a) * (w + 1.875 / blend) for a, w in zip(amps, omegas, strict=True)]
+                   + [1e-12])  # fmt: skip
+        parts.append(np.linspace(0.0, stop, int(math.ceil(stop * fast / SAMPLE_STEP)) + 2))
+        start = stop
+    if end > start:
+        count = int(math.ceil((end - start) * speed / SAMPLE_STEP)) + 2
+        parts.append(np.linspace(start, end, count)[1 if parts else 0 :])
+    return np.concatenate(parts) if parts else np.zeros(1)
 
 
 def _poses(q0, amps, omegas, t, blend) -> np.ndarray:
