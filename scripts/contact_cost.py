@@ -1,26 +1,29 @@
-"""What the contact search costs a run without logs, side by side in one process.
+"""What the contact search costs a run, per step, timed in one process.
 
-    python scripts/contact_cost.py --duration 5 --repeats 3
+    python scripts/contact_cost.py --duration 5 --repeats 5
 
-A run without logs finds its contacts on the loop's thread, between blocks (with logs, on the
-writer thread). Per arm this times ``simulate(keep="none")`` as it is and with the contact
-search turned off (every block handed on without contacts), alternating, and prints the median
-of each and their ratio. The arms: the shipped two-link and seven-joint models (no geom pair
-can touch: the search is skipped), two arm files of tests/data/arms, and gen3 and panda from
+Per arm: a run without logs (``simulate(keep="all")``) with the contact search turned off
+(every block handed on without contacts), and the search alone (``ContactProbe.at``) over the
+same run's states; each the fastest of ``repeats`` (CPU time of this process, so that other
+processes on the machine weigh less), in microseconds per step. A run without logs does the
+search on the loop's thread, between blocks (with logs, on the writer thread): its cost there is
+run + search. The arms: the shipped two-link and seven-joint models (no geom pair can touch: the
+search is skipped), two arm files of tests/data/arms, and gen3 and panda from
 ``../shared/menagerie`` when it is there.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
 from ioc_mujoco import api
-from ioc_mujoco.arms.contacts import ContactPoints
+from ioc_mujoco.arms.contacts import ContactPoints, ContactProbe
 from ioc_mujoco.logs import contacts
+from ioc_mujoco.plants import make_plant
+from ioc_mujoco.run import kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,37 +46,44 @@ def _arms(tmp: Path) -> dict[str, str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    real = contacts.ContactScanner.__call__
 
     def off(self, block):  # the blocks go on, without contacts
         block.contacts = ContactPoints.empty()
 
-    print("| arm | contacts searched | run with search (s) | without (s) | ratio |")
-    print("|---|---|---|---|---|")
+    real = contacts.ContactScanner.__call__
+    print("| arm | engine | contacts searched | run (µs/step) | search (µs/step) | "
+          "(run + search) / run |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for label, model in _arms(Path(tmp)).items():
             s = api.resolve("default", model=None if model == "two_link_planar" else model,
                             duration=args.duration)  # fmt: skip
-            times = {"on": [], "off": []}
-            active = None
-            for _ in range(args.repeats):
-                for mode in ("on", "off"):
-                    contacts.ContactScanner.__call__ = real if mode == "on" else off
-                    start = time.perf_counter()
-                    r = api.simulate(s, keep="none")
-                    times[mode].append(time.perf_counter() - start)
-            contacts.ContactScanner.__call__ = real
-            from ioc_mujoco.arms.contacts import can_collide
-            from ioc_mujoco.plants import make_plant
-
-            active = can_collide(make_plant(s).model)
-            on, off_ = statistics.median(times["on"]), statistics.median(times["off"])
+            plant = make_plant(s)
+            engine = "c" if kernel.applies(plant, api.build_controller(s, plant)) else "python"
+            contacts.ContactScanner.__call__ = off
+            try:
+                runs = []
+                for _ in range(args.repeats):
+                    start = time.process_time()
+                    r = api.simulate(s, keep="all")
+                    runs.append(time.process_time() - start)
+            finally:
+                contacts.ContactScanner.__call__ = real
             assert not r.summary["diverged"]
+            probe = ContactProbe(plant.model, plant.joint_names)
+            searches = []
+            for _ in range(args.repeats):
+                start = time.process_time()
+                probe.at(r.q)
+                searches.append(time.process_time() - start)
+            steps = len(r.q)
+            run_us, search_us = 1e6 * min(runs) / steps, 1e6 * min(searches) / steps
+            searched = "yes" if probe.active else "no (no pair can touch)"
             print(
-                f"| {label} | {'yes' if active else 'no (no pair can touch)'} | {on:.3f} | "
-                f"{off_:.3f} | {on / off_:.2f} |"
+                f"| {label} | {engine} | {searched} | {run_us:.1f} | {search_us:.1f} | "
+                f"{(run_us + search_us) / run_us:.2f} |"
             )
 
 

@@ -111,7 +111,7 @@ def _run_row(label: str, kind: str, res: dict) -> str:
     mean = f"{1e3 * sum(rms) / len(rms):.3g}" if rms else "—"
     steps = s["steps"] + 1
     contacts = "; ".join(f"{c['geoms'][0]} \\| {c['geoms'][1]}: {c['steps']} "
-                         f"({100 * c['steps'] / steps:.2g} %)"
+                         f"({100 * c['steps'] / steps:.3g} %)"
                          for c in s["contacts"]) or "none"  # fmt: skip
     return f"| {label} | {kind} | {res['code']} | {worst} | {mean} | {contacts} |"
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import rerun_checks
 
 from ioc_mujoco import api
 from ioc_mujoco.arms.mjcf import layout, to_torque
@@ -49,12 +50,7 @@ def test_every_arm_runs_from_the_cli_with_logs_that_check(name, kind, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["diverged"]
     assert all(math.isfinite(v) for v in summary["rms_error_rad"])
-    for check in (
-        ["mcap", "check", str(out / "run.mcap")],
-        ["rrd", "verify", str(out / "run.rrd")],
-    ):
-        done = subprocess.run([RERUN, *check], capture_output=True, text=True)
-        assert done.returncode == 0, done.stdout + done.stderr
+    rerun_checks(out)
     log = read_log(out / "run.mcap")
     assert len(log.joint_names) == {"gear": 2, "include": 3, "gravity": 2, "seven": 7,
                                     "servo": 5}[name]  # fmt: skip

@@ -12,6 +12,7 @@ import tomllib
 import mujoco
 import numpy as np
 import pytest
+from conftest import rrd_rows
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -166,17 +167,9 @@ def test_cli_checks_pass_on_both_files(logged):
 
 def _rrd_series(path, entity, column=0):
     """(steps, values) of one column of a scalar entity, read back with RrdReader."""
-    from rerun.chunk import RrdReader
-
-    steps, values = [], []
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != entity:
-            continue
-        rb = chunk.to_record_batch()
-        if "step" not in rb.schema.names:
-            continue
-        steps += rb.column("step").to_pylist()
-        values += [v[column] for v in rb.column("Scalars:scalars").to_pylist()]
+    rows = rrd_rows(path, entity, "Scalars:scalars")
+    steps = [step for step, _ in rows]
+    values = [v[column] for _, v in rows]
     order = np.argsort(steps, kind="stable")
     return np.array(steps)[order], np.array(values)[order]
 

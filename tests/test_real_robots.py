@@ -12,6 +12,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import rerun_checks, rrd_rows
 
 from ioc_mujoco import api
 from ioc_mujoco.arms.contacts import ContactProbe, can_collide, geom_label
@@ -22,7 +23,6 @@ from ioc_mujoco.plants import make_plant
 
 DATA = Path(__file__).parent / "data" / "arms"
 CLI = [sys.executable, "-m", "ioc_mujoco"]
-RERUN = str(Path(sys.executable).with_name("rerun"))
 GRIPPER = str(DATA / "tendon_gripper.xml")
 FINGER = str(DATA / "finger_slide.xml")
 BASE = str(DATA / "overlapping_base.xml")
@@ -205,19 +205,8 @@ def test_start_contacts_are_reported_and_excluded_only_when_asked(tmp_path):
 
 
 def _rrd_points(path, entity):
-    from rerun.chunk import RrdReader
-
-    out = {}
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != entity:
-            continue
-        rb = chunk.to_record_batch()
-        if "step" not in rb.schema.names:
-            continue
-        for step, pts in zip(rb.column("step").to_pylist(),
-                             rb.column("Points3D:positions").to_pylist(), strict=True):  # fmt: skip
-            out[step] = np.array(pts or [], dtype=float).reshape(-1, 3)
-    return out
+    return {step: np.array(pts or [], dtype=float).reshape(-1, 3)
+            for step, pts in rrd_rows(path, entity, "Points3D:positions")}  # fmt: skip
 
 
 def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
@@ -233,12 +222,7 @@ def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
     assert "world/fore (post | fore)" in notes[0] or "fore" in notes[0]
     assert "steps in contact, per geom pair  post | fore:" in proc.stdout
     summary = json.loads((out / "summary.json").read_text())
-    for check in (
-        ["mcap", "check", str(out / "run.mcap")],
-        ["rrd", "verify", str(out / "run.rrd")],
-    ):
-        done = subprocess.run([RERUN, *check], capture_output=True, text=True)
-        assert done.returncode == 0, done.stdout + done.stderr
+    rerun_checks(out)
     log = read_log(out / "run.mcap")
     names = json.loads(log.metadata["contact_geoms"])
     with open(out / "run.mcap", "rb") as f:

@@ -165,8 +165,8 @@ def run_one(run: RunSpec, logs: str | None = None, observers: tuple = ()) -> dic
         row["error"] = ""
         for key, value in summ.items():
             if key in ("scenario", "plant", "controller", "joint_names", "seed",
-                       "rms_error_window_s"):  # fmt: skip
-                continue
+                       "rms_error_window_s", "contacts") or isinstance(value, dict):  # fmt: skip
+                continue  # per-pair contacts and name tables: summary.json, not a CSV row
             if isinstance(value, list):
                 for i, v in enumerate(value):
                     row[f"{key}_{i + 1}"] = v
