@@ -5,6 +5,7 @@ MuJoCo's own computations on the running plant or on fresh MjData."""
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -148,7 +149,7 @@ def test_refused_only_when_no_controllable_joint_remains(tmp_path):
 # ------------------------------------------------------------------------------- contacts
 
 
-def _plant_contacts(s, r) -> dict[tuple[str, str], int]:
+def _plant_contacts(s, r) -> tuple[dict[tuple[str, str], int], int]:
     """Steps in contact per geom pair as the running plant's own mj_step finds them: the run's
     torques replayed open loop (one substep a period: the contacts of mj_step are those of the
     state it starts from), and mj_forward on the final state."""
@@ -157,9 +158,11 @@ def _plant_contacts(s, r) -> dict[tuple[str, str], int]:
     plant.reset()
     m, d = plant.model, plant.data
     counts: dict[tuple[str, str], int] = {}
+    touching = []
 
     def fold():
         pairs = {tuple(sorted(map(int, g))) for g in d.contact.geom[: d.ncon]}
+        touching.append(bool(pairs))
         for a, b in pairs:
             key = (geom_label(m, a), geom_label(m, b))
             counts[key] = counts.get(key, 0) + 1
@@ -170,7 +173,7 @@ def _plant_contacts(s, r) -> dict[tuple[str, str], int]:
         fold()
     mujoco.mj_forward(m, d)
     fold()
-    return counts
+    return counts, sum(touching)
 
 
 @pytest.mark.parametrize("model,overrides", [
@@ -181,8 +184,9 @@ def test_contacts_per_pair_match_the_running_plants_own(model, overrides):
     s = api.resolve(model=model, duration=3.0, overrides=["control.kind=pd", *overrides])
     r = api.simulate(s)
     found = {tuple(c["geoms"]): c["steps"] for c in r.summary["contacts"]}
-    assert found and found == _plant_contacts(s, r)
-    assert r.summary["contact_steps"] == max(found.values()) or len(found) > 1
+    counts, steps = _plant_contacts(s, r)
+    assert found and found == counts
+    assert r.summary["contact_steps"] == steps
 
 
 def test_start_contacts_are_reported_and_excluded_only_when_asked(tmp_path):
@@ -217,11 +221,15 @@ def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
     proc = _cli("run", "--model", COLLIDING, "--duration", "3", "--out", str(out), "--set",
                 "reference.1.amplitude=0.72", "--set", "control.kind=pd", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    notes = [line for line in proc.stderr.splitlines() if "the arm touched" in line]
-    assert len(notes) == 1 and "upper/world (fore | post)" not in notes[0]
-    assert "world/fore (post | fore)" in notes[0] or "fore" in notes[0]
-    assert "steps in contact, per geom pair  post | fore:" in proc.stdout
     summary = json.loads((out / "summary.json").read_text())
+    (pair,) = summary["contacts"]
+    share = 100 * pair["steps"] / (summary["steps"] + 1)
+    notes = [line for line in proc.stderr.splitlines() if "the arm touched" in line]
+    assert notes == [
+        f"ioc-mujoco: note: the arm touched itself or the world: world/fore "
+        f"(post | fore) {share:.0f} % of the steps (summary: contacts)"
+    ]
+    assert f"steps in contact, per geom pair  post | fore: {pair['steps']}" in proc.stdout
     rerun_checks(out)
     log = read_log(out / "run.mcap")
     names = json.loads(log.metadata["contact_geoms"])
@@ -336,3 +344,18 @@ def test_can_collide_agrees_with_mujoco(path):
     if not can_collide(m):
         assert found == 0
     assert can_collide(m) == (path in (GRIPPER, BASE, COLLIDING))
+
+
+FOXGLOVE = Path(__file__).parent / "foxglove"
+
+
+@pytest.mark.skipif(not (FOXGLOVE / "node_modules").is_dir() or shutil.which("node") is None,
+                    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)")  # fmt: skip
+def test_foxglove_reads_the_contacts_topic(tmp_path):
+    s = api.resolve(model=BASE, duration=0.5)
+    api.simulate(s, out=tmp_path, rrd=False)
+    done = subprocess.run(["node", str(FOXGLOVE / "read_mcap.js"), str(tmp_path / "run.mcap")],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout)
+    assert got["counts"]["/arm/contacts"] == 501 and got["ordered"]

@@ -77,7 +77,8 @@ def print_summary(summary: dict, out: Path | None) -> None:
         lines.append(("torque unlimited (no force limit)", ", ".join(s["torque_unlimited"])))
     if "contacts" in s:
         pairs = [f"{c['geoms'][0]} | {c['geoms'][1]}: {c['steps']}" for c in s["contacts"]]
-        lines.append(("steps in contact, per geom pair", "; ".join(pairs) or "none"))
+        more = f"; and {len(pairs) - 6} more pairs (summary.json)" if len(pairs) > 6 else ""
+        lines.append(("steps in contact, per geom pair", "; ".join(pairs[:6]) + more or "none"))
     if s["interrupted"]:
         lines.append(("interrupted", "yes: the logs hold the steps done"))
     if out is not None:
