@@ -258,7 +258,7 @@ def _start_run(tmp_path, duration=300):
     out = tmp_path / "run"
     proc = subprocess.Popen(CLI + ["run", "--duration", str(duration), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    mcap = out / "run.mcap"
+    mcap = out / "run.mcap.partial"  # its name while it is written
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait for a few blocks on disk
         if mcap.exists() and mcap.stat().st_size > 2_000_000:
@@ -296,11 +296,12 @@ def test_sigkill_is_recovered(tmp_path):
     proc, out = _start_run(tmp_path)
     proc.kill()
     proc.wait(timeout=30)
-    log = read_log(out / "run.mcap")
+    assert not (out / "run.mcap").exists()  # a killed writer's file keeps its temporary name
+    log = read_log(out / "run.mcap.partial")
     assert log.recovered and len(log.steps) >= 1000
     assert np.array_equal(log.steps, np.arange(len(log.steps)))  # whole blocks, no gaps
     rrd = tmp_path / "recovered.rrd"
-    done = subprocess.run(CLI + ["replay", str(out / "run.mcap"), "--rrd", str(rrd)],
+    done = subprocess.run(CLI + ["replay", str(out / "run.mcap.partial"), "--rrd", str(rrd)],
                           capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 0 and "warning" in done.stderr and "truncated" in done.stderr
     # The recovered states are those of an uninterrupted run.

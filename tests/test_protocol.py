@@ -143,8 +143,8 @@ class Bad:
     rrd = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify",
                           str(tmp_path / "o" / "run.rrd")], capture_output=True)  # fmt: skip
     assert rrd.returncode == 0
-    debug = subprocess.run(CLI[:3] + ["--debug"] + cmd[3:], capture_output=True, text=True,
-                           cwd=tmp_path)  # fmt: skip
+    debug = subprocess.run(CLI[:3] + ["--debug"] + cmd[3:] + ["--overwrite"],
+                           capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert debug.returncode != 0 and "Traceback" in debug.stderr and "my law" in debug.stderr
 
 

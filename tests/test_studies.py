@@ -146,7 +146,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     original = sweep_mod.run_one
     sweep_mod.run_one = lambda run, logs=None: calls.append(run) or original(run, logs)
     try:
-        sweep(spec, out, workers=1, progress=False)
+        sweep(spec, out, workers=1, progress=False, resume=True)
     finally:
         sweep_mod.run_one = original
     assert calls == [] and (out / "results.csv").read_text() == before
@@ -155,7 +155,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     (out / "results.csv").write_text("\n".join(lines[:-2]) + "\n")
     sweep_mod.run_one = lambda run, logs=None: calls.append(run) or original(run, logs)
     try:
-        sweep(spec, out, workers=1, progress=False)
+        sweep(spec, out, workers=1, progress=False, resume=True)
     finally:
         sweep_mod.run_one = original
     assert len(calls) == 2 and (out / "results.csv").read_text() == before

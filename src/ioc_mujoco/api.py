@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import uuid
@@ -15,7 +16,7 @@ from . import scenario_files
 from .control.protocol import Adapter, signal_columns
 from .control.registry import instantiate, is_builtin, make_controller, needs_nominal
 from .errors import UserError
-from .logs import rerun_log
+from .logs import outdir, rerun_log
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .plants import make_plant, nominal_model
@@ -24,6 +25,7 @@ from .run.inputs import StepInputs
 from .run.metrics import RunningSummary, json_safe
 from .run.result import ARRAY_NAMES, Keeper, Result, keep_rule
 
+OVERWRITE_HINT = "--overwrite (overwrite=True) replaces it"
 MAX_LAG = 8  # blocks the writer thread may be behind the loop (a SIGKILL loses at most these)
 SWITCH_INTERVAL_S = 0.0005  # measured: the logged run's median time falls 11 % from 5 ms
 
@@ -88,12 +90,15 @@ def simulate(
     rrd_rate: float | None = None,
     controller=None,
     model: str | Path | None = None,
+    overwrite: bool = False,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
-    DIR/run.mcap and DIR/run.rrd. ``spawn``/``connect`` stream to a Rerun viewer. Sinks are
-    passive: they read the loop's rows and change no number of the run.
+    DIR/run.mcap and DIR/run.rrd, under a lock on DIR (``logs.outdir``); a DIR that holds a
+    run already is refused unless ``overwrite`` (its old files are removed first).
+    ``spawn``/``connect`` stream to a Rerun viewer. Sinks are passive: they read the loop's
+    rows and change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
@@ -119,6 +124,19 @@ def simulate(
         controller.reset()
         signals = controller.signal_layout
     out = Path(out) if out is not None else None
+    run = functools.partial(_run, s, plant, controller, given, signals, every, out, observers,
+                            mcap, rrd, spawn, connect, stop, engine, background_sinks,
+                            mcap_rate, rrd_rate)  # fmt: skip
+    if out is None:
+        return run()
+    # one writer at a time, and an old run's files never left beside (or under) the new ones
+    with outdir.claim(out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
+        return run()
+
+
+def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd, spawn,
+         connect, stop, engine, background_sinks, mcap_rate, rrd_rate) -> Result:  # fmt: skip
+    """The run of ``simulate`` once its folder is claimed: sinks, loop, summary."""
     if out is not None:
         check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
     sinks = _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals)
@@ -138,7 +156,7 @@ def simulate(
         # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
         # thread it overlaps the loop instead of adding to it.
         workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
-    summary = None
+    summary, failure = None, None
     try:
         rec = _engine(engine, plant, controller)(
             plant, controller, StepInputs(s), s.steps, s.plant.max_speed,
@@ -157,12 +175,24 @@ def simulate(
             cls = type(controller.inner)
             summary["controller"] = f"{cls.__module__}:{cls.__qualname__}"
         result = _result(s, plant.joint_names, rec, keeper, every, resets, summary)
+    except BaseException as exc:
+        failure = exc
+        raise
     finally:
+        closing = []  # errors met while closing: the first is raised if nothing else was
         for worker in workers:
-            worker.drain()
+            try:
+                worker.drain()
+            except BaseException as exc:
+                closing.append(exc)
         sys.setswitchinterval(switch)
         for sink in sinks:  # even after an exception: the files stay readable up to it
-            sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
+            try:
+                sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
+            except Exception as exc:
+                closing.append(exc)
+        if closing and failure is None:
+            raise closing[0]
     if out is not None:
         write_summary(result, out)
     return result
@@ -266,7 +296,7 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
                                     rerun_log.envelope_every(s, rrd_rate),
-                                    signals=tuple(signal_columns(signals)))
+                                    signals=tuple(signal_columns(signals)), rrd=rrd_path)
             )  # fmt: skip
     except BaseException:
         for sink in sinks:
@@ -282,7 +312,8 @@ def passive_parts(plant) -> dict[str, list[str]]:
 
 
 def write_summary(result: Result, out: Path) -> Path:
+    """DIR/summary.json, written under a temporary name and renamed."""
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "summary.json"
-    path.write_text(json.dumps(json_safe(result.summary), indent=2) + "\n")
-    return path
+    return outdir.write_text(
+        out / "summary.json", json.dumps(json_safe(result.summary), indent=2) + "\n"
+    )

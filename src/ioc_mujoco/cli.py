@@ -164,6 +164,7 @@ def cmd_run(args) -> int:
             keep="none",  # the CLI keeps no per-step arrays: the logs hold them
             mcap_rate=args.mcap_rate,
             rrd_rate=args.rrd_rate,
+            overwrite=args.overwrite,
         )
     print_summary(result.summary, out)
     if result.interrupted:
@@ -181,7 +182,7 @@ def cmd_run(args) -> int:
 def _warn_recovered(log, states: int, last_step: int) -> None:
     if log.recovered:
         print(
-            f"ioc-mujoco: warning: {log.path} is truncated ({log.problem}); recovered "
+            f"ioc-mujoco: warning: {log.path}: {log.problem}; recovered "
             f"{states} states, up to step {last_step}",
             file=sys.stderr,
         )
@@ -202,11 +203,13 @@ def cmd_replay(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .logs.mcap_read import read_log_thinned
+    from .logs.mcap_read import read_log_thinned, require_topics
     from .tools.plot import plot_log
 
     path = Path(args.log)
-    log = read_log_thinned(path)  # a figure needs no more than 200,000 states of a long run
+    log = require_topics(
+        read_log_thinned(path)
+    )  # a figure needs no more than 200,000 states of a long run
     _warn_recovered(log, len(log.steps), int(log.steps[-1]))
     out = plot_log(log, Path(args.output) if args.output else path.with_suffix(".png"))
     print(f"wrote {out}")
@@ -218,7 +221,8 @@ def cmd_sweep(args) -> int:
 
     start = time.perf_counter()
     results = sweep(args.spec, args.out, executor=args.executor, workers=args.workers,
-                    logs=args.logs, progress=True)  # fmt: skip
+                    logs=args.logs, progress=True, overwrite=args.overwrite,
+                    resume=args.resume)  # fmt: skip
     print(f"wrote {results} in {time.perf_counter() - start:.1f} s")
     return EXIT_OK
 
@@ -280,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
     run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
     run.add_argument(
+        "--overwrite", action="store_true", help="replace the run in --out (old files removed)"
+    )
+    run.add_argument(
         "--mcap-rate",
         type=float,
         metavar="HZ",
@@ -308,6 +315,13 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
     sw.add_argument("--workers", type=int, help="processes (default: one per core)")
     sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
+    again = sw.add_mutually_exclusive_group()
+    again.add_argument(
+        "--resume", action="store_true", help="go on with the sweep in --out (runs done skipped)"
+    )
+    again.add_argument(
+        "--overwrite", action="store_true", help="replace the sweep in --out (old files removed)"
+    )
     sw.set_defaults(func=cmd_sweep)
 
     chk = sub.add_parser("check", help="diagnose a scenario's gains without running it")

@@ -5,6 +5,12 @@ was killed (no summary, no footer, a torn last chunk) still yields every complet
 caller is told that it was recovered. Chunks written by ioc-mujoco hold one channel's
 fixed-size messages and are decoded with numpy in one go; any other chunk falls back to the
 record-by-record path and protobuf decoding.
+
+Every CRC is checked (``mcap_writer`` fills them all). What can be recovered is, with a
+``problem`` to warn of: a torn file, a chunk that fails its CRC (the chunks before it), a summary
+section that fails its CRC (the data section does not need it). What cannot is a LogError: a
+metadata map or an attachment that fails its CRC, or a data section that fails the DataEnd CRC
+(the file was altered after it was written, and no record says where).
 """
 
 from __future__ import annotations
@@ -20,8 +26,10 @@ from pathlib import Path
 import numpy as np
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.writer import RecordBuilder
 
 from ..errors import LogError
 from . import schema
@@ -32,7 +40,7 @@ from .mcap_sink import (
     SIGNALS_TOPIC,
     SUMMARY_METADATA,
 )
-from .mcap_writer import message_dtype
+from .mcap_writer import METADATA_CRC, message_dtype, metadata_crc
 from .topics import MEASUREMENT, TF_TOPIC, TOPICS, Topic
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -83,7 +91,7 @@ class _Channels:
         else:
             return False
         if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
-            raise McapError("chunk CRC mismatch")
+            raise _ChunkDamaged
         if len(raw) < 9 or raw[0] != 0x05:
             return False
         size = 9 + int.from_bytes(raw[1:9], "little")
@@ -139,6 +147,38 @@ class _Channels:
         return out
 
 
+class _ChunkDamaged(McapError):
+    """A chunk whose records fail its CRC."""
+
+
+class _CheckedReader(StreamReader):
+    """The mcap StreamReader, checking attachment CRCs too (it reads past them)."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode != Opcode.ATTACHMENT:
+            return super()._read_record(opcode, length)
+        s = self._stream
+        log_time, create_time = s.read8(), s.read8()
+        name, media_type = s.read_prefixed_string(), s.read_prefixed_string()
+        data = s.read(s.read8())
+        crc = s.read4()
+        att = Attachment(create_time=create_time, log_time=log_time, name=name,
+                         media_type=media_type, data=data)  # fmt: skip
+        if crc:
+            again = RecordBuilder()
+            att.write(again)  # the mcap package's own serialization ends with the CRC
+            if int.from_bytes(again.end()[-4:], "little") != crc:
+                raise _Altered(f"attachment '{name}' fails its CRC")
+        return att
+
+
+class _Altered(McapError):
+    """A record that fails its CRC and cannot be read around."""
+
+
+ALTERED = "the file was altered after it was written"
+
+
 class _Scan:
     """What the records read so far hold: metadata, attachments, messages, completeness."""
 
@@ -146,19 +186,33 @@ class _Scan:
         self.metadata, self.attachments = {}, {}
         self.channels = _Channels()
         self.complete, self.problem = False, None
+        self.footer: Footer | None = None
 
     def records(self, path: Path):
         """Feed every record of the file; yields after each chunk or message (a torn record
-        ends the file: what came before it is kept)."""
+        ends the file: what came before it is kept). Raises LogError for a record altered
+        where no reading around it is possible."""
         with open(path, "rb") as f:
-            reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
+            reader = _CheckedReader(f, emit_chunks=True, validate_crcs=True)
             try:
                 for record in reader.records:
                     if self._feed(record):
                         yield
+            except _Altered as exc:
+                raise LogError(f"{path}: {exc}: {ALTERED}") from None
+            except CRCValidationError as exc:
+                if isinstance(exc.record, DataEnd):
+                    raise LogError(f"{path}: the data section fails its CRC: {ALTERED}") from None
+                self.problem = "damaged: a chunk fails its CRC"
+            except _ChunkDamaged:
+                self.problem = "damaged: a chunk fails its CRC"
+            except EndOfFile:
+                self.problem = "truncated: the file ends before its footer"
             except Exception as exc:
-                self.problem = ("the file ends inside a record" if isinstance(exc, EndOfFile)
-                                else str(exc))  # fmt: skip
+                self.problem = f"damaged: {str(exc).splitlines()[0] if str(exc) else exc!r}"
+        if self.complete and not _summary_crc_holds(path, self.footer):
+            self.complete = False  # the data are whole, the index is not: say so
+            self.problem = "damaged: the summary section (the index) fails its CRC"
 
     def _feed(self, record) -> bool:
         channels = self.channels
@@ -176,12 +230,34 @@ class _Scan:
             channels.add_message(record)
             return True
         elif isinstance(record, Metadata):
-            self.metadata[record.name] = dict(record.metadata)
+            data = dict(record.metadata)
+            if METADATA_CRC in data and data[METADATA_CRC] != metadata_crc(data):
+                raise _Altered(f"metadata '{record.name}' fails its CRC")
+            data.pop(METADATA_CRC, None)
+            self.metadata[record.name] = data
         elif isinstance(record, Attachment):
             self.attachments[record.name] = record.data
         elif isinstance(record, Footer):
-            self.complete = True
+            self.complete, self.footer = True, record
         return False
+
+
+def _summary_crc_holds(path: Path, footer: Footer) -> bool:
+    """The footer's CRC of the summary section: its bytes and the footer's up to the CRC."""
+    if not footer.summary_crc or not footer.summary_start:
+        return True
+    crc = 0
+    with open(path, "rb") as f:
+        end = f.seek(0, 2) - len(MAGIC) - 4
+        f.seek(footer.summary_start)
+        left = end - footer.summary_start
+        while left > 0:
+            piece = f.read(min(left, 1 << 20))
+            if not piece:
+                return False
+            crc = zlib.crc32(piece, crc)
+            left -= len(piece)
+    return crc == footer.summary_crc
 
 
 def _scan(path: Path) -> tuple[dict, dict, _Channels, bool, str | None]:
@@ -421,6 +497,19 @@ def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict
     ok = steps[rows] == seq
     arrays["signals"][rows[ok]] = values[ok]
     return tuple(signal_columns(layout))
+
+
+def require_topics(log: RunLog) -> RunLog:
+    """The log, if it has every topic a replay or a figure draws; a LogError otherwise.
+
+    A topic registered without messages (a file torn after its first chunks) reads as NaN
+    rows and passes: replay and plot recover such a file alike.
+    """
+    missing = [t.name for t in TOPICS if any(name not in log.arrays for name, _ in
+                                             t.fields.values())]  # fmt: skip
+    if missing:
+        raise LogError(f"{log.path}: ioc-mujoco log without topics {', '.join(missing)}")
+    return log
 
 
 def scenario_from_log(path: str | Path) -> dict:

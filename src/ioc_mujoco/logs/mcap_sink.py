@@ -13,6 +13,7 @@ import tomli_w
 from . import schema
 from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
+from .outdir import LogWriteError, commit, partial
 from .topics import (
     MEASUREMENT,
     TF_EVERY,
@@ -68,7 +69,21 @@ class McapSink:
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        # written as run.mcap.partial, renamed by close(): the name appears once it is whole
+        self._file = open(partial(self.path), "wb")  # noqa: SIM115 - closed in close()
+        try:
+            self._open(scenario, joint_names, model, model_xml, measured, recording_id, rate,
+                       assets, passive, signals)  # fmt: skip
+        except OSError as exc:
+            self._file.close()
+            partial(self.path).unlink(missing_ok=True)  # nothing of the run was in it yet
+            raise self._failed(exc) from exc
+
+    def _failed(self, exc: OSError) -> LogWriteError:
+        return LogWriteError(f"cannot write {self.path}: {exc.strerror or exc}")
+
+    def _open(self, scenario, joint_names, model, model_xml, measured, recording_id, rate,
+              assets, passive, signals) -> None:  # fmt: skip
         self.w = BlockMcapWriter(self._file, profile=PROFILE)
         self.n = len(joint_names)
         self.period_ns = int(round(scenario.control.period * 1e9))
@@ -121,6 +136,12 @@ class McapSink:
             self.w.add_attachment(ASSET_PREFIX + name, "application/octet-stream", data)
 
     def __call__(self, block) -> None:
+        try:
+            self._block(block)
+        except OSError as exc:  # a full disk: the chunks written so far stay readable
+            raise self._failed(exc) from exc
+
+    def _block(self, block) -> None:
         arrays = block.arrays()
         steps = block.steps
         if self.every > 1:  # keep every k-th step (the final state is added by close)
@@ -180,8 +201,14 @@ class McapSink:
                            flush=False)  # fmt: skip
 
     def close(self, summary: dict | None = None) -> None:
+        """Write the last state, the summary and the index, and give the file its name.
+
+        After a failed write (a full disk) the file is still closed and named: a reader
+        recovers every chunk before the failure.
+        """
         if self._file.closed:
             return
+        error = None
         try:
             last = getattr(self, "_last", None)
             if last is not None and last[1][0] % self.every != 0:  # the run's last state too
@@ -191,5 +218,12 @@ class McapSink:
 
                 self.w.add_metadata(SUMMARY_METADATA, {"json": json.dumps(json_safe(summary))})
             self.w.finish()
-        finally:
-            self._file.close()
+        except OSError as exc:
+            error = exc
+        try:
+            self._file.close()  # flushes what is buffered: it may fail on a full disk too
+        except OSError as exc:
+            error = error or exc
+        commit(self.path)
+        if error is not None:
+            raise self._failed(error) from error

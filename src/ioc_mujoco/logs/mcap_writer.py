@@ -8,10 +8,16 @@ the summary section) is written with the ``mcap`` package's own record classes.
 
 Crash safety: every chunk is written and flushed as soon as its block is complete, so a killed
 writer loses at most the block in progress; ``finish`` writes the summary and footer.
+
+Integrity: every CRC the format has is filled: each chunk's (of its uncompressed records), each
+attachment's, the data section's (in DataEnd: every byte before it) and the summary's (in the
+footer). Metadata records have none in the format, so each map carries its own ``crc32`` entry
+(``metadata_crc``): a changed digit in a run's scenario is found even in a torn file.
 """
 
 from __future__ import annotations
 
+import json
 import tempfile
 import zlib
 from collections import defaultdict
@@ -46,6 +52,13 @@ MESSAGE_HEADER = [
     ("publish_time", "<u8"),
 ]
 _MESSAGE_FIXED = 2 + 4 + 8 + 8  # record content before the payload
+METADATA_CRC = "crc32"  # the entry of a metadata map that holds the CRC of the others
+
+
+def metadata_crc(data: dict[str, str]) -> str:
+    """The CRC-32 (8 hex digits) of a metadata map's entries other than ``METADATA_CRC``."""
+    items = sorted((k, v) for k, v in data.items() if k != METADATA_CRC)
+    return f"{zlib.crc32(json.dumps(items, ensure_ascii=False).encode()):08x}"
 
 
 def message_dtype(payload: np.dtype | list[np.dtype], count: int = 1) -> np.dtype:
@@ -81,8 +94,14 @@ class BlockMcapWriter:
         self._end_time = 0
         self._metadata_count = 0
         self._finished = False
-        self._out.write(MCAP0_MAGIC)
+        self._data_crc = 0  # of every byte of the data section written so far
+        self._put(MCAP0_MAGIC)
         self._record(Header(profile=profile, library="ioc_mujoco"))
+
+    def _put(self, data: bytes) -> None:
+        """Write bytes of the data section (the DataEnd record's CRC covers them)."""
+        self._out.write(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
 
     # -- small records, written with the mcap package's classes
     def _record(self, record) -> int:
@@ -90,7 +109,7 @@ class BlockMcapWriter:
         builder = RecordBuilder()
         record.write(builder)
         data = builder.end()
-        self._out.write(data)
+        self._put(data)
         return len(data)
 
     def register_schema(
@@ -116,7 +135,9 @@ class BlockMcapWriter:
         return channel.id
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A Metadata record; its map gets a ``crc32`` entry over the others."""
         offset = self._out.tell()
+        data = {**data, METADATA_CRC: metadata_crc(data)}
         length = self._record(Metadata(name=name, metadata=data))
         self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
         self._metadata_count += 1
@@ -195,7 +216,7 @@ class BlockMcapWriter:
             + channel_id.to_bytes(2, "little")
             + entries.nbytes.to_bytes(4, "little")
         )
-        self._out.write(b"".join((prefix, compressed, index_head, entries.data)))
+        self._put(b"".join((prefix, compressed, index_head, entries.data)))
         if flush:
             self._out.flush()
         record = RecordBuilder()
@@ -224,7 +245,9 @@ class BlockMcapWriter:
         if self._finished:
             return
         self._finished = True
-        self._record(DataEnd(data_section_crc=0))
+        data_end = RecordBuilder()
+        DataEnd(data_section_crc=self._data_crc).write(data_end)
+        self._out.write(data_end.end())
         summary_start = self._out.tell()
         written = 0  # bytes of the summary section so far
         crc = 0

@@ -18,6 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .kinematics import ArmKinematics, quat_rotate, wxyz_to_xyzw
+from .outdir import LogWriteError, commit, partial
 from .topics import steps_per_sample
 
 APP_ID = "ioc_mujoco"
@@ -125,13 +126,20 @@ def open_stream(
     signals: bool = False,
     model: mujoco.MjModel | None = None,
 ) -> rr.RecordingStream:
-    """A recording stream to an .rrd file and/or a viewer, with the default blueprint."""
+    """A recording stream to an .rrd file and/or a viewer, with the default blueprint.
+
+    The file is written as RUN.rrd.partial; ``finish(stream, rrd)`` checks it and names it.
+    """
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
     stream.set_log_time_enabled(False)
     sinks = []
     if rrd is not None:
-        rrd.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(rrd)))
+        try:  # Rerun's sink would only log a warning on a folder it cannot write
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+            partial(rrd).open("wb").close()
+        except OSError as exc:
+            raise LogWriteError(f"cannot write {rrd}: {exc.strerror or exc}") from None
+        sinks.append(rr.FileSink(str(partial(rrd))))
     if spawn:
         rr.spawn(connect=False)
         sinks.append(rr.GrpcSink())
@@ -143,15 +151,46 @@ def open_stream(
     return stream
 
 
-def finish(stream: rr.RecordingStream) -> None:
+def finish(stream: rr.RecordingStream, rrd: Path | None = None) -> None:
     """Flush and close a stream; an unreachable viewer (``--connect``, ``--spawn``) is a
-    warning, not an error: the .rrd file is complete either way."""
+    warning, not an error. The stream's file ``rrd`` is then checked and given its name: one
+    that Rerun could not write whole (a full disk: Rerun itself only warns) is a
+    LogWriteError, kept under its name for what it holds."""
+    unreachable = None
     try:
         stream.flush()
     except RuntimeError as exc:
-        print(f"ioc-mujoco: warning: Rerun viewer: {str(exc).splitlines()[0]}", file=sys.stderr)
+        unreachable = str(exc).splitlines()[0]
     finally:
         stream.disconnect()
+    if rrd is not None:
+        problem = rrd_problem(partial(rrd))
+        commit(rrd)
+        if problem:  # the flush failed for the file, not for a viewer
+            raise LogWriteError(f"cannot write {rrd}: {problem}")
+    if unreachable:
+        print(f"ioc-mujoco: warning: Rerun viewer: {unreachable}", file=sys.stderr)
+
+
+def rrd_problem(path: Path) -> str | None:
+    """What is wrong with a recording file (None: it is whole, its footer in place).
+
+    Rerun writes a footer with the recording's manifest when the stream closes; a file cut
+    short by a full disk has none, and Rerun's reader says so with a warning.
+    """
+    from rerun.chunk import RrdReader
+
+    try:
+        if path.stat().st_size == 0:
+            return "the recording is empty"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            RrdReader(path).recordings()
+    except (OSError, RuntimeError) as exc:
+        return f"the recording is truncated ({str(exc).splitlines()[0]})"
+    if any("footer" in str(w.message) for w in caught):
+        return "the recording is truncated (it has no footer: was the disk full?)"
+    return None
 
 
 def envelope_every(s, rate: float | None = None) -> int:
@@ -328,7 +367,8 @@ class RerunSink:
     """
 
     def __init__(self, open_stream, model, joint_names, period, every=1, flush_steps=20000,
-                 signals: tuple[str, ...] = ()):  # fmt: skip
+                 signals: tuple[str, ...] = (), rrd: Path | None = None):  # fmt: skip
+        self.rrd = rrd  # the file the stream writes, checked and named by close()
         self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
                                          signals)  # fmt: skip
         self.logger: RerunLogger | None = None
@@ -369,7 +409,9 @@ class RerunSink:
     def close(self) -> None:
         if self._closed:
             return
-        logger = self._started()
-        self.flush(final=True)
-        finish(logger.stream)
         self._closed = True
+        logger = self._started()
+        try:
+            self.flush(final=True)
+        finally:
+            finish(logger.stream, self.rrd)

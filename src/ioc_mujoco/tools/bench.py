@@ -103,9 +103,9 @@ def run_bench(
         "b_python_mj_step": b,
         # as `ioc-mujoco run` does them: no per-step arrays kept (the logs hold them)
         "c_closed_loop": lambda: api.simulate(s, keep="none"),
-        "d_closed_loop_logged": lambda: api.simulate(s, out=tmp / "d", keep="none"),
+        "d_closed_loop_logged": lambda: api.simulate(s, out=tmp / "d", keep="none", overwrite=True),
         "d_inline_sinks": lambda: api.simulate(
-            s, out=tmp / "e", background_sinks=False, keep="none"
+            s, out=tmp / "e", background_sinks=False, keep="none", overwrite=True
         ),
         "c_python_engine": lambda: api.simulate(s, engine="python", keep="none"),
     }

@@ -10,9 +10,8 @@ import mujoco
 import numpy as np
 
 from ..errors import LogError
-from ..logs import rerun_log
-from ..logs.mcap_read import RunLog, iter_log, log_header
-from ..logs.topics import TOPICS
+from ..logs import outdir, rerun_log
+from ..logs.mcap_read import RunLog, iter_log, log_header, require_topics
 
 
 def compile_model(log: RunLog) -> mujoco.MjModel:
@@ -61,9 +60,7 @@ def replay(
     try:
         for part in iter_log(path, align=span):
             if logger is None:
-                missing = [t.name for t in TOPICS if t.name not in part.counts]
-                if missing:
-                    raise LogError(f"{path}: ioc-mujoco log without topics {', '.join(missing)}")
+                require_topics(part)
                 model = compile_model(part)
                 stream = rerun_log.open_stream(
                     part.metadata.get("rerun_recording_id") or None, part.joint_names, rrd,
@@ -81,8 +78,13 @@ def replay(
                                      steps[lo:hi])  # fmt: skip
             states += len(steps)
             last = part
-    finally:
-        if stream is not None:
+    except BaseException:
+        if stream is not None:  # no half replay is left under the recording's name
             rerun_log.finish(stream)
+            if rrd is not None:
+                outdir.partial(rrd).unlink(missing_ok=True)
+        raise
+    if stream is not None:
+        rerun_log.finish(stream, rrd)
     done = Replayed(path, states, int(last.steps[-1]), last.recovered, last.problem, last.summary)
     return done, time.perf_counter() - start

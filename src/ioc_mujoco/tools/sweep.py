@@ -4,10 +4,11 @@ A spec names a base scenario, the controllers (each a scenario plus overrides), 
 a list of named ``[[case]]`` override sets, a ``[grid]`` (cartesian product of field values), or
 a ``[random]`` design (``samples`` draws from uniform ranges, seeded). Every run is one row of
 ``DIR/results.csv`` with its overrides and every summary metric; a failing or diverging run is
-recorded as such and never stops the sweep. Rows are appended as runs finish, so a sweep is
-resumable: run it again and it skips the runs already in the file. At the end the file is
-rewritten in spec order (timings go to ``timings.csv``), so the same spec gives the same
-results.csv whatever the executor or the order of completion.
+recorded as such and never stops the sweep. Rows are appended to ``DIR/partial.jsonl`` as runs
+finish, so a sweep is resumable: ``--resume`` skips the runs already done (a second sweep into
+a folder that holds one is refused without it). At the end results.csv is written in spec
+order (timings go to ``timings.csv``), so the same spec gives the same results.csv whatever the
+executor or the order of completion.
 
 Executors: ``local`` (default) is a pool of processes, one per core; ``dask`` hands the runs to
 a Dask distributed cluster (``--executor dask`` starts a local one on loopback,
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..logs import outdir
 
 META = ["index", "run_id", "controller", "case", "seed", "overrides", "status", "error"]
 TIMING = ["wall_time_s", "real_time_factor"]
@@ -157,7 +159,8 @@ def run_one(run: RunSpec, logs: str | None = None, observers: tuple = ()) -> dic
         s = _resolve(run)
         out = Path(logs) / run.run_id if logs else None
         # the sweep keeps a row of figures, not the run's arrays
-        result = api.simulate(s, out=out, observers=observers, keep="none")
+        # overwrite: the sweep holds DIR's lock, and a run redone replaces its own torn logs
+        result = api.simulate(s, out=out, observers=observers, keep="none", overwrite=True)
         summ = json_safe(result.summary)
         holds = summ["stability_condition_holds"]
         row["predicted_stable"] = None if None in holds else all(holds)
@@ -201,14 +204,35 @@ def sweep(
     workers: int | None = None,
     logs: bool = False,
     progress: bool = True,
+    overwrite: bool = False,
+    resume: bool = False,
 ) -> Path:
-    """Run a sweep; returns DIR/results.csv."""
+    """Run a sweep; returns DIR/results.csv.
+
+    DIR is locked while the sweep writes it. A DIR that holds a sweep is refused unless
+    ``resume`` (the same spec goes on: the runs done are skipped) or ``overwrite`` (its old
+    files are removed first).
+    """
     spec, runs = load_spec(spec_path)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT):
+        return _sweep(spec_path, spec, runs, out, executor, workers, logs, progress)
+
+
+SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs")
+SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
+
+
+def _sweep(spec_path, spec, runs, out, executor, workers, logs, progress) -> Path:
     results, partial = out / "results.csv", out / "partial.jsonl"
     done = {r["run_id"]: r for r in _load_partial(partial)}
     done.update({k: v for k, v in _read_done(results).items() if k not in done})
+    other = set(done) - {r.run_id for r in runs}
+    if other:  # rows of another spec would be dropped from results.csv without a word
+        raise outdir.OutputError(
+            f"{out}: holds a sweep of another spec ({len(other)} of its {len(done)} runs are "
+            f"not in {spec_path}); --overwrite replaces it, or choose another folder"
+        )
     todo = [r for r in runs if r.run_id not in done]
     logs_dir = str(out / "runs") if logs else None
     start = time.perf_counter()
@@ -229,17 +253,20 @@ def sweep(
         print(file=sys.stderr)
     ordered = [done[r.run_id] for r in runs]
     cols = _columns(ordered)
-    with open(results, "w", newline="") as f:
+    with open(outdir.partial(results), "w", newline="") as f:  # renamed once whole
         w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
         for row in ordered:
             w.writerow({k: _cell(row.get(k)) for k in cols})
-    with open(out / "timings.csv", "w", newline="") as f:
+    timings = out / "timings.csv"
+    with open(outdir.partial(timings), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["run_id", *TIMING])
         for row in ordered:
             w.writerow([row["run_id"], *(row.get(k, "") for k in TIMING)])
-    partial.unlink(missing_ok=True)
+    outdir.commit(timings)
+    outdir.commit(results)
+    partial.unlink(missing_ok=True)  # the journal goes once results.csv holds every row
     try:
         plot_results(results, out / "results.png")
     except Exception as exc:  # a plot is a convenience; the CSV is the result
