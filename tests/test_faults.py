@@ -336,6 +336,23 @@ def test_an_altered_message_index_fails_the_data_section_crc(clean, tmp_path):
     bad.write_bytes(bytes(data))
     with pytest.raises(LogError, match="the data section fails its CRC"):
         read_log(bad)
+    done = cli("replay", bad, "--rrd", tmp_path / "x.rrd")  # found at the end of the file
+    assert done.returncode == 2 and "the data section fails its CRC" in one_line(done)
+    assert not list(tmp_path.glob("x.rrd*"))  # the replay's recording is not left behind
+
+
+def test_a_full_disk_before_the_run_is_refused_in_one_line(tmp_path):
+    with tmpfs(tmp_path / "disk", "4m") as disk:
+        _fill(disk)
+        done = cli("run", "--duration", "1", "--out", disk / "o")
+        assert done.returncode == 2 and "MB free" in one_line(done)
+
+
+def test_runs_without_out_get_folders_of_their_own(tmp_path):
+    first = outdir.fresh(tmp_path / "default-20260101-000000")
+    second = outdir.fresh(tmp_path / "default-20260101-000000")
+    assert first.name == "default-20260101-000000" and second.name.endswith("-000000-2")
+    assert first.is_dir() and second.is_dir() and not list(second.iterdir())
 
 
 def test_a_damaged_chunk_keeps_the_chunks_before_it(clean, tmp_path):

@@ -117,8 +117,10 @@ def cmd_run(args) -> int:
     scenario = api.resolve(args.scenario, args.duration, args.seed, args.set, args.model, notes,
                            args.bandwidth)  # fmt: skip
     out = Path(args.out) if args.out else None
-    if out is None:
-        out = Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out is None:  # a new folder, even for two runs started in the same second
+        from .logs.outdir import fresh
+
+        out = fresh(Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     mcap, rrd = not args.no_mcap, not args.no_rrd
     sizes = api.log_sizes(scenario, mcap, rrd, args.mcap_rate, args.rrd_rate)
     api.check_disk(scenario, out, mcap, rrd, args.mcap_rate, args.rrd_rate)

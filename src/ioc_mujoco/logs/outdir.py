@@ -46,8 +46,27 @@ def commit(path: Path) -> Path:
 def write_text(path: Path, text: str) -> Path:
     """Write a whole text file under its temporary name, then rename it."""
     tmp = partial(path)
-    tmp.write_text(text)
+    try:
+        tmp.write_text(text)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise LogWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
     return commit(path)
+
+
+def fresh(base: Path) -> Path:
+    """A new, empty folder named ``base``, or ``base-2``, ``base-3``...: the first free name
+    (created at once, so two processes never get the same one)."""
+    base = Path(base)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        folder = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            continue
+    raise OutputError(f"{base}: no free folder name left beside it")
 
 
 @contextmanager
