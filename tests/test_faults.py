@@ -97,7 +97,7 @@ def test_the_api_refuses_too_and_overwrite_removes_the_old_files(tmp_path):
 SLOW_RUN = """
 import sys, time
 import ioc_mujoco
-slow = lambda block: time.sleep(0.25)  # a slow observer: the run takes about 1.5 s
+slow = lambda block: time.sleep(0.5)  # a slow observer: the run takes about 3 s
 ioc_mujoco.simulate("default", duration=5.0, out=sys.argv[1], observers=(slow,))
 """
 

@@ -45,8 +45,8 @@ def plot_log(log, out: Path) -> Path:
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
     title = f"{log.scenario.get('name', '?')} — {log.path.name}"
-    if log.recovered:
-        title += " (recovered: truncated log)"
+    if log.recovered:  # "truncated" or "damaged", as the warning says
+        title += f" (recovered: {(log.problem or 'truncated').split(':')[0]} log)"
     fig.suptitle(title)
     fig.tight_layout()
     out = Path(out)
