@@ -3,9 +3,10 @@ and of the replay and the plot of each run's log.
 
     python scripts/peak_rss.py [--durations 60 600 3600] [--scenario default] [--out runs/rss]
 
-Each run is ``ioc-mujoco run --scenario S --duration D --out OUT/D``, then ``ioc-mujoco replay
-OUT/D/run.mcap`` and ``ioc-mujoco plot OUT/D/run.mcap``; a peak resident set is the child's
-``ru_maxrss``. Printed: the peaks, the log sizes and the run's peak relative to the first.
+Each run is ``ioc-mujoco run --scenario S --duration D --out OUT/D --overwrite``, then
+``ioc-mujoco replay OUT/D/run.mcap`` and ``ioc-mujoco plot OUT/D/run.mcap``; a peak resident
+set is the child's ``ru_maxrss``. Printed: the peaks, the log sizes and the run's peak relative
+to the first.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def main() -> None:
     for d in args.durations:
         out = args.out / f"{d:g}"
         rss, why = peak(cli + ["run", "--scenario", args.scenario, "--duration", f"{d:g}",
-                               "--out", str(out)])  # fmt: skip
+                               "--out", str(out), "--overwrite"])  # fmt: skip
         if rss is None:
             print(f"run of {d:g} s failed: {why}")
             continue
