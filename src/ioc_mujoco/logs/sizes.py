@@ -1,6 +1,6 @@
 """Log sizes known before a run: a model of bytes per step, fitted on measured files.
 
-Measured on 20 s and 40 s runs of the two- and three-joint arms (README "Long runs"): the MCAP
+Measured on 20 s and 40 s runs of the two- and three-joint arms (docs/logs.md): the MCAP
 log costs 289 + 96 n bytes per step, the full-rate .rrd 149 + 111 n; decimated, a kept MCAP
 step costs about a quarter more (its /tf is no longer shared); an .rrd envelope bucket costs
 about 192 + 240 n bytes (26 n values and a row of time stamps per entity) and a 3D pose sample
