@@ -267,6 +267,20 @@ def test_replay_into_a_read_only_folder_is_one_line(clean, tmp_path):
         assert not list(target.iterdir())
 
 
+def test_a_run_into_a_read_only_folder_is_one_line(tmp_path):
+    target = tmp_path / "ro"
+    if ROOT:
+        ctx = tmpfs(target, "1m", "ro")
+    else:
+        target.mkdir()
+        target.chmod(0o555)
+        ctx = contextlib.nullcontext(target)
+    with ctx:
+        done = cli("run", "--duration", "0.5", "--out", target / "o")
+        assert done.returncode == 2
+        assert f"cannot write {target / 'o'}" in one_line(done)
+
+
 # ------------------------------------------------------------------ torn and altered files
 
 

@@ -73,8 +73,11 @@ def fresh(base: Path) -> Path:
 def locked(folder: Path) -> Iterator[Path]:
     """Hold the folder's lock while the body writes into it; refuse if another process does."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:  # a read-only or full file system, a file in the way
+        raise OutputError(f"cannot write {folder}: {exc.strerror or exc}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
