@@ -249,16 +249,19 @@ def test_a_disk_that_fills_mid_run_ends_it_with_one_line_and_a_readable_mcap(tmp
         assert cli("replay", out / "run.mcap", "--rrd", tmp_path / "r.rrd").returncode == 0
 
 
+def read_only(target: Path):
+    """A folder no one may write: a read-only tmpfs for root (who writes through permission
+    bits), a folder without write bits for anyone else."""
+    if ROOT:
+        return tmpfs(target, "1m", "ro")
+    target.mkdir()
+    target.chmod(0o555)
+    return contextlib.nullcontext(target)
+
+
 def test_replay_into_a_read_only_folder_is_one_line(clean, tmp_path):
     path, _ = clean
-    target = tmp_path / "ro"
-    if ROOT:  # root writes through permission bits: a read-only file system instead
-        ctx = tmpfs(target, "1m", "ro")
-    else:
-        target.mkdir()
-        target.chmod(0o555)
-        ctx = contextlib.nullcontext(target)
-    with ctx:
+    with read_only(tmp_path / "ro") as target:
         done = cli("replay", path, "--rrd", target / "x.rrd")
         assert done.returncode == 2
         line = one_line(done)
@@ -268,14 +271,7 @@ def test_replay_into_a_read_only_folder_is_one_line(clean, tmp_path):
 
 
 def test_a_run_into_a_read_only_folder_is_one_line(tmp_path):
-    target = tmp_path / "ro"
-    if ROOT:
-        ctx = tmpfs(target, "1m", "ro")
-    else:
-        target.mkdir()
-        target.chmod(0o555)
-        ctx = contextlib.nullcontext(target)
-    with ctx:
+    with read_only(tmp_path / "ro") as target:
         done = cli("run", "--duration", "0.5", "--out", target / "o")
         assert done.returncode == 2
         assert f"cannot write {target / 'o'}" in one_line(done)
