@@ -23,6 +23,7 @@ LAYERS = {
     "run": 4,
     "logs": 5,
     "scenario_files": 6, "derive": 6, "api": 6, "batch": 6, "env": 6,
+    "verdict": 6,
     "tools": 7,
     "cli": 8, "__main__": 8,
 }  # fmt: skip

@@ -211,15 +211,18 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
 
 
 def diagnose(s: scn.Scenario, plant) -> list[dict]:
-    """The stability diagnosis of the scenario on this plant (``stability.diagnose``)."""
-    from .arms.dynamics import input_gains
-    from .control.stability import diagnose as linear_diagnosis
+    """The linear model's diagnosis per joint on this plant, for a run's summary (x, b/w'2,
+    the worst radius, ``holds``: True / False / None where too close to call or no model for
+    the kind). The full verdict, start included, is ``verdict.verdict``."""
+    from .control.stability import linear_call, linear_part
 
-    t = np.linspace(0.0, s.duration, 64)
-    qs = np.vstack([np.array(s.plant.initial_q)[None, :], s.reference_at(t)[0]])
-    gains = input_gains(plant.model, qs, s.control.period, plant.layout)
-    damping = plant.model.dof_damping[list(plant.layout.dof_adr)]
-    return linear_diagnosis(s, gains[1:], gains[0], damping)
+    if s.control.kind != "inverse_optimal":
+        return [{"joint": i, "x": None, "ratio": [None, None], "radius": None,
+                 "peak_speed": None, "holds": None} for i in range(s.n_joints)]  # fmt: skip
+    lin = linear_part(s, plant.model, plant.layout)
+    holds = linear_call(lin)[0]
+    return [{**d, "radius": lin["radius"], "peak_speed": None, "holds": holds}
+            for d in lin["joints"]]  # fmt: skip
 
 
 def build_controller(s: scn.Scenario, plant, controller=None):

@@ -135,11 +135,15 @@ def cmd_run(args) -> int:
         print(f"ioc-mujoco: note: passive (left to the physics): joints "
               f"{', '.join(lay.passive_joints) or 'none'}; actuators at ctrl 0 "
               f"{', '.join(lay.passive_actuators) or 'none'}", file=sys.stderr)  # fmt: skip
-    for d in api.diagnose(scenario, plant):
-        if d["holds"] is False:
-            print(f"ioc-mujoco: warning: joint {d['joint'] + 1}: the linear error model predicts "
-                  f"divergence (radius {d['radius']:.4g}, start peak {d['peak_speed']:.3g} "
-                  "rad/s; ioc-mujoco check)", file=sys.stderr)  # fmt: skip
+    from .verdict import verdict
+
+    judged = verdict(scenario)  # one line at most: a warning if unstable, a note if unknown
+    if judged.verdict == "unstable":
+        print(f"ioc-mujoco: warning: predicted unstable: {judged.reason} (ioc-mujoco check)",
+              file=sys.stderr)  # fmt: skip
+    elif judged.verdict == "unknown" and judged.covered:
+        print(f"ioc-mujoco: note: stability unknown: {judged.reason} (ioc-mujoco check)",
+              file=sys.stderr)  # fmt: skip
     from .run.metrics import evaluation_window
 
     start, end, clipped = evaluation_window(scenario)
@@ -225,14 +229,13 @@ def cmd_sweep(args) -> int:
 
 def cmd_check(args) -> int:
     from . import api
-    from .control.stability import format_diagnosis, predicted_stable
     from .plants import make_plant
+    from .verdict import format_verdict, verdict
 
     s = api.resolve(args.scenario, overrides=args.set, model=args.model)
-    plant = make_plant(s)
-    diagnosis = api.diagnose(s, plant)
-    print(format_diagnosis(s, diagnosis, plant.joint_names))
-    return EXIT_OK if predicted_stable(diagnosis) is not False else EXIT_DIVERGED
+    judged = verdict(s)
+    print(format_verdict(s, judged, make_plant(s).joint_names))
+    return judged.exit_code
 
 
 def cmd_bench(args) -> int:
@@ -310,7 +313,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
     sw.set_defaults(func=cmd_sweep)
 
-    chk = sub.add_parser("check", help="diagnose a scenario's gains without running it")
+    chk = sub.add_parser(
+        "check",
+        help="predict whether a scenario's loop is stable, without running it",
+        description="The stability verdict (docs/stability.md): stable, unstable or unknown, "
+        "with its reason. It reads the scenario and the nominal arm, and runs at most the "
+        "loop's first second on the nominal arm.",
+        epilog="exit codes: 0 stable; 3 unstable; 4 unknown (outside what the model covers, "
+        "or no diagnosis for the controller kind); 2 bad input",
+    )
     chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
     chk.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")

@@ -1,194 +1,212 @@
-"""Stability of the neural inverse optimal loop, per joint: a linear error model and its start.
+"""Linear models of the closed loops, for the stability verdict (``verdict``, ``ioc-mujoco check``).
 
-Derivation (README "Stability diagnosis"). Per joint, with the plant's one-step input gain
-b = T [D(q)^-1]_ii, the fixed input weight w'2, the law's gain gamma (1 for eq. 9, 1/2 for the
-Hamiltonian's minimizer) and Pbar = K'PK, take the error state z = (e1, e2, d2, d1):
+The neural loop (docs/stability.md derives it). Joint i's error state is (e1, e2, d2, d1):
+e1 = q - q_ref and e2 = dq - dq_ref are the tracking errors; d1 = q + T dq - f1 and d2 = dq - f2
+are how far the identifier's uncontrolled predictions f1, f2 (eq. 35) lie from the plant's
+next position and its persistent speed. The law (eq. 38) is
 
-- e1 = q - q_ref, e2 = dq - dq_ref: the tracking errors;
-- d1, d2: how far the identifier's uncontrolled predictions f1, f2 (eq. 35) lie from the
-  plant's true next position q + T dq and next drift velocity.
+    u = -G [Pbar12 (e1 + T e2 - d1) + Pbar22 (e2 - d2)],  G = gamma w'2 / (1 + J),
 
-The law (eq. 38) is u = -G [b12 (e1 + T e2 - d1) + b22 (e2 - d2)], G = gamma w'2 / (1 + J),
-J = w'2^2 b22 / 2. An EKF step corrects a fraction lam = eta H'PH / (R + H'PH) of each neuron's
-prediction error along its regressor H = [S, 1]. The prediction error of the velocity neuron is
-d2 + (b - w'2) u; of a change of the plant's state, the sigmoid term w_j1 S(chi_j) already
-predicts the share s = w_j1 S'(chi_j) (0 from zero weights, 1 once the slope is learned). So
+gamma = 1 for eq. (9) and 1/2 for the Hamiltonian's minimizer. The arm over one control period
+is its discrete linearization [e1, e2]' = A [e1, e2] + B u (``arms.linearize``: mass matrix,
+gravity, Coriolis, damping and the coupling of every joint). With Dq, Dv the increments of
+position and speed over the period and eps = Dq - T dq, one EKF step (eq. 32) removes the
+fraction lam = eta H'PH / (R + H'PH) of each neuron's prediction error along H = [S, 1], and the
+sigmoid term w_j1 S(chi_j) follows a change of chi_j with its slope s = w_j1 S'(chi_j), so
 
-    e1' = e1 + T e2,           e2' = (1 - b mu) e2 + b u   (mu: the joint's viscous damping),
-    d2' = (1 - lam2) d2 + (lam2 w'2 + (1 - lam2 - s) b) u,
-    d1' = (1 - lam1) d1 + (1 - s) T e2 + (T - w'1) b u.
+    d2' = (1 - lam2) d2 + (1 - s2 - lam2) Dv + lam2 w'2 u,
+    d1' = (1 - lam1) d1 + (1 - s1) T e2 + (1 - s1 - lam1) eps + (T - w'1) Dv.
 
-The closed loop z' = (F + B c') z is predicted stable when its spectral radius is below 1;
-that is the verdict of ``diagnose`` and ``ioc-mujoco check``. Two limits
-check it against the earlier findings: for w'2 >> b and lam2 = 1 its bias mode is
-gamma x / (1 + x/2) with x = w'2^2 b22, so eq. (9) needs x < 2 and the minimizer never
-diverges this way; for w'2 = b the learned model is exact and both laws are stable at any x
-(before the slope is learned, eq. 9 again needs x < 2). Besides the radius, the start
-matters: the identifier starts from its initial weights, so f1 misses q by about q0 and the law
-kicks hard. ``transient_peak`` runs the model
-with slope 0 (nothing learned yet) and the torque limit from the scenario's start (time-varying
-lam from the EKF's covariance recursion) and reports the largest speed. It is reported, not
-part of the verdict: on the validation grid it flagged every slow-EKF run, none of which
-diverged (README "Stability diagnosis").
+The prediction error of the speed neuron is d2 + Dv - w'2 u: where w'2 is not the plant's input
+gain b, the bias weight absorbs (b - w'2) u every step, which is the loop that diverges literal
+Table II. lam comes from the EKF's own covariance recursion driven along the reference, trace
+resets included (``ekf_gain_path``): the gains the filter will have, not a constant.
 
-b comes from the plant's mass matrix along the reference (``arm_model.input_gains``): a
-testbed-side quantity the controller never sees. The condition is approximate (it neglects the
-sigmoid terms' adaptation and the plant's nonlinearity); the README's confusion table counts
-its misses and false alarms.
+Two closed forms check it (tests/test_stability.py): for w'2 >> b and lam = 1 the bias mode is
+gamma x / (1 + x/2) with x = w'2^2 Pbar22 (DOMAIN finding 1: eq. 9 needs x < 2); for w'2 = b and
+a learned slope (s = 1) the model is exact and the loop is stable at any x.
+
+The baselines' loops (``pd_loop``): PD and PID with the same hold, on the same A and B.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..arms.linearize import period_maps
 from ..paper.inverse_optimal import LAW_GAINS, pbar
 from ..paper.rhonn import sigmoid
 from ..scenario import Scenario
 
-TRANSIENT_STEPS = 2000  # 2 s: the start's kick and ringing
+SAMPLES = 24  # poses along the reference where the arm is linearized
+START_S = 1.0  # the start transient's span: the linear model covers the run after it
+MARGIN = 0.0  # a radius within 1 +- MARGIN is too close to call
+FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flips its sign
 
 
-def _ekf_gains(p0: float, q: float, r: float, eta: float, s: float, steps: int) -> list[float]:
-    """lam_k = eta H'P_k H / (R + H'P_k H) along the EKF covariance recursion, H = [s, 1].
+def ekf_gain_path(
+    chi: list[float], p0: float, q: float, r: float, eta: float,
+    alpha: float, beta: float, gamma: float, trace_max: float,
+) -> tuple[list[float], int]:  # fmt: skip
+    """lam_k = eta H_k'P_k H_k / (R + H_k'P_k H_k) along the EKF recursion (eq. 32-33) driven by
+    the neuron's input chi_k (H_k = [S(chi_k), 1]), and the number of trace resets.
 
-    Plain floats: a sweep diagnoses every run, and numpy's per-call cost would dominate.
+    P's recursion does not depend on the weights, only on the inputs it sees: driven by the
+    reference, it is the gain the filter will have while the arm tracks.
     """
     p11, p12, p22 = p0, 0.0, p0
-    out = []
-    for _ in range(steps):
-        ph1, ph2 = p11 * s + p12, p12 * s + p22
-        hph = s * ph1 + ph2
-        lam = eta * hph / (r + hph)
-        if out and abs(lam - out[-1]) <= 1e-13 * lam:  # converged: the rest is the same
-            return out + [lam] * (steps - len(out))
-        out.append(lam)
-        m = 1.0 / (r + hph)
+    out, resets = [], 0
+    # ekf_update and bound_trace, inlined (P's part only): a run's 20,000 steps per neuron
+    # through their calls cost three times as much, and every run's summary computes this
+    for h in sigmoid(np.asarray(chi, dtype=float), alpha, beta, gamma).tolist():
+        ph1, ph2 = p11 * h + p12, p12 * h + p22
+        m = 1.0 / (r + h * ph1 + ph2)
+        out.append(eta * (h * ph1 + ph2) * m)  # H'K = H'PH / (R + H'PH)
         p11, p12, p22 = p11 - m * ph1 * ph1 + q, p12 - m * ph1 * ph2, p22 - m * ph2 * ph2 + q
-    return out
+        if p11 + p22 > trace_max:
+            p11, p12, p22 = p0, 0.0, p0
+            resets += 1
+    return out, resets
 
 
-def loop_model(
-    T: float, b: float, mu: float, w1: float, w2: float, b12: float, b22: float, gain: float,
-    lam1: float, lam2: float, slope: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """(F, B, c): z' = F z + B u with u = c'z (before the torque limit), z = (e1, e2, d2, d1).
+def law_gains(w2: np.ndarray, b12: np.ndarray, b22: np.ndarray, gain: float, T: float):
+    """C: u = C z for z = (e1, e2, d2, d1) stacked by block (eq. 38, linear in the errors)."""
+    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
+    return np.hstack([np.diag(-G * b12), np.diag(-G * (b12 * T + b22)), np.diag(G * b22),
+                      np.diag(G * b12)])  # fmt: skip
 
-    mu is the joint's viscous damping: the speed error decays by b mu per step by itself.
-    ``slope`` is w_j1 S'(chi_j), how much of a change of the state the sigmoid term already
-    predicts: 0 at the start from zero weights, 1 once the EKF has learned the local slope.
+
+def neural_loop(
+    A: np.ndarray, B: np.ndarray, T: float, w1: np.ndarray, w2: np.ndarray, b12: np.ndarray,
+    b22: np.ndarray, gain: float, lam1: np.ndarray, lam2: np.ndarray, s1: np.ndarray,
+    s2: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """The one-step map M of z = (e1, e2, d2, d1) (4n): z' = M z, for the arm's (A, B) (2n, 2n x n).
+
+    Every other argument holds one number per joint (module docstring).
     """
-    F = np.array([
-        [1.0, T, 0.0, 0.0],
-        [0.0, 1.0 - b * mu, 0.0, 0.0],
-        [0.0, 0.0, 1.0 - lam2, 0.0],
-        [0.0, (1.0 - slope) * T, 0.0, 1.0 - lam1],
-    ])  # fmt: skip
-    B = np.array([0.0, b, lam2 * w2 + (1.0 - lam2 - slope) * b, (T - w1) * b])
-    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
-    c = -G * np.array([b12, b12 * T + b22, -b22, -b12])
-    return F, B, c
+    n = len(w2)
+    eye, zero = np.eye(n), np.zeros((n, n))
+    C = law_gains(w2, b12, b22, gain, T)
+    # the arm's state (e1, e2) as a map of z, and its next value
+    X = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
+    Xn = A @ X + B @ C
+    dq_ = Xn[:n] - X[:n]  # Dq over the period, as a map of z
+    dv = Xn[n:] - X[n:]
+    e2 = X[n:]
+    eps = dq_ - T * e2
+    d2 = np.hstack([zero, zero, eye, zero])
+    d1 = np.hstack([zero, zero, zero, eye])
+    col = lambda v: v[:, None]  # noqa: E731 - per-joint numbers scale rows
+    d2n = col(1 - lam2) * d2 + col(1 - s2 - lam2) * dv + col(lam2 * w2) * C
+    d1n = (col(1 - lam1) * d1 + col((1 - s1) * T) * e2 + col(1 - s1 - lam1) * eps
+           + col(T - w1) * dv)  # fmt: skip
+    return np.vstack([Xn, d2n, d1n])
 
 
-def spectral_radius(F: np.ndarray, B: np.ndarray, c: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(F + np.outer(B, c)))))
+def euler_joint(T: float, b: float, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of one joint as the paper's Euler model sees it (eq. 36): inertia T/b, damping mu."""
+    return np.array([[1.0, T], [0.0, 1.0 - b * mu]]), np.array([[0.0], [b]])
 
 
-def transient_peak(
-    T: float, b: float, mu: float, w1: float, w2: float, b12: float, b22: float, gain: float,
-    lam1: list[float], lam2: list[float], z0: np.ndarray, dq_ref: np.ndarray, limit: float,
-) -> float:  # fmt: skip
-    """The largest |dq| of the error model (``loop_model``) from z0 under the torque limit."""
-    e1, e2, d2, d1 = (float(v) for v in z0)
-    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
-    ref = dq_ref.tolist()
-    peak = abs(ref[0] + e2)
-    for k in range(len(lam1)):
-        l1, l2 = lam1[k], lam2[k]
-        u = -G * (b12 * (e1 + T * e2 - d1) + b22 * (e2 - d2))
-        u = -limit if u < -limit else (limit if u > limit else u)
-        e1, e2, d2, d1 = (
-            e1 + T * e2,
-            (1.0 - b * mu) * e2 + b * u,
-            (1.0 - l2) * d2 + (l2 * w2 + (1.0 - l2) * b) * u,
-            (1.0 - l1) * d1 + T * e2 + (T - w1) * b * u,
-        )
-        peak = max(peak, abs(ref[min(k + 1, len(ref) - 1)] + e2))
-        if not peak < 1e6:
-            return float("inf")
-        if k >= 200 and max(abs(e1), abs(e2), abs(d1), abs(d2)) < 1e-9:  # settled
-            return float(max(peak, max(abs(v) for v in ref[k + 1 :]) if k + 1 < len(ref) else 0.0))
-    return float(peak)
+def spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def diagnose(
-    s: Scenario, gains: np.ndarray, gain_start: np.ndarray, damping: np.ndarray
-) -> list[dict]:
-    """Per joint: x = w'2^2 Pbar22, b / w'2 over the reference, the spectral radius (worst b),
-    the start's peak speed, and whether the radius is below 1 (None: not the neural controller).
+def pd_loop(
+    A: np.ndarray, B: np.ndarray, kp: np.ndarray, kd: np.ndarray, ki: np.ndarray, T: float
+) -> np.ndarray:
+    """The one-step map of (e1, e2[, integral of e1]) under u = -kp e1 - kd e2 [- ki I] held over
+    the period (the baselines' PD and PID, about the reference, gravity left to the integral)."""
+    n = len(kp)
+    with_i = bool(np.any(ki > 0))
+    K = np.hstack([np.diag(-kp), np.diag(-kd)])
+    if not with_i:
+        return A + B @ K
+    M = np.zeros((3 * n, 3 * n))
+    M[: 2 * n, : 2 * n] = A + B @ K
+    M[: 2 * n, 2 * n :] = B @ np.diag(-ki)
+    M[2 * n :, :n] = T * np.eye(n)
+    M[2 * n :, 2 * n :] = np.eye(n)
+    return M
 
-    ``gains``: b at samples along the reference, (m, n); ``gain_start``: b at the initial state;
-    ``damping``: the joints' viscous damping (N m s/rad), (n,).
+
+def linearizations(s: Scenario, model, lay, times: np.ndarray) -> list:
+    """(A, B) of the arm over one control period at the reference's poses at ``times``."""
+
+    q, dq, _ = s.reference_at(times)
+    sub = int(round(s.control.period / s.plant.timestep))
+    return [period_maps(model, lay, q[k], dq[k], sub) for k in range(len(times))]
+
+
+def linear_part(s: Scenario, model, lay) -> dict:
+    """The linear model's figures for the neural loop on the arm ``model`` (its ``lay``out).
+
+    The radius is the worst over the run (the arm linearized at SAMPLES poses of the
+    reference after the start, each with the EKF gains of that step) for two slopes of the
+    sigmoid terms: s = 0 (nothing learned) and s = 1 (the local slope learned). Where the
+    sigmoid weights settle lies between; the loop is called stable when either end is.
+    ``radius`` is the smaller of the two. Per joint: x, b/w'2, the EKF gains' range and resets.
     """
     idf, ctl = s.identifier, s.control
-    T = ctl.period
-    gamma = LAW_GAINS[ctl.law]
-    steps = min(TRANSIENT_STEPS, s.steps)
-    t = np.arange(steps + 1) * T
-    q_ref, dq_ref, _ = s.reference_at(t)
-    out = []
-    for i in range(s.n_joints):
-        bar = pbar(np.array(ctl.P[i]), np.array(ctl.K[i]))
-        b12, b22 = float(bar[0, 1]), float(bar[1, 1])
-        w1, w2 = idf.w_fixed[i]
-        x = w2 * w2 * b22
-        entry = {"joint": i, "x": x, "ratio": [float(gains[:, i].min() / w2),
-                                               float(gains[:, i].max() / w2)]}  # fmt: skip
-        if ctl.kind != "inverse_optimal":
-            out.append({**entry, "radius": None, "peak_speed": None, "holds": None})
-            continue
-        beta, mu = idf.beta[i], float(damping[i])
-        q0, dq0 = s.plant.initial_q[i], s.plant.initial_dq[i]
-        s1 = float(sigmoid(q0, idf.alpha, beta, idf.gamma))
-        s2 = float(sigmoid(dq0, idf.alpha, beta, idf.gamma))
-        lam1 = _ekf_gains(idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][0], s1, steps)
-        lam2 = _ekf_gains(idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][1], s2, steps)
-        # the worst b along the reference: its extremes and quantiles between them
-        samples = np.quantile(gains[:, i], np.linspace(0.0, 1.0, 9))
-        radius = max(
-            spectral_radius(*loop_model(T, b, mu, w1, w2, b12, b22, gamma, lam1[-1], lam2[-1]))
-            for b in samples
-        )
-        (w11, w12), (w21, w22) = idf.initial_weights[i]
-        f1 = w11 * s1 + w12 + w1 * dq0
-        f2 = w21 * s2 + w22
-        z0 = np.array([q0 - q_ref[0, i], dq0 - dq_ref[0, i], dq0 - f2, q0 + T * dq0 - f1])
-        limit = s.plant.torque_limit[i]
-        peak = transient_peak(T, float(gain_start[i]), mu, w1, w2, b12, b22, gamma, lam1, lam2,
-                              z0, dq_ref[:, i], limit)  # fmt: skip
-        holds = bool(radius < 1.0)
-        out.append({**entry, "radius": radius, "peak_speed": peak, "holds": holds})
-    return out
+    T, n, steps = ctl.period, s.n_joints, s.steps
+    q_ref, dq_ref, _ = s.reference_at(np.arange(steps + 1) * T)
+    lam = np.empty((2, n, steps + 1))
+    resets = np.zeros((2, n), dtype=int)
+    for i in range(n):
+        for j, chi in enumerate((q_ref[:, i], dq_ref[:, i])):
+            lam[j, i], resets[j, i] = ekf_gain_path(
+                chi.tolist(), idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][j], idf.alpha,
+                idf.beta[i], idf.gamma, idf.trace_max,
+            )  # fmt: skip
+    w = np.array(idf.w_fixed)
+    bars = [pbar(np.array(P), np.array(K)) for P, K in zip(ctl.P, ctl.K, strict=True)]
+    b12 = np.array([b[0, 1] for b in bars])
+    b22 = np.array([b[1, 1] for b in bars])
+    gain = LAW_GAINS[ctl.law]
+    ks = np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
+    radii = {0.0: [], 1.0: []}
+    gains, flip = [], True
+    for k, (A, B) in zip(ks, linearizations(s, model, lay, ks * T), strict=True):
+        for slope, out in radii.items():
+            sl = np.full(n, slope)
+            M = neural_loop(A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, k],
+                            lam[1, :, k], sl, sl)  # fmt: skip
+            ev = np.linalg.eigvals(M)
+            out.append(float(np.max(np.abs(ev))))
+            if slope == 1.0:  # is every growing mode a step-to-step sign flip?
+                flip &= bool(np.all(np.abs(np.angle(ev[np.abs(ev) > 1.0])) > FLIP_ANGLE))
+        gains.append(np.diag(B[n:]))
+    gains = np.array(gains)
+    joints = [{"joint": i, "x": float(w[i, 1] ** 2 * b22[i]),
+               "ratio": [float(gains[:, i].min() / w[i, 1]), float(gains[:, i].max() / w[i, 1])],
+               "lam": [float(lam[:, i, ks].min()), float(lam[:, i, ks].max())],
+               "resets": int(resets[:, i].sum())} for i in range(n)]  # fmt: skip
+    worst = {slope: float(max(r)) for slope, r in radii.items()}
+    return {"radius": min(worst.values()), "radius_unlearned": worst[0.0],
+            "radius_learned": worst[1.0], "joints": joints,
+            "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints), "flip_only": flip}  # fmt: skip
 
 
-def predicted_stable(diagnosis: list[dict]) -> bool | None:
-    verdicts = [d["holds"] for d in diagnosis]
-    return None if any(v is None for v in verdicts) else all(verdicts)
+def linear_call(lin: dict) -> tuple[bool | None, str]:
+    """The linear model's own call: True stable, False unstable, None (and why) not covered.
 
-
-def format_diagnosis(s: Scenario, diagnosis: list[dict], joint_names: tuple[str, ...]) -> str:
-    lines = [
-        f"scenario {s.name}: linear error model of the neural loop per joint "
-        f"(law {s.control.law}; predicted stable where its spectral radius is < 1)"
-    ]
-    for d, name in zip(diagnosis, joint_names, strict=True):
-        lo, hi = d["ratio"]
-        head = f"  {name}: x = w'2^2 Pbar22 = {d['x']:.4g}, b/w'2 = {lo:.3g}..{hi:.3g}"
-        if d["holds"] is None:
-            lines.append(head)
-            continue
-        verdict = "holds" if d["holds"] else "VIOLATED: expect divergence"
-        lines.append(f"{head}, radius {d['radius']:.6f}, start peak {d['peak_speed']:.3g} "
-                     f"rad/s  {verdict}")  # fmt: skip
-    if s.control.kind != "inverse_optimal":
-        lines.append(f"  (controller {s.control.kind}: the condition is about the neural law)")
-    return "\n".join(lines)
+    Where some joint has w'2 below b, the bias loop's model is not reliable above 1: it
+    calls loops that track unstable (docs/stability.md). There, when every growing mode at the
+    learned slope is a step-to-step sign flip (the bias weight over-correcting (b - w'2) u),
+    the grids show no divergence: the flip either does not arise or the torque limit holds it
+    to a chatter of +-limit, which moves the joint by about b limit T per step. That is called
+    stable; any other growing mode there is no call.
+    """
+    r = lin["radius"]
+    if r < 1.0 - MARGIN:
+        return True, f"linear model: spectral radius {r:.6f} < 1"
+    if r <= 1.0 + MARGIN:
+        return None, f"linear model: spectral radius {r:.6f}, too close to 1 to call"
+    if lin["w2_below_b"] and lin["flip_only"]:
+        return True, (f"linear model: w'2 below b, spectral radius {r:.6f} > 1 from step-to-step "
+                      "sign flips only, which the torque limits bound")  # fmt: skip
+    if lin["w2_below_b"]:
+        return None, (f"linear model: spectral radius {r:.6f} > 1, but w'2 lies below b on a "
+                      "joint, where the model is not reliable")  # fmt: skip
+    return False, f"linear model: spectral radius {r:.6f} > 1"

@@ -1,0 +1,221 @@
+"""The stability verdict against random grids of the neural controller.
+
+The grids are studies/stability_grid.toml; the commands:
+
+    python scripts/stability_grid.py --arm two_link --seed 2
+    python scripts/stability_grid.py --arm seven_joint --seed 2
+
+Each run draws every joint at once (the study's [draw] table): w'2 log-uniform or b times a
+log-uniform factor, both laws, x = w'2^2 Pbar22, P's shape, K, P(0), Q, R, eta and beta. Every
+configuration runs 20 s in closed loop (the compiled kernel, threads over the cores) and is
+classed diverged / tracked (no divergence, worst-joint RMS over [5, 20] s below 10 mrad) /
+neither; the verdict (``ioc-mujoco check``) is computed on its own, from the scenario alone.
+The runs' outcomes are kept in runs/stability_grid/ (delete them to run again); the script
+prints the confusion table verdict x outcome in Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = ROOT / "studies" / "stability_grid.toml"
+OUTCOMES = ("diverged", "tracked", "neither")
+VERDICTS = ("stable", "unstable", "unknown")
+
+
+def load_study(path: Path = STUDY) -> dict:
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def base_scenario(study: dict, arm: str):
+    from ioc_mujoco import api
+
+    a = study["arms"][arm]
+    model = str(ROOT / a["model"]) if a.get("model") else None
+    return api.resolve(a["scenario"], duration=study["duration"], model=model)
+
+
+def start_gains(s) -> np.ndarray:
+    """b = T [D^-1]_ii at the start pose, per joint (what w'2 is drawn around)."""
+    from ioc_mujoco.arms.dynamics import input_gains
+    from ioc_mujoco.plants import make_plant
+
+    plant = make_plant(s)
+    q0 = np.array(s.plant.initial_q)[None, :]
+    return input_gains(plant.model, q0, s.control.period, plant.layout)[0]
+
+
+def _log_uniform(rng, lo_hi) -> float:
+    return float(10.0 ** rng.uniform(*lo_hi))
+
+
+def draw(rng: np.random.Generator, d: dict, b: np.ndarray) -> dict:
+    """One configuration: the scenario fields it sets (every joint drawn at once)."""
+    n = len(b)
+    w_fixed, P, K, eta = [], [], [], []
+    for i in range(n):
+        if rng.uniform() < d["w2_free_share"]:
+            w2 = _log_uniform(rng, d["w2_log10"])
+        else:
+            w2 = float(b[i]) * _log_uniform(rng, d["w2_ratio_log10"])
+        x = _log_uniform(rng, d["x_log10"])
+        rho = float(rng.uniform(*d["rho"]))
+        k1, k2 = _log_uniform(rng, d["k1_log10"]), _log_uniform(rng, d["k2_log10"])
+        p = x / (w2 * w2 * k2 * k2)  # Pbar22 = p k2^2
+        w_fixed.append([0.001, w2])
+        P.append([[p, rho * p], [rho * p, p]])
+        K.append([[k1, 0.0], [0.0, k2]])
+        eta.append([float(rng.uniform(*d["eta"])), float(rng.uniform(*d["eta"]))])
+    law = d["laws"][int(rng.integers(len(d["laws"])))]
+    p0 = [_log_uniform(rng, d["P0_log10"]) for _ in range(n)]
+    q = [0.0 if rng.uniform() < d["Q_zero_share"] else _log_uniform(rng, d["Q_log10"])
+         for _ in range(n)]  # fmt: skip
+    r = [_log_uniform(rng, d["R_log10"]) for _ in range(n)]
+    beta = [_log_uniform(rng, d["beta_log10"]) for _ in range(n)]
+    return {"identifier.w_fixed": w_fixed, "control.P": P, "control.K": K, "control.law": law,
+            "identifier.eta": eta, "identifier.P0": p0, "identifier.Q": q, "identifier.R": r,
+            "identifier.beta": beta}  # fmt: skip
+
+
+def grid(study: dict, arm: str, seed: int) -> tuple[object, list[dict]]:
+    """The base scenario and the arm's configurations for this seed, in order."""
+    s = base_scenario(study, arm)
+    b = start_gains(s)
+    runs = study["arms"][arm]["runs"]
+    return s, [draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(runs)]
+
+
+def outcome(summary: dict, tracked_mrad: float) -> str:
+    if summary["diverged"]:
+        return "diverged"
+    worst = max(summary["rms_error_rad"])
+    return "tracked" if np.isfinite(worst) and worst < tracked_mrad * 1e-3 else "neither"
+
+
+def run_grid(study: dict, arm: str, seed: int, cache: Path) -> list[dict]:
+    """Every configuration's 20 s run (cached in ``cache``): its overrides and outcome."""
+    from ioc_mujoco import api
+    from ioc_mujoco.batch import simulate_batch
+
+    base, configs = grid(study, arm, seed)
+    if cache.exists():
+        rows = [json.loads(line) for line in cache.read_text().splitlines()]
+        if [r["set"] for r in rows] == json.loads(json.dumps(configs)):
+            return rows
+    scenarios = [api.resolve(base, overrides=c) for c in configs]
+    start = time.perf_counter()
+    results = simulate_batch(scenarios, keep_arrays=False)
+    print(f"{len(results)} runs of {study['duration']:g} s in {time.perf_counter() - start:.0f} s",
+          file=sys.stderr)  # fmt: skip
+    rows = []
+    for k, (c, res) in enumerate(zip(configs, results, strict=True)):
+        summ = res.summary
+        rows.append({"index": k, "set": c, "outcome": outcome(summ, study["tracked_mrad"]),
+                     "diverged_at_step": summ["diverged_at_step"],
+                     "rms_error_rad": [float(v) for v in summ["rms_error_rad"]]})  # fmt: skip
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
+def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) -> list[dict]:
+    """The verdict of every configuration, from its scenario alone (``dump``: its figures,
+    one JSON line per configuration)."""
+    from ioc_mujoco import api
+    from ioc_mujoco.run.metrics import json_safe
+    from ioc_mujoco.verdict import verdict
+
+    base = base_scenario(study, arm)
+    out = []
+    f = open(dump, "w") if dump else None  # noqa: SIM115 - closed below
+    try:
+        for r in rows:
+            v = verdict(api.resolve(base, overrides=r["set"]))
+            out.append({"verdict": v.verdict, "reason": v.reason})
+            if f:
+                figures = {"index": r["index"], "outcome": r["outcome"], "verdict": v.verdict,
+                           "reason": v.reason, "linear": v.linear, "start": v.start}  # fmt: skip
+                f.write(json.dumps(json_safe(figures)) + "\n")
+    finally:
+        if f:
+            f.close()
+    return out
+
+
+def confusion(rows: list[dict], judged: list[dict]) -> dict:
+    table = {v: dict.fromkeys(OUTCOMES, 0) for v in VERDICTS}
+    for r, j in zip(rows, judged, strict=True):
+        table[j["verdict"]][r["outcome"]] += 1
+    return table
+
+
+def markdown(table: dict) -> str:
+    lines = ["| verdict | " + " | ".join(OUTCOMES) + " | all |", "|---" * 5 + "|"]
+    for v in VERDICTS:
+        counts = [table[v][o] for o in OUTCOMES]
+        lines.append(f"| {v} | " + " | ".join(map(str, counts)) + f" | {sum(counts)} |")
+    tot = [sum(table[v][o] for v in VERDICTS) for o in OUTCOMES]
+    lines.append("| all | " + " | ".join(map(str, tot)) + f" | {sum(tot)} |")
+    return "\n".join(lines)
+
+
+def figures(table: dict) -> dict:
+    """The done-when figures: missed divergences, tracked runs called unstable / stable,
+    the share of unknown verdicts."""
+    tracked = sum(table[v]["tracked"] for v in VERDICTS)
+    total = sum(sum(table[v].values()) for v in VERDICTS)
+    return {
+        "stable_diverged": table["stable"]["diverged"],
+        "tracked_unstable": table["unstable"]["tracked"] / max(tracked, 1),
+        "tracked_stable": table["stable"]["tracked"] / max(tracked, 1),
+        "unknown": sum(table["unknown"].values()) / max(total, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--arm", default="two_link", help="an [arms] entry of the study")
+    p.add_argument("--seed", type=int, help="the grid's seed (default: the validation seed)")
+    p.add_argument("--out", default=str(ROOT / "runs" / "stability_grid"))
+    p.add_argument("--reasons", action="store_true", help="also count the verdicts' reasons")
+    p.add_argument("--dump", action="store_true", help="keep every verdict's figures in --out")
+    args = p.parse_args(argv)
+    study = load_study()
+    if args.arm not in study["arms"]:
+        print(f"stability_grid: --arm must be one of {', '.join(study['arms'])}", file=sys.stderr)
+        return 2
+    seed = study["validate_seed"] if args.seed is None else args.seed
+    rows = run_grid(study, args.arm, seed, Path(args.out) / f"{args.arm}-seed{seed}.jsonl")
+    start = time.perf_counter()
+    dump = Path(args.out) / f"{args.arm}-seed{seed}-verdicts.jsonl" if args.dump else None
+    judged = verdicts(study, args.arm, rows, dump)
+    took = time.perf_counter() - start
+    table = confusion(rows, judged)
+    print(f"{args.arm}, seed {seed}: {len(rows)} runs of {study['duration']:g} s; verdicts in "
+          f"{took:.0f} s ({1e3 * took / len(rows):.0f} ms each)")  # fmt: skip
+    print(markdown(table))
+    f = figures(table)
+    print(f"predicted stable and diverged: {f['stable_diverged']}; tracked runs called unstable "
+          f"{100 * f['tracked_unstable']:.0f} %, stable {100 * f['tracked_stable']:.0f} %; "
+          f"unknown {100 * f['unknown']:.0f} % of all")  # fmt: skip
+    if args.reasons:
+        from collections import Counter
+
+        keyed = Counter((j["verdict"], r["outcome"], j["reason"].split(":")[0])
+                        for r, j in zip(rows, judged, strict=True))  # fmt: skip
+        for (v, o, why), count in sorted(keyed.items()):
+            print(f"  {v:8s} {o:8s} {count:5d}  {why}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
