@@ -4,6 +4,7 @@ The grids are studies/stability_grid.toml; the commands:
 
     python scripts/stability_grid.py --arm two_link --seed 2
     python scripts/stability_grid.py --arm seven_joint --seed 2
+    python scripts/stability_grid.py --arm seven_joint_design --seed 2
 
 Each run draws every joint at once (the study's [draw] table): w'2 log-uniform or b times a
 log-uniform factor, both laws, x = w'2^2 Pbar22, P's shape, K, P(0), Q, R, eta and beta. Every
@@ -41,7 +42,8 @@ def base_scenario(study: dict, arm: str):
 
     a = study["arms"][arm]
     model = str(ROOT / a["model"]) if a.get("model") else None
-    return api.resolve(a["scenario"], duration=study["duration"], model=model)
+    return api.resolve(a["scenario"], duration=study["duration"], model=model,
+                       bandwidth=a.get("bandwidth"))  # fmt: skip
 
 
 def start_gains(s) -> np.ndarray:
@@ -86,12 +88,39 @@ def draw(rng: np.random.Generator, d: dict, b: np.ndarray) -> dict:
             "identifier.beta": beta}  # fmt: skip
 
 
+def draw_around(rng: np.random.Generator, d: dict, s) -> dict:
+    """One configuration around the scenario ``s``'s design: each value times 10^U(range)."""
+    idf, ctl = s.identifier, s.control
+    n = s.n_joints
+    w_fixed, P, K, eta = [], [], [], []
+    for i in range(n):
+        w2 = idf.w_fixed[i][1] * _log_uniform(rng, d["w2_log10"])
+        k = np.array(ctl.K[i])
+        k[0, 0] *= _log_uniform(rng, d["k1_log10"])
+        p = np.array(ctl.P[i])
+        x0 = idf.w_fixed[i][1] ** 2 * (k.T @ p @ k)[1, 1]
+        p *= x0 * _log_uniform(rng, d["x_log10"]) / (w2 * w2 * (k.T @ p @ k)[1, 1])
+        w_fixed.append([idf.w_fixed[i][0], w2])
+        P.append(p.tolist())
+        K.append(k.tolist())
+        eta.append([float(rng.uniform(*d["eta"])), float(rng.uniform(*d["eta"]))])
+    law = d["laws"][int(rng.integers(len(d["laws"])))]
+    scaled = {f"identifier.{f}": [float(v) * _log_uniform(rng, d[f"{f}_log10"])
+                                  for v in getattr(idf, f)]
+              for f in ("P0", "Q", "R", "beta")}  # fmt: skip
+    return {"identifier.w_fixed": w_fixed, "control.P": P, "control.K": K, "control.law": law,
+            "identifier.eta": eta, **scaled}  # fmt: skip
+
+
 def grid(study: dict, arm: str, seed: int) -> tuple[object, list[dict]]:
     """The base scenario and the arm's configurations for this seed, in order."""
     s = base_scenario(study, arm)
+    a = study["arms"][arm]
+    if a.get("draw") == "around":
+        return s, [draw_around(np.random.default_rng([seed, k]), study["around"], s)
+                   for k in range(a["runs"])]  # fmt: skip
     b = start_gains(s)
-    runs = study["arms"][arm]["runs"]
-    return s, [draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(runs)]
+    return s, [draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(a["runs"])]
 
 
 def outcome(summary: dict, tracked_mrad: float) -> str:

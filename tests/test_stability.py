@@ -68,6 +68,11 @@ def test_ekf_gain_path_is_the_papers_recursion():
         p = (p11, p12, p22)
     assert resets == count > 10
     np.testing.assert_allclose(lam, want, rtol=1e-12)
+    from ioc_mujoco.run.kernel import ekf_gain_path as compiled
+
+    fast, fast_resets = ekf_gain_path(chi, 1e4, 5e3, 1e4, 0.8, 1.0, 1.0, 0.0, 1e5, compiled)
+    assert fast_resets == resets
+    np.testing.assert_array_equal(fast, lam)  # the same operations in the same order
 
 
 def test_period_maps_carry_the_mass_matrix_and_gravity():
@@ -163,3 +168,15 @@ def test_check_exit_codes_and_run_notes():
     args = ["run", "--scenario", "tuned_robust", "--duration", "2", "--no-mcap", "--no-rrd"]
     run = subprocess.run(CLI + args, capture_output=True, text=True)
     assert run.returncode == 0 and "warning" not in run.stderr and "VIOLATED" not in run.stdout
+
+
+def test_an_unknown_configuration_gets_one_note_from_run():
+    """A slow EKF (P(0) = 1, Q = 0) leaves the start unsettled: unknown, one note, no warning."""
+    slow = ["--set", "identifier.P0=1.0", "--set", "identifier.Q=0.0"]
+    args = ["run", "--scenario", "default", "--duration", "1", "--no-mcap", "--no-rrd", *slow]
+    run = subprocess.run(CLI + args, capture_output=True, text=True)
+    notes = [line for line in run.stderr.splitlines() if "stability" in line]
+    assert len(notes) == 1 and notes[0].startswith("ioc-mujoco: note: stability unknown")
+    assert "warning" not in run.stderr and "VIOLATED" not in run.stdout
+    check = subprocess.run(CLI + ["check", "default", *slow], capture_output=True, text=True)
+    assert check.returncode == 4 and "UNKNOWN: start transient" in check.stdout

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -134,10 +135,16 @@ def simulate(
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     feeds = tuple(workers) if workers else (running, keeper, *sinks)
     diagnosis: list = []
-    if workers and not s.event:  # it reads the model, which an event would change meanwhile
-        # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
-        # thread it overlaps the loop instead of adding to it.
-        workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
+    aside = None
+    if not s.event:  # it reads the model, which an event would change meanwhile
+        # The stability diagnosis (a third of a 20 s two-link run's time) depends on the
+        # scenario only: on the writer thread, or a thread of its own, it overlaps the loop,
+        # whose compiled blocks release the GIL, instead of adding to it.
+        if workers:
+            workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
+        else:
+            aside = threading.Thread(target=lambda: diagnosis.extend(diagnose(s, plant)))
+            aside.start()
     summary = None
     try:
         rec = _engine(engine, plant, controller)(
@@ -151,6 +158,8 @@ def simulate(
         for worker in workers:  # every block folded into the summary before it is read
             worker.drain()
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
+        if aside is not None:
+            aside.join()
         summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
         summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
         if given:  # the object's class ran, whatever control.kind says
@@ -219,7 +228,7 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
     if s.control.kind != "inverse_optimal":
         return [{"joint": i, "x": None, "ratio": [None, None], "radius": None,
                  "peak_speed": None, "holds": None} for i in range(s.n_joints)]  # fmt: skip
-    lin = linear_part(s, plant.model, plant.layout)
+    lin = linear_part(s, plant.model, plant.layout, kernel.ekf_gain_path)
     holds = linear_call(lin)[0]
     return [{**d, "radius": lin["radius"], "peak_speed": None, "holds": holds}
             for d in lin["joints"]]  # fmt: skip

@@ -90,7 +90,9 @@ def _neural(s: scn.Scenario) -> Verdict:
     from .plants import make_plant
 
     plant = make_plant(nominal(s))
-    linear = lin.linear_part(s, plant.model, plant.layout)
+    from .run.kernel import ekf_gain_path
+
+    linear = lin.linear_part(s, plant.model, plant.layout, ekf_gain_path)
     start = start_run(s)
     v = Verdict("unknown", "", s.control.kind, radius=linear["radius"], joints=linear["joints"],
                 start=start, linear=linear)  # fmt: skip

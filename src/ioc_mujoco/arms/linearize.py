@@ -29,7 +29,12 @@ def period_maps(
     n = len(qadr)
 
     def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        mujoco.mj_resetData(model, d)
+        # what a step reads, set afresh (cheaper than mj_resetData, and as deterministic)
+        d.time = 0.0
+        d.qvel[:] = 0.0
+        d.act[:] = 0.0
+        d.ctrl[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
         d.qpos[:] = home
         d.qpos[qadr] = x[:n]
         d.qvel[dadr] = x[n:]

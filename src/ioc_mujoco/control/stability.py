@@ -46,19 +46,24 @@ FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flip
 
 def ekf_gain_path(
     chi: list[float], p0: float, q: float, r: float, eta: float,
-    alpha: float, beta: float, gamma: float, trace_max: float,
+    alpha: float, beta: float, gamma: float, trace_max: float, fast=None,
 ) -> tuple[list[float], int]:  # fmt: skip
     """lam_k = eta H_k'P_k H_k / (R + H_k'P_k H_k) along the EKF recursion (eq. 32-33) driven by
     the neuron's input chi_k (H_k = [S(chi_k), 1]), and the number of trace resets.
 
     P's recursion does not depend on the weights, only on the inputs it sees: driven by the
-    reference, it is the gain the filter will have while the arm tracks.
+    reference, it is the gain the filter will have while the arm tracks. ``fast``: the same
+    recursion compiled (``run.kernel.ekf_gain_path``), used where it is given and built.
     """
+    hs = sigmoid(np.asarray(chi, dtype=float), alpha, beta, gamma)
+    done = fast(hs, p0, q, r, eta, trace_max) if fast is not None else None
+    if done is not None:
+        return done
     p11, p12, p22 = p0, 0.0, p0
     out, resets = [], 0
-    # ekf_update and bound_trace, inlined (P's part only): a run's 20,000 steps per neuron
-    # through their calls cost three times as much, and every run's summary computes this
-    for h in sigmoid(np.asarray(chi, dtype=float), alpha, beta, gamma).tolist():
+    # ekf_update and bound_trace, inlined (P's part only): through their calls a run's
+    # 20,000 steps per neuron cost three times as much
+    for h in hs.tolist():
         ph1, ph2 = p11 * h + p12, p12 * h + p22
         m = 1.0 / (r + h * ph1 + ph2)
         out.append(eta * (h * ph1 + ph2) * m)  # H'K = H'PH / (R + H'PH)
@@ -139,7 +144,7 @@ def linearizations(s: Scenario, model, lay, times: np.ndarray) -> list:
     return [period_maps(model, lay, q[k], dq[k], sub) for k in range(len(times))]
 
 
-def linear_part(s: Scenario, model, lay) -> dict:
+def linear_part(s: Scenario, model, lay, fast=None) -> dict:
     """The linear model's figures for the neural loop on the arm ``model`` (its ``lay``out).
 
     The radius is the worst over the run (the arm linearized at SAMPLES poses of the
@@ -147,6 +152,7 @@ def linear_part(s: Scenario, model, lay) -> dict:
     sigmoid terms: s = 0 (nothing learned) and s = 1 (the local slope learned). Where the
     sigmoid weights settle lies between; the loop is called stable when either end is.
     ``radius`` is the smaller of the two. Per joint: x, b/w'2, the EKF gains' range and resets.
+    ``fast``: the compiled EKF recursion (``ekf_gain_path``).
     """
     idf, ctl = s.identifier, s.control
     T, n, steps = ctl.period, s.n_joints, s.steps
@@ -157,7 +163,7 @@ def linear_part(s: Scenario, model, lay) -> dict:
         for j, chi in enumerate((q_ref[:, i], dq_ref[:, i])):
             lam[j, i], resets[j, i] = ekf_gain_path(
                 chi.tolist(), idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][j], idf.alpha,
-                idf.beta[i], idf.gamma, idf.trace_max,
+                idf.beta[i], idf.gamma, idf.trace_max, fast,
             )  # fmt: skip
     w = np.array(idf.w_fixed)
     bars = [pbar(np.array(P), np.array(K)) for P, K in zip(ctl.P, ctl.K, strict=True)]

@@ -118,11 +118,28 @@ def load() -> ctypes.CDLL | None:
         lib.ioc_run_block.restype = ctypes.c_int64
         lib.ioc_run_block.argtypes = [ctypes.POINTER(_Ctx), ctypes.c_int64, ctypes.c_int64,
                                       P_INT64, P_INT64]  # fmt: skip
+        lib.ioc_ekf_gain_path.restype = ctypes.c_int64
+        lib.ioc_ekf_gain_path.argtypes = [P_DOUBLE, ctypes.c_int64, *[ctypes.c_double] * 5,
+                                          P_DOUBLE]  # fmt: skip
         lib.mj_step_address, lib.mj_inverse_address = _mujoco_addresses()
         _lib = lib
     except (OSError, RuntimeError) as exc:
         _why_not = str(exc)
     return _lib
+
+
+def ekf_gain_path(
+    h: np.ndarray, p0: float, q: float, r: float, eta: float, trace_max: float
+) -> tuple[np.ndarray, int] | None:
+    """``control.stability.ekf_gain_path`` from the regressors h = S(chi) in C (a run's steps
+    in well under a millisecond); None without the compiled kernel."""
+    lib = load()
+    if lib is None:
+        return None
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    lam = np.empty(len(h))
+    resets = lib.ioc_ekf_gain_path(_ptr(h), len(h), p0, q, r, eta, trace_max, _ptr(lam))
+    return lam, int(resets)
 
 
 def why_not() -> str | None:

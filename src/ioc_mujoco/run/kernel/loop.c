@@ -275,3 +275,29 @@ int64_t ioc_run_block(ioc_ctx *c, int64_t k0, int64_t k1, int64_t *last, int64_t
     *diverged = 0;
     return 0;
 }
+
+/* The EKF's gain along a neuron's regressors h_k = S(chi_k), P's recursion only (eq. 32-33 and
+ * the trace reset): control.stability.ekf_gain_path, operation by operation. */
+int64_t ioc_ekf_gain_path(const double *h, int64_t steps, double p0, double q, double r,
+                          double eta, double trace_max, double *lam) {
+    double p11 = p0, p12 = 0.0, p22 = p0;
+    int64_t resets = 0;
+    for (int64_t k = 0; k < steps; k++) {
+        double hk = h[k];
+        double ph1 = p11 * hk + p12, ph2 = p12 * hk + p22;
+        double m = 1.0 / (r + hk * ph1 + ph2);
+        lam[k] = eta * (hk * ph1 + ph2) * m;
+        double n11 = p11 - m * ph1 * ph1 + q, n12 = p12 - m * ph1 * ph2;
+        double n22 = p22 - m * ph2 * ph2 + q;
+        p11 = n11;
+        p12 = n12;
+        p22 = n22;
+        if (p11 + p22 > trace_max) {
+            p11 = p0;
+            p12 = 0.0;
+            p22 = p0;
+            resets++;
+        }
+    }
+    return resets;
+}
