@@ -96,33 +96,32 @@ def _neural(s: scn.Scenario) -> Verdict:
     start = start_run(s)
     v = Verdict("unknown", "", s.control.kind, radius=linear["radius"], joints=linear["joints"],
                 start=start, linear=linear)  # fmt: skip
-    call, why = lin.linear_call(linear)
-    r = linear["radius"]
+    v.verdict, v.reason = decide(linear, start)
+    return v
+
+
+def decide(linear: dict, start: dict) -> tuple[str, str]:
+    """The verdict and its reason from the linear model's figures and the start's."""
     if start["diverged_at_step"] is not None:
-        v.verdict = "unstable"
-        v.reason = (
+        return "unstable", (
             f"start transient: the loop diverges on the nominal arm at step "
             f"{start['diverged_at_step']} (peak speed {start['peak_speed']:.3g} rad/s)"
         )
-        return v
+    call, why = lin.linear_call(linear)
+    r = linear["radius"]
     unsettled = max(start["end_error"]) > START_SETTLED
     settle = (f"an error of {max(start['end_error']):.3g} rad remains after "
               f"{start['duration_s']:g} s")  # fmt: skip
     if call is False:
-        v.verdict, v.reason = "unstable", why
-    elif unsettled and r > 1.0 + lin.MARGIN:
-        v.verdict = "unstable"
-        v.reason = (
-            f"start transient: {settle}, and the linear model (radius {r:.6f}) has no "
-            "stable mode to bring it back"
-        )
-    elif unsettled:
-        v.reason = f"start transient: {settle}, outside the linear model's reach"
-    elif call:
-        v.verdict, v.reason = "stable", f"{why}, and the start settles"
-    else:
-        v.reason = why
-    return v
+        return "unstable", why
+    if unsettled and call is None and r > 1.0 + linear["margin"]:
+        return "unstable", (f"start transient: {settle}, and the linear model (radius {r:.6f}) "
+                            "has no stable mode to bring it back")  # fmt: skip
+    if unsettled:
+        return "unknown", f"start transient: {settle}, outside the linear model's reach"
+    if call:
+        return "stable", f"{why}, and the start settles"
+    return "unknown", why
 
 
 def _pd(s: scn.Scenario) -> Verdict:

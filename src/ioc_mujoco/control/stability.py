@@ -40,7 +40,9 @@ from ..scenario import Scenario
 
 SAMPLES = 24  # poses along the reference where the arm is linearized
 START_S = 1.0  # the start transient's span: the linear model covers the run after it
-MARGIN = 0.0  # a radius within 1 +- MARGIN is too close to call
+# A mode that grows or decays by less than e^CLOSE over the run after the start is too close
+# to 1 to call: whether it diverges depends on its amplitude, which the model does not know.
+CLOSE = 3.0
 FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flips its sign
 
 
@@ -189,8 +191,9 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
                "lam": [float(lam[:, i, ks].min()), float(lam[:, i, ks].max())],
                "resets": int(resets[:, i].sum())} for i in range(n)]  # fmt: skip
     worst = {slope: float(max(r)) for slope, r in radii.items()}
-    return {"radius": min(worst.values()), "radius_unlearned": worst[0.0],
-            "radius_learned": worst[1.0], "joints": joints,
+    span = max(steps - min(steps, int(round(START_S / T))), 1)
+    return {"margin": float(np.expm1(CLOSE / span)), "radius": min(worst.values()),
+            "radius_unlearned": worst[0.0], "radius_learned": worst[1.0], "joints": joints,
             "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints), "flip_only": flip}  # fmt: skip
 
 
@@ -204,11 +207,12 @@ def linear_call(lin: dict) -> tuple[bool | None, str]:
     to a chatter of +-limit, which moves the joint by about b limit T per step. That is called
     stable; any other growing mode there is no call.
     """
-    r = lin["radius"]
-    if r < 1.0 - MARGIN:
+    r, margin = lin["radius"], lin["margin"]
+    if r < 1.0 - margin:
         return True, f"linear model: spectral radius {r:.6f} < 1"
-    if r <= 1.0 + MARGIN:
-        return None, f"linear model: spectral radius {r:.6f}, too close to 1 to call"
+    if r <= 1.0 + margin:
+        return None, (f"linear model: spectral radius {r:.6f}, too close to 1 to call (its mode "
+                      f"changes by less than e^{CLOSE:g} over the run)")  # fmt: skip
     if lin["w2_below_b"] and lin["flip_only"]:
         return True, (f"linear model: w'2 below b, spectral radius {r:.6f} > 1 from step-to-step "
                       "sign flips only, which the torque limits bound")  # fmt: skip
