@@ -73,6 +73,12 @@ def test_ekf_gain_path_is_the_papers_recursion():
     fast, fast_resets = ekf_gain_path(chi, 1e4, 5e3, 1e4, 0.8, 1.0, 1.0, 0.0, 1e5, compiled)
     assert fast_resets == resets
     np.testing.assert_array_equal(fast, lam)  # the same operations in the same order
+    for engine in (None, compiled):  # in two pieces, P carried between them
+        state = [1e4, 0.0, 1e4]
+        a, ra = ekf_gain_path(chi[:1234], 1e4, 5e3, 1e4, 0.8, 1.0, 1.0, 0.0, 1e5, engine, state)
+        b, rb = ekf_gain_path(chi[1234:], 1e4, 5e3, 1e4, 0.8, 1.0, 1.0, 0.0, 1e5, engine, state)
+        assert ra + rb == resets
+        np.testing.assert_array_equal(np.concatenate([a, b]), lam)
 
 
 def test_period_maps_carry_the_mass_matrix_and_gravity():

@@ -40,6 +40,7 @@ from ..scenario import Scenario
 
 SAMPLES = 24  # poses along the reference where the arm is linearized
 START_S = 1.0  # the start transient's span: the linear model covers the run after it
+PIECE = 20_000  # steps of the reference at a time, for the EKF's gains
 # A mode that grows or decays by less than e^CLOSE over the run after the start is too close
 # to 1 to call: whether it diverges depends on its amplitude, which the model does not know.
 CLOSE = 3.0
@@ -47,21 +48,24 @@ FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flip
 
 
 def ekf_gain_path(
-    chi: list[float], p0: float, q: float, r: float, eta: float,
-    alpha: float, beta: float, gamma: float, trace_max: float, fast=None,
-) -> tuple[list[float], int]:  # fmt: skip
+    chi: np.ndarray, p0: float, q: float, r: float, eta: float, alpha: float, beta: float,
+    gamma: float, trace_max: float, fast=None, state: list[float] | None = None,
+) -> tuple[np.ndarray, int]:  # fmt: skip
     """lam_k = eta H_k'P_k H_k / (R + H_k'P_k H_k) along the EKF recursion (eq. 32-33) driven by
     the neuron's input chi_k (H_k = [S(chi_k), 1]), and the number of trace resets.
 
     P's recursion does not depend on the weights, only on the inputs it sees: driven by the
-    reference, it is the gain the filter will have while the arm tracks. ``fast``: the same
-    recursion compiled (``run.kernel.ekf_gain_path``), used where it is given and built.
+    reference, it is the gain the filter will have while the arm tracks. ``state``: P's upper
+    triangle [p11, p12, p22], carried from one piece of the inputs to the next (updated in
+    place; None: P(0) = p0 I). ``fast``: the same recursion compiled
+    (``run.kernel.ekf_gain_path``), used where it is given and built.
     """
     hs = sigmoid(np.asarray(chi, dtype=float), alpha, beta, gamma)
-    done = fast(hs, p0, q, r, eta, trace_max) if fast is not None else None
+    state = [p0, 0.0, p0] if state is None else state
+    done = fast(hs, p0, q, r, eta, trace_max, state) if fast is not None else None
     if done is not None:
         return done
-    p11, p12, p22 = p0, 0.0, p0
+    p11, p12, p22 = state
     out, resets = [], 0
     # ekf_update and bound_trace, inlined (P's part only): through their calls a run's
     # 20,000 steps per neuron cost three times as much
@@ -73,7 +77,8 @@ def ekf_gain_path(
         if p11 + p22 > trace_max:
             p11, p12, p22 = p0, 0.0, p0
             resets += 1
-    return out, resets
+    state[:] = [p11, p12, p22]
+    return np.array(out), resets
 
 
 def law_gains(w2: np.ndarray, b12: np.ndarray, b22: np.ndarray, gain: float, T: float):
@@ -158,28 +163,38 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
     """
     idf, ctl = s.identifier, s.control
     T, n, steps = ctl.period, s.n_joints, s.steps
-    q_ref, dq_ref, _ = s.reference_at(np.arange(steps + 1) * T)
-    lam = np.empty((2, n, steps + 1))
+    ks = np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
+    # the gains at the samples, the reference taken a piece at a time: memory stays constant
+    # whatever the duration
+    lam = np.empty((2, n, len(ks)))
     resets = np.zeros((2, n), dtype=int)
-    for i in range(n):
-        for j, chi in enumerate((q_ref[:, i], dq_ref[:, i])):
-            lam[j, i], resets[j, i] = ekf_gain_path(
-                chi.tolist(), idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][j], idf.alpha,
-                idf.beta[i], idf.gamma, idf.trace_max, fast,
-            )  # fmt: skip
+    states = [[None, None] for _ in range(n)]
+    for lo in range(0, steps + 1, PIECE):
+        hi = min(lo + PIECE, steps + 1)
+        q_ref, dq_ref, _ = s.reference_at(np.arange(lo, hi) * T)
+        here = (ks >= lo) & (ks < hi)
+        for i in range(n):
+            for j, chi in enumerate((q_ref[:, i], dq_ref[:, i])):
+                if states[i][j] is None:
+                    states[i][j] = [idf.P0[i], 0.0, idf.P0[i]]
+                got, count = ekf_gain_path(
+                    chi, idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][j], idf.alpha, idf.beta[i],
+                    idf.gamma, idf.trace_max, fast, states[i][j],
+                )  # fmt: skip
+                lam[j, i, here] = got[ks[here] - lo]
+                resets[j, i] += count
     w = np.array(idf.w_fixed)
     bars = [pbar(np.array(P), np.array(K)) for P, K in zip(ctl.P, ctl.K, strict=True)]
     b12 = np.array([b[0, 1] for b in bars])
     b22 = np.array([b[1, 1] for b in bars])
     gain = LAW_GAINS[ctl.law]
-    ks = np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
     radii = {0.0: [], 1.0: []}
     gains, flip = [], True
-    for k, (A, B) in zip(ks, linearizations(s, model, lay, ks * T), strict=True):
+    for m, (A, B) in enumerate(linearizations(s, model, lay, ks * T)):
         for slope, out in radii.items():
             sl = np.full(n, slope)
-            M = neural_loop(A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, k],
-                            lam[1, :, k], sl, sl)  # fmt: skip
+            M = neural_loop(A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, m],
+                            lam[1, :, m], sl, sl)  # fmt: skip
             ev = np.linalg.eigvals(M)
             out.append(float(np.max(np.abs(ev))))
             if slope == 1.0:  # is every growing mode a step-to-step sign flip?
@@ -188,7 +203,7 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
     gains = np.array(gains)
     joints = [{"joint": i, "x": float(w[i, 1] ** 2 * b22[i]),
                "ratio": [float(gains[:, i].min() / w[i, 1]), float(gains[:, i].max() / w[i, 1])],
-               "lam": [float(lam[:, i, ks].min()), float(lam[:, i, ks].max())],
+               "lam": [float(lam[:, i].min()), float(lam[:, i].max())],
                "resets": int(resets[:, i].sum())} for i in range(n)]  # fmt: skip
     worst = {slope: float(max(r)) for slope, r in radii.items()}
     span = max(steps - min(steps, int(round(START_S / T))), 1)

@@ -120,7 +120,7 @@ def load() -> ctypes.CDLL | None:
                                       P_INT64, P_INT64]  # fmt: skip
         lib.ioc_ekf_gain_path.restype = ctypes.c_int64
         lib.ioc_ekf_gain_path.argtypes = [P_DOUBLE, ctypes.c_int64, *[ctypes.c_double] * 5,
-                                          P_DOUBLE]  # fmt: skip
+                                          P_DOUBLE, P_DOUBLE]  # fmt: skip
         lib.mj_step_address, lib.mj_inverse_address = _mujoco_addresses()
         _lib = lib
     except (OSError, RuntimeError) as exc:
@@ -129,16 +129,19 @@ def load() -> ctypes.CDLL | None:
 
 
 def ekf_gain_path(
-    h: np.ndarray, p0: float, q: float, r: float, eta: float, trace_max: float
+    h: np.ndarray, p0: float, q: float, r: float, eta: float, trace_max: float, state: list
 ) -> tuple[np.ndarray, int] | None:
     """``control.stability.ekf_gain_path`` from the regressors h = S(chi) in C (a run's steps
-    in well under a millisecond); None without the compiled kernel."""
+    in well under a millisecond), P's upper triangle ``state`` carried in place; None without
+    the compiled kernel."""
     lib = load()
     if lib is None:
         return None
     h = np.ascontiguousarray(h, dtype=np.float64)
     lam = np.empty(len(h))
-    resets = lib.ioc_ekf_gain_path(_ptr(h), len(h), p0, q, r, eta, trace_max, _ptr(lam))
+    p = np.array(state, dtype=np.float64)
+    resets = lib.ioc_ekf_gain_path(_ptr(h), len(h), p0, q, r, eta, trace_max, _ptr(lam), _ptr(p))
+    state[:] = p.tolist()
     return lam, int(resets)
 
 

@@ -277,10 +277,11 @@ int64_t ioc_run_block(ioc_ctx *c, int64_t k0, int64_t k1, int64_t *last, int64_t
 }
 
 /* The EKF's gain along a neuron's regressors h_k = S(chi_k), P's recursion only (eq. 32-33 and
- * the trace reset): control.stability.ekf_gain_path, operation by operation. */
+ * the trace reset): control.stability.ekf_gain_path, operation by operation. p holds P's upper
+ * triangle, in and out. */
 int64_t ioc_ekf_gain_path(const double *h, int64_t steps, double p0, double q, double r,
-                          double eta, double trace_max, double *lam) {
-    double p11 = p0, p12 = 0.0, p22 = p0;
+                          double eta, double trace_max, double *lam, double *p) {
+    double p11 = p[0], p12 = p[1], p22 = p[2];
     int64_t resets = 0;
     for (int64_t k = 0; k < steps; k++) {
         double hk = h[k];
@@ -299,5 +300,8 @@ int64_t ioc_ekf_gain_path(const double *h, int64_t steps, double p0, double q, d
             resets++;
         }
     }
+    p[0] = p11;
+    p[1] = p12;
+    p[2] = p22;
     return resets;
 }
