@@ -6,6 +6,7 @@ import functools
 import json
 import math
 import sys
+import threading
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -158,10 +159,16 @@ def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd,
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     feeds = tuple(workers) if workers else (contacts, running, keeper, *sinks)
     diagnosis: list = []
-    if workers and not s.event:  # it reads the model, which an event would change meanwhile
-        # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
-        # thread it overlaps the loop instead of adding to it.
-        workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
+    aside = None
+    if not s.event:  # it reads the model, which an event would change meanwhile
+        # The stability diagnosis (a third of a 20 s two-link run's time) depends on the
+        # scenario only: on the writer thread, or a thread of its own, it overlaps the loop,
+        # whose compiled blocks release the GIL, instead of adding to it.
+        if workers:
+            workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
+        else:
+            aside = threading.Thread(target=lambda: diagnosis.extend(diagnose(s, plant)))
+            aside.start()
     summary, failure = None, None
     try:
         rec = _engine(engine, plant, controller)(
@@ -175,6 +182,8 @@ def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd,
         for worker in workers:  # every block folded into the summary before it is read
             worker.drain()
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
+        if aside is not None:
+            aside.join()
         summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
         summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
         summary["torque_unlimited"] = [
@@ -253,15 +262,18 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
 
 
 def diagnose(s: scn.Scenario, plant) -> list[dict]:
-    """The stability diagnosis of the scenario on this plant (``stability.diagnose``)."""
-    from .arms.dynamics import input_gains
-    from .control.stability import diagnose as linear_diagnosis
+    """The linear model's diagnosis per joint on this plant, for a run's summary (x, b/w'2,
+    the worst radius, ``holds``: True / False / None where too close to call or no model for
+    the kind). The full verdict, start included, is ``verdict.verdict``."""
+    from .control.stability import linear_call, linear_part
 
-    t = np.linspace(0.0, s.duration, 64)
-    qs = np.vstack([np.array(s.plant.initial_q)[None, :], s.reference_at(t)[0]])
-    gains = input_gains(plant.model, qs, s.control.period, plant.layout)
-    damping = plant.model.dof_damping[list(plant.layout.dof_adr)]
-    return linear_diagnosis(s, gains[1:], gains[0], damping)
+    if s.control.kind != "inverse_optimal":
+        return [{"joint": i, "x": None, "ratio": [None, None], "radius": None,
+                 "peak_speed": None, "holds": None} for i in range(s.n_joints)]  # fmt: skip
+    lin = linear_part(s, plant.model, plant.layout, kernel.ekf_gain_path)
+    holds = linear_call(lin)[0]
+    return [{**d, "radius": lin["radius"], "peak_speed": None, "holds": holds}
+            for d in lin["joints"]]  # fmt: skip
 
 
 def build_controller(s: scn.Scenario, plant, controller=None):
