@@ -250,7 +250,28 @@ def cmd_tune(args) -> int:
         raise UserError("tune: --trials and --batch must be >= 1")
     robust = args.robust_trials or args.trials
     return main_tune(args.trials, robust, args.seed, args.kinds, args.tunings, args.batch,
-                     args.sampler, args.write)  # fmt: skip
+                     args.sampler, args.write, model=args.model, scenario=args.scenario,
+                     sets=args.set or (), out=args.out, resume=args.resume,
+                     overwrite=args.overwrite, executor=args.executor, workers=args.workers,
+                     per_joint=args.per_joint)  # fmt: skip
+
+
+def cmd_study(args) -> int:
+    from .tools.study import main_study
+
+    return main_study(args)
+
+
+def _arm_args(p: argparse.ArgumentParser) -> None:
+    """The options tune and study share: the arm, the base, the search's execution."""
+    p.add_argument("--model", metavar="ARM.xml", help="any MuJoCo arm (default: the Pelican)")
+    p.add_argument("--scenario", help="base scenario (default: default)")
+    p.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
+    p.add_argument("--seed", type=int, default=0, help="the searches' seed")
+    p.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
+    p.add_argument("--workers", type=int, help="threads or processes (default: one per core)")
+    p.add_argument("--resume", action="store_true", help="go on with the search in --out")
+    p.add_argument("--overwrite", action="store_true", help="start again in --out")
 
 
 def _viewer_args(p: argparse.ArgumentParser) -> None:
@@ -316,19 +337,49 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     chk.set_defaults(func=cmd_check)
 
-    tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)")
+    from .tools.spaces import __doc__ as spaces_doc
+
+    dims = spaces_doc.split("Any arm, shared", 1)[1].split("\n", 1)[1]
+    tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)",
+                          formatter_class=argparse.RawDescriptionHelpFormatter,
+                          description="Fair gain searches (CMA-ES, seeded, resumable) on the "
+                          "Pelican or any arm.",
+                          epilog="search dimensions on any arm (shared; +per joint with "
+                          "--per-joint):\n" + dims)  # fmt: skip
+    _arm_args(tune)
     tune.add_argument("--trials", type=int, default=1000, help="trials per kind, nominal")
     tune.add_argument("--robust-trials", type=int, default=300,
                       help="trials per kind, robust (each runs every training plant)")  # fmt: skip
     tune.add_argument("--sampler", choices=("cmaes", "tpe"), default="cmaes")
-    tune.add_argument("--seed", type=int, default=0)
-    tune.add_argument("--batch", type=int, default=16, help="trials asked at once (threads)")
-    tune.add_argument("--kinds", nargs="+", default=["inverse_optimal", "pd", "pid",
-                      "computed_torque", "slotine_li"], help="controller kinds")  # fmt: skip
+    tune.add_argument("--batch", type=int, default=16, help="trials asked at once")
+    tune.add_argument(
+        "--kinds",
+        "--kind",
+        nargs="+",
+        help="controller kinds, or a class: file.py:Class | module:Class (default: the five "
+        "built-in kinds that the arm supports)",
+    )
     tune.add_argument("--tunings", nargs="+", choices=("nominal", "robust"),
                       default=["nominal", "robust"])  # fmt: skip
-    tune.add_argument("--write", action="store_true", help="write scenarios/tuned*.toml")
+    tune.add_argument("--per-joint", action="store_true",
+                      help="add one factor per joint to the shared spaces")  # fmt: skip
+    tune.add_argument("--out", help="folder for the journal and the winners' scenarios "
+                      "(default: tunes/<arm>-<timestamp>)")  # fmt: skip
+    tune.add_argument(
+        "--write",
+        action="store_true",
+        help="the Pelican: also overwrite the shipped scenarios/tuned*.toml",
+    )
     tune.set_defaults(func=cmd_tune)
+
+    st = sub.add_parser("study", help="tune every kind both ways and run the test set: "
+                        "DIR/report.md, results.csv, figure, scenarios")  # fmt: skip
+    _arm_args(st)
+    st.add_argument("--budget", choices=("tiny", "small", "full"), default="small",
+                    help="trials per tuning (tiny: a test's seconds)")  # fmt: skip
+    st.add_argument("--kinds", "--kind", nargs="+", help="controller kinds (default: all five)")
+    st.add_argument("--out", help="output folder (default: studies_out/<arm>-<timestamp>)")
+    st.set_defaults(func=cmd_study)
 
     bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process")
     bench.add_argument("--scenario", default="default", help="shipped name or TOML path")

@@ -15,6 +15,12 @@ def models_dir() -> Path:
     return inside if inside.is_dir() else _PACKAGE.parents[1] / "models"
 
 
+def studies_dir() -> Path:
+    """The study specs (``test_set.toml``): inside the package in a wheel, the repo's studies/."""
+    inside = _PACKAGE / "studies"
+    return inside if inside.is_dir() else _PACKAGE.parents[1] / "studies"
+
+
 def scenarios_dir() -> Path:
     return _PACKAGE / "scenarios"
 

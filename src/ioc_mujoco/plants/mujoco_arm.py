@@ -133,10 +133,20 @@ def _perturb(spec: mujoco.MjSpec, joints: list, p, with_payload: bool) -> None:
         joint.damping = joint.damping * scale
         joint.frictionloss = friction
     bodies = [j.parent for j in joints]  # the link each joint moves, in joint order
-    for body, ms, js in zip(bodies, p.mass_scale, p.inertia_scale, strict=True):
-        body.mass = body.mass * ms
-        body.inertia = np.asarray(body.inertia) * js
-        body.fullinertia = np.asarray(body.fullinertia) * js
+    scales = list(zip(bodies, p.mass_scale, p.inertia_scale, strict=True))
+    if any(ms != 1.0 or js != 1.0 for _, ms, js in scales):
+        # A link's mass may come from its geoms (no <inertial>): the spec then holds 0 kg, so
+        # scale what MuJoCo compiles and give it as the link's explicit inertial.
+        compiled = _compile(spec)
+        spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
+        for body, ms, js in scales:
+            i = body.id
+            body.explicitinertial = True
+            body.mass = float(compiled.body_mass[i]) * ms
+            body.ipos = compiled.body_ipos[i].copy()
+            body.iquat = compiled.body_iquat[i].copy()
+            body.inertia = compiled.body_inertia[i] * js
+            body.fullinertia = np.full(6, np.nan)
     existing = [b for b in spec.bodies if b.name == "payload"]
     if existing:  # a model that carries it already (a run's attached MJCF): set, don't add
         existing[0].mass = p.payload_mass

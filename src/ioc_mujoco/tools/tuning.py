@@ -1,193 +1,208 @@
-"""Fair gain searches: every controller kind, the same budget and objective, two ways each.
+"""Fair gain searches on any arm: every controller kind, the same budget and objective, two ways.
 
-``ioc-mujoco tune [--trials N] [--kinds ...] [--write]`` (Optuna, the ``studies`` extra).
+``ioc-mujoco tune [--model ARM.xml] [--scenario S] [--set P=V] [--kinds ...] [--out DIR]``
+(Optuna, the ``studies`` extra).
 
 Protocol:
-- Objective, the same for every kind: the mean over a set of plants of log10 of the larger
+- Objective, the same for every kind: the mean over a set of plants of log10 of the worst
   joint's RMS position error over [5 s, 20 s] (a diverged or failed run counts as 10 rad).
-  Nominal tuning uses the set {nominal plant}; robust tuning the ``TRAINING`` set of perturbed
-  plants. Neither includes a case of the test set (``studies/test_set.toml``).
+  Nominal tuning uses the set {nominal plant}; robust tuning the training plants of
+  ``plant_sets.training`` (the Pelican's own, or any arm's, stated relative to the arm).
+  Neither includes a case of the test set (``plant_sets.test_set``).
 - Budget: the same number of trials for every kind and tuning, from the same seed, each
-  starting with the kind's shipped configuration (``START``) as its first trial.
-- Sampler: Optuna's CMA-ES (IPOP restarts) from the kind's shipped configuration, seeded, the
-  same for every kind (``--sampler tpe`` for TPE; on the neural controller's 21 dimensions CMA-ES
-  reached 0.073 mrad in 752 trials where TPE stood at 0.18 after 1200). Trials are asked in
-  batches of ``batch``, their runs spread over every core on threads (the compiled loop releases
-  the GIL), then told in order, so a rerun with the same seed writes the same files.
-- Search spaces (``space``) are per joint and wide; none reads the plant. For the neural
-  controller: w'2 over six decades (1e-4 to 1e2), both laws, P's scale (through
-  x = w'2^2 P22) and shape, K's position weight, the EKF's P(0), Q, R and eta, and beta.
+  starting with the kind's starting design as its first trial (on the Pelican the shipped
+  configuration; on any other arm the design ``derive.py`` makes for it).
+- Sampler: Optuna's CMA-ES, seeded (``--sampler tpe`` for TPE). CMA-ES because the objective
+  is a smooth-ish, rugged function of a dozen continuous, strongly correlated log-scaled
+  parameters (the neural controller's w'2, x and EKF values trade off against each other):
+  CMA-ES learns that correlation; TPE models each parameter separately and stalled on both
+  arms (docs/study_arms.md). Trials are asked in batches, run on every core (threads for the
+  compiled loop, processes for a user's Python class, or a Dask cluster), then told in order;
+  the sampler is re-seeded from (seed, trials done) before each batch, so a rerun, and a
+  resumed run, give the same trials.
+- Resumable: with an output folder, each search is an Optuna study in DIR/journal.log
+  (``JournalStorage``); an interrupted tune goes on from it, first finishing the batch it was in.
+- Spaces: ``spaces.py`` (shared across joints and scaled by the measured b_i on any arm).
 
-The winners are written as shipped scenarios ``tuned_<kind>[_robust]`` (the neural controller's
-nominal winner is ``tuned``), each ``base = "default"`` with its control and identifier tables.
+Without ``--write`` the winners are written as full scenario files into the output folder
+(``run --scenario DIR/tuned_<kind>.toml`` runs one). ``--write`` (the Pelican only) replaces the
+shipped ``scenarios/tuned*.toml``, each ``base = "default"`` with its control and identifier
+tables.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
 import sys
 import time
 import warnings
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import api
 from ..errors import UserError
 from ..resources import scenarios_dir
+from . import plant_sets
+from .spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
+from .spaces import user_space as user_space
 
 BASE = "default"
 FAILED_RMS = 10.0  # rad: what a diverged or failed run scores
+JOURNAL = "journal.log"
 
-# Perturbed plants for robust tuning: none of them is a case of the test set.
-TRAINING = {
-    "nominal": [],
-    "payload 1 kg": ["plant.payload_mass=1.0"],
-    "masses, inertias +15 %": ["plant.mass_scale=1.15", "plant.inertia_scale=1.15"],
-    "masses, inertias -15 %": ["plant.mass_scale=0.85", "plant.inertia_scale=0.85"],
-    "Coulomb friction 50 %": ["plant.coulomb_friction=[3.585, 0.867]"],
-    "damping x 1.5": ["plant.damping_scale=1.5"],
-    "sensor noise (small)": ["sensor.noise_std=[5e-5, 5e-3]", "seed=100"],
-    "torque disturbance 10/1 N m": ["disturbance.kind=step", "disturbance.torque=[10.0, 1.0]",
-                                    "disturbance.t0=8.0", "disturbance.duration=3.0"],
-}  # fmt: skip
-
-KINDS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
+# The Pelican's instance, under the names the project has always used
+TRAINING = plant_sets.PELICAN_TRAINING
+START = PELICAN_START
+space = pelican_space
 SHORT = {"inverse_optimal": "neural", "pd": "pd", "pid": "pid", "computed_torque": "ct",
          "slotine_li": "sl"}  # fmt: skip
 
 
-def _log(trial, name: str, lo: float, hi: float) -> float:
-    return trial.suggest_float(name, lo, hi, log=True)
+@dataclass
+class Protocol:
+    """One arm's tuning protocol: the nominal scenario every trial overrides, what was measured
+    on the arm, and whether the spaces carry per-joint factors."""
+
+    base: object  # a Scenario
+    facts: plant_sets.ArmFacts
+    per_joint: bool = False
+    label: str = "two_link_planar"
+    _training: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def pelican(self) -> bool:
+        return self.facts.pelican
+
+    def space(self, kind: str, trial) -> list[str]:
+        if self.pelican:
+            return pelican_space(kind, trial)
+        w1 = [row[0] for row in self.base.identifier.w_fixed]
+        return arm_space(kind, trial, self.facts.b, self.base.control.period, self.per_joint, w1)
+
+    def start(self, kind: str) -> dict:
+        if ":" in kind:
+            return user_space(kind)[1]
+        if self.pelican:
+            return dict(PELICAN_START[kind])
+        return arm_start(kind, self.base, self.facts.b, self.per_joint)
+
+    def training(self) -> dict[str, list[str]]:
+        if not self._training:
+            self._training = plant_sets.training(self.facts)
+        return self._training
+
+    def test_set(self) -> list[plant_sets.TestCase]:
+        return plant_sets.test_set(self.facts)
+
+    def dimensions(self, kind: str) -> int | None:
+        return dimensions(kind, self.facts.n, self.per_joint, self.pelican)
+
+    def supports(self, kind: str) -> str | None:
+        """None if ``kind`` can be tuned on this arm, else why not (one line)."""
+        if kind == "slotine_li" and not self.pelican:
+            return ("its regressor is the two-link planar arm's; one from MuJoCo's inverse "
+                    "dynamics is not built (docs/study_arms.md)")  # fmt: skip
+        return None
 
 
-def _pair(f) -> str:
-    return json.dumps([f(0), f(1)])
+_PROTOCOLS: dict = {}
 
 
-def space(kind: str, trial) -> list[str]:
-    """The overrides of one trial of ``kind``; per joint, wide ranges, nothing from the plant."""
-    if kind == "inverse_optimal":
-        # the law as a number (< 0.5: eq. 9), so that a continuous sampler can search it too
-        law = "eq9" if trial.suggest_float("law", 0.0, 1.0) < 0.5 else "hamiltonian_min"
-        p = {}
-        for i in (0, 1):
-            j = i + 1
-            p[i] = {
-                "w2": _log(trial, f"w2_{j}", 1e-4, 1e2),
-                "x": _log(trial, f"x_{j}", 1e-2, 1e3),  # P22 = x / w'2^2 (K22 = 1)
-                "rho": trial.suggest_float(f"rho_{j}", -0.95, 0.95),  # P12 / P22
-                "k": _log(trial, f"k_{j}", 1.0, 1e4),  # K11
-                "P0": _log(trial, f"P0_{j}", 1e-2, 1e6),
-                "Q": _log(trial, f"Q_{j}", 1e-3, 1e5),
-                "R": _log(trial, f"R_{j}", 1e-2, 1e6),
-                "eta1": trial.suggest_float(f"eta1_{j}", 0.05, 1.0),
-                "eta2": trial.suggest_float(f"eta2_{j}", 0.05, 1.0),
-                "beta": _log(trial, f"beta_{j}", 0.1, 10.0),
-            }
-        P = []
-        for i in (0, 1):
-            p22 = p[i]["x"] / p[i]["w2"] ** 2
-            P.append([[p22, p[i]["rho"] * p22], [p[i]["rho"] * p22, p22]])
-        K = [[[p[i]["k"], 0.0], [0.0, 1.0]] for i in (0, 1)]
-        return [
-            f"control.law={law}",
-            f"identifier.w_fixed={json.dumps([[0.001, p[i]['w2']] for i in (0, 1)])}",
-            f"control.P={json.dumps(P)}",
-            f"control.K={json.dumps(K)}",
-            f"identifier.eta={json.dumps([[p[i]['eta1'], p[i]['eta2']] for i in (0, 1)])}",
-            *(f"identifier.{k}={_pair(lambda i, k=k: p[i][k])}" for k in ("P0", "Q", "R")),
-            f"identifier.beta={_pair(lambda i: p[i]['beta'])}",
-        ]
-    if kind in ("pd", "pid"):
-        out = [f"control.kind={kind}",
-               f"control.kp={_pair(lambda i: _log(trial, f'kp_{i + 1}', 1.0, 1e5))}",
-               f"control.kd={_pair(lambda i: _log(trial, f'kd_{i + 1}', 1e-2, 1e3))}"]  # fmt: skip
-        if kind == "pid":
-            out.append(f"control.ki={_pair(lambda i: _log(trial, f'ki_{i + 1}', 1e-1, 1e6))}")
+def protocol(scenario: str | None = None, model: str | None = None, sets=(),
+             per_joint: bool = False) -> Protocol:  # fmt: skip
+    """The protocol for an arm: ``model`` (an MJCF path or shipped name; derived as ``run
+    --model`` does), ``scenario`` (the base; default ``default``) and ``--set`` overrides.
+    The two-link planar arm without a model of another arm is the Pelican's protocol."""
+    key = (scenario, model, tuple(sets), per_joint)
+    if key in _PROTOCOLS:
+        return _PROTOCOLS[key]
+    from ..plants.mujoco_arm import model_file
+    from ..resources import models_dir
+
+    pelican_file = (models_dir() / "two_link_planar.xml").resolve()
+    derive = model is not None and model_file(str(model)).resolve() != pelican_file
+    base = api.resolve(scenario or BASE, overrides=list(sets), model=model if derive else None)
+    facts = plant_sets.arm_facts(base)
+    label = facts.name if not facts.pelican else "two_link_planar"
+    p = Protocol(base, facts, per_joint, label)
+    _PROTOCOLS[key] = p
+    return p
+
+
+# ----------------------------------------------------------------------------- running trials
+def _summary(base, overrides: list[str]) -> dict:
+    try:
+        r = api.simulate(api.resolve(base, overrides=overrides), out=None, keep="none")
+        return r.summary
+    except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
+        return {"error": str(exc).splitlines()[0]}
+
+
+def _summaries(base, overrides: list[list[str]]) -> list[dict]:
+    """One process's share of a batch (runs in a worker process: base is plain data)."""
+    return [_summary(base, ov) for ov in overrides]
+
+
+class Evaluator:
+    """Runs a batch of override lists on one base scenario, on every core: threads for the
+    compiled loop (it releases the GIL), processes for a user's Python class, or Dask."""
+
+    def __init__(self, executor: str = "local", workers: int | None = None):
+        self.executor, self.workers = executor, workers or os.cpu_count() or 1
+        self._client = self._cluster = self._procs = None
+        if executor not in ("local", "dask") and not executor.startswith(("dask://", "tcp://")):
+            raise UserError(f"tune: --executor must be local, dask or dask://HOST:PORT, not "
+                            f"{executor}")  # fmt: skip
+
+    def __call__(self, base, overrides: list[list[str]], python: bool = False) -> list[dict]:
+        if self.executor != "local":
+            return self._dask(base, overrides)
+        if not python or self.workers == 1:
+            with ThreadPoolExecutor(max_workers=self.workers) as pool:
+                return list(pool.map(lambda ov: _summary(base, ov), overrides))
+        if self._procs is None:
+            self._procs = ProcessPoolExecutor(max_workers=self.workers)
+        chunks = [overrides[i :: self.workers] for i in range(self.workers)]
+        data = base.to_dict()
+        parts = list(self._procs.map(_summaries, [data] * len(chunks), chunks))
+        out = [None] * len(overrides)
+        for i, part in enumerate(parts):
+            out[i :: self.workers] = part
         return out
-    if kind == "computed_torque":
-        bw = _pair(lambda i: _log(trial, f"bw_{i + 1}", 1.0, 300.0))
-        return ["control.kind=computed_torque", f"control.ct_bandwidth={bw}"]
-    if kind == "slotine_li":
-        gains = [_log(trial, f"g_{j + 1}", 1e-4, 1e5) for j in range(7)]
-        return ["control.kind=slotine_li",
-                f"control.sl_lambda={_pair(lambda i: _log(trial, f'lam_{i + 1}', 0.5, 200.0))}",
-                f"control.sl_kd={_pair(lambda i: _log(trial, f'kds_{i + 1}', 1e-1, 1e4))}",
-                f"control.sl_gain={json.dumps(gains)}"]  # fmt: skip
-    if ":" in kind:  # a user's class: its own search_space over control.params
-        space_of, _ = user_space(kind)
-        params = {}
-        for name, (lo, hi, scale) in space_of.items():
-            params[name] = (_log(trial, name, lo, hi) if scale == "log"
-                            else trial.suggest_float(name, lo, hi))  # fmt: skip
-        table = ", ".join(f"{k} = {v!r}" for k, v in params.items())
-        return [f'control.kind="{kind}"', f"control.params={{{table}}}"]
-    raise UserError(f"tune: no search space for controller kind {kind!r}")
 
+    def _dask(self, base, overrides):
+        if self._client is None:
+            try:
+                from distributed import Client, LocalCluster
+            except ImportError:
+                raise UserError("tune: --executor dask needs dask distributed "
+                                "(pip install 'ioc-mujoco[dask]')") from None  # fmt: skip
+            if self.executor == "dask":
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                             processes=True, host="127.0.0.1",
+                                             dashboard_address=None)  # fmt: skip
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(self.executor.replace("dask://", "tcp://"))
+        data = base.to_dict()
+        futures = self._client.map(_summary, [data] * len(overrides), overrides, pure=False)
+        return self._client.gather(futures)
 
-@functools.lru_cache(maxsize=16)  # asked once per trial: import and check the class once
-def user_space(kind: str) -> tuple[dict, dict]:
-    """A user's controller class's ``search_space`` ({param: (low, high, "log" | "linear")})
-    and its first trial: the constructor's defaults, clipped into the space."""
-    import inspect
-
-    from ..scenario_files import load_class
-
-    cls = load_class(kind)
-    found = getattr(cls, "search_space", None)
-    if not isinstance(found, dict) or not found:
-        raise UserError(f"tune: {kind} has no search_space = {{param: (low, high, 'log' | "
-                        "'linear')}} class attribute")  # fmt: skip
-    defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()
-                if p.default is not inspect.Parameter.empty}  # fmt: skip
-    start = {}
-    for name, bounds in found.items():
-        ok = (isinstance(bounds, tuple | list) and len(bounds) == 3
-              and bounds[2] in ("log", "linear") and bounds[0] < bounds[1]
-              and (bounds[2] == "linear" or bounds[0] > 0))  # fmt: skip
-        if not ok:
-            raise UserError(f"tune: {kind}.search_space[{name!r}] must be (low, high, 'log' "
-                            "or 'linear')")  # fmt: skip
-        lo, hi = float(bounds[0]), float(bounds[1])
-        start[name] = min(max(float(defaults.get(name, (lo + hi) / 2)), lo), hi)
-    return dict(found), start
-
-
-# Each kind's first trial: its shipped configuration (the neural one is `default`).
-START = {
-    "inverse_optimal": {
-        "law": 0.25, "w2_1": 8.0, "w2_2": 9.0, "x_1": 1.0, "x_2": 1.62, "rho_1": 0.5,
-        "rho_2": 0.5, "k_1": 2500.0, "k_2": 95.0, "P0_1": 1e4, "P0_2": 1e4, "Q_1": 5e3,
-        "Q_2": 5e3, "R_1": 1e4, "R_2": 1e4, "eta1_1": 0.8, "eta1_2": 0.8, "eta2_1": 0.85,
-        "eta2_2": 0.85, "beta_1": 1.0, "beta_2": 1.0,
-    },
-    "pd": {"kp_1": 2000.0, "kp_2": 200.0, "kd_1": 100.0, "kd_2": 10.0},
-    "pid": {"kp_1": 2000.0, "kp_2": 200.0, "kd_1": 100.0, "kd_2": 10.0, "ki_1": 1.0, "ki_2": 1.0},
-    "computed_torque": {"bw_1": 30.0, "bw_2": 30.0},
-    "slotine_li": {"lam_1": 20.0, "lam_2": 20.0, "kds_1": 50.0, "kds_2": 50.0,
-                   **{f"g_{j + 1}": 1e-4 for j in range(7)}},
-}  # fmt: skip
-
-
-def evaluate(overrides: list[list[str]], threads: int | None = None) -> list[dict]:
-    """Summaries of one run per override list (on ``BASE``), in order, spread over threads."""
-
-    def one(ov: list[str]) -> dict:
-        try:
-            r = api.simulate(api.resolve(BASE, overrides=ov), out=None, keep="none")
-            return r.summary
-        except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
-            return {"error": str(exc).splitlines()[0]}
-
-    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
-        return list(pool.map(one, overrides))
+    def close(self) -> None:
+        if self._procs is not None:
+            self._procs.shutdown()
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = self._procs = None
 
 
 def score(summary: dict) -> float:
-    """log10 of the larger joint's RMS error (rad); FAILED_RMS for a diverged or failed run."""
+    """log10 of the worst joint's RMS error (rad); FAILED_RMS for a diverged or failed run."""
     if "error" in summary or summary["diverged"] or summary["interrupted"]:
         return math.log10(FAILED_RMS)
     worst = max(summary["rms_error_rad"])
@@ -201,45 +216,142 @@ def _sampler(name: str, seed: int, trials: int, start: dict):
         startup = min(20, max(trials // 5, 1))
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
                                           n_startup_trials=startup)  # fmt: skip
-    if name == "cmaes":  # needs the cmaes package; starts from the kind's shipped configuration
+    if name == "cmaes":  # needs the cmaes package; starts from the kind's starting design
         with warnings.catch_warnings():  # x0 is deprecated in Optuna 4.9 but works until v6
             warnings.simplefilter("ignore", FutureWarning)
             return optuna.samplers.CmaEsSampler(x0=start, seed=seed)
     raise UserError(f"tune: --sampler must be tpe or cmaes, not {name!r}")
 
 
+def study_name(kind: str, robust: bool) -> str:
+    return f"{kind}-{'robust' if robust else 'nominal'}"
+
+
+class Progress:
+    """One line on stderr per batch: the search's trials, its trials/s, the best so far, and
+    the time left for the whole tune, counted in runs (a robust trial runs every plant)."""
+
+    def __init__(self, total_runs: int, enabled: bool = True):
+        self.total, self.enabled = total_runs, enabled
+        self.done = self.first = 0
+        self.start = time.perf_counter()
+
+    def skip(self, runs: int) -> None:
+        """Runs a resumed search had done already: counted, but not in the rate."""
+        self.done += runs
+        self.first += runs
+
+    def runs(self, label: str, runs: int) -> None:
+        """Runs that are not trials (a study's test set)."""
+        self.done += runs
+        if self.enabled:
+            print(f"  {label}; {100 * self.done / max(self.total, 1):.0f} % done", file=sys.stderr)
+
+    def __call__(self, label: str, done_here: int, of: int, best: float, runs: int,
+                 per_trial: int) -> None:  # fmt: skip
+        self.done += runs
+        if not self.enabled:
+            return
+        rate = (self.done - self.first) / max(time.perf_counter() - self.start, 1e-9)
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
+        tty = sys.stderr.isatty()
+        line = (f"  {label}: {done_here}/{of} trials, {rate / per_trial:.2f} trials/s, best "
+                f"{10**best * 1e3:.4g} mrad; {100 * self.done / max(self.total, 1):.0f} % "
+                f"done, {_clock(left)} left")  # fmt: skip
+        print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr)
+        if tty and done_here >= of:
+            print(file=sys.stderr)
+
+
+def _clock(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m // 60}h{m % 60:02d}m" if m >= 60 else f"{m}m{s:02d}s"
+
+
 def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
-         threads: int | None = None, progress: bool = True, sampler: str = "cmaes"):  # fmt: skip
-    """Run one search; returns the Optuna study (values: the objective, lower is better)."""
+         threads: int | None = None, progress: bool | Progress = True, sampler: str = "cmaes",
+         proto: Protocol | None = None, journal: Path | None = None,
+         evaluator: Evaluator | None = None):  # fmt: skip
+    """Run one search (or go on with it, from ``journal``); returns the Optuna study (values:
+    the objective, lower is better). Each trial's overrides are its ``overrides`` user attr."""
     try:
         import optuna
     except ImportError:
         raise UserError("tune: needs optuna (pip install 'ioc-mujoco[studies]')") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    plants = list(TRAINING.values()) if robust else [TRAINING["nominal"]]
-    first = user_space(kind)[1] if ":" in kind else START[kind]
-    study = optuna.create_study(direction="minimize",
+    proto = proto or protocol()
+    why = proto.supports(kind)
+    if why:
+        raise UserError(f"tune: {kind} on {proto.label}: {why}")
+    plants = list(proto.training().values()) if robust else [[]]
+    first = proto.start(kind)
+    storage = None
+    if journal is not None:
+        from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        storage = JournalStorage(JournalFileBackend(str(journal)))
+    config = {"kind": kind, "robust": robust, "trials": trials, "seed": seed, "batch": batch,
+              "sampler": sampler, "arm": proto.label, "per_joint": proto.per_joint}  # fmt: skip
+    study = optuna.create_study(study_name=study_name(kind, robust), storage=storage,
+                                direction="minimize", load_if_exists=True,
                                 sampler=_sampler(sampler, seed, trials, first))  # fmt: skip
-    study.enqueue_trial(first)
-    start = time.perf_counter()
-    done = 0
-    while done < trials:
-        asked = [study.ask() for _ in range(min(batch, trials - done))]
-        sets = [space(kind, t) for t in asked]
-        runs = evaluate([ov + plant for ov in sets for plant in plants], threads)
-        for k, trial in enumerate(asked):
-            mine = runs[k * len(plants) : (k + 1) * len(plants)]
-            trial.set_user_attr("overrides", sets[k])
-            study.tell(trial, sum(score(r) for r in mine) / len(mine))
-        done += len(asked)
-        if progress:
-            print(f"  {SHORT.get(kind, kind)}{' robust' if robust else ''}: {done}/{trials} "
-                  "trials, best "
-                  f"{10 ** study.best_value * 1e3:.4g} mrad (geometric mean), "
-                  f"{time.perf_counter() - start:.0f} s", file=sys.stderr)  # fmt: skip
+    if not study.trials:
+        study.set_user_attr("config", config)
+        study.enqueue_trial(first)
+    elif study.user_attrs.get("config") != config:
+        raise UserError(f"tune: {journal} holds a search with other settings "
+                        f"({study.user_attrs.get('config')}); use --overwrite or another "
+                        "--out")  # fmt: skip
+    show = (progress if isinstance(progress, Progress)
+            else Progress(trials * len(plants), bool(progress)))  # fmt: skip
+    own = evaluator is None
+    evaluator = evaluator or Evaluator("local", threads)
+    python = ":" in kind
+    label = f"{SHORT.get(kind, kind.rpartition(':')[2])}{' robust' if robust else ''}"
+    state = optuna.trial.TrialState
+    show.skip(finished(study) * len(plants))
+    try:
+        while True:
+            everything = study.get_trials(deepcopy=False)
+            running = [t for t in everything if t.state == state.RUNNING]
+            done = sum(t.state in (state.COMPLETE, state.FAIL) for t in everything)
+            if running:  # a batch an interruption left asked but not told: finish it
+                asked = [optuna.Trial(study, t._trial_id) for t in running]
+            elif done >= trials:
+                break
+            else:
+                study.sampler = _sampler(sampler, seed * 1_000_003 + done, trials, first)
+                asked = [study.ask() for _ in range(min(batch, trials - done))]
+            sets = [proto.space(kind, t) for t in asked]
+            runs = evaluator(proto.base, [ov + plant for ov in sets for plant in plants], python)
+            for k, trial in enumerate(asked):
+                mine = runs[k * len(plants) : (k + 1) * len(plants)]
+                trial.set_user_attr("overrides", sets[k])
+                study.tell(trial, sum(score(r) for r in mine) / len(mine))
+            show(label, done + len(asked), trials, study.best_value,
+                 len(asked) * len(plants), len(plants))  # fmt: skip
+    finally:
+        if own:
+            evaluator.close()
     return study
 
 
+def runs_of(proto: Protocol, todo, trials: int, robust_trials: int) -> int:
+    """The runs a list of (kind, robust) searches costs."""
+    plants = len(proto.training())
+    return sum(robust_trials * plants if r else trials for _, r in todo)
+
+
+def finished(study) -> int:
+    import optuna
+
+    ok = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    return sum(t.state in ok for t in study.get_trials(deepcopy=False))
+
+
+# ----------------------------------------------------------------------------- the winners
 def scenario_name(kind: str, robust: bool) -> str:
     if ":" in kind:
         return f"tuned_{kind.rpartition(':')[2].lower()}" + ("_robust" if robust else "")
@@ -247,8 +359,14 @@ def scenario_name(kind: str, robust: bool) -> str:
     return name + ("_robust" if robust else "")
 
 
+def _how(proto: Protocol, robust: bool) -> str:
+    return (f"robustly, on the {len(proto.training())} training plants of plant_sets.training"
+            if robust else "on the nominal plant")  # fmt: skip
+
+
 def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampler: str) -> Path:
-    """The winner as ``scenarios/<name>.toml``: base default plus its control/identifier tables."""
+    """The Pelican's winner as ``scenarios/<name>.toml`` (``--write``): base default plus its
+    control/identifier tables (a user's class: into the working directory)."""
     name = scenario_name(kind, robust)
     overrides = study.best_trial.user_attrs["overrides"]
     s = api.resolve(BASE, overrides=overrides)
@@ -263,9 +381,39 @@ def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampl
             f"seed {seed}): {kind}, tuned {how}.\n"
             f"# Objective: mean log10 of the larger joint's RMS error over [5, 20] s = "
             f"{study.best_value:.4f} ({10 ** study.best_value * 1e3:.4g} mrad).\n")  # fmt: skip
-    # A user's controller's winner goes to the working directory, not into the package.
     path = (Path.cwd() if ":" in kind else scenarios_dir()) / f"{name}.toml"
     path.write_text(head + "\n".join(lines) + "\n")
+    return path
+
+
+def write_winner(proto: Protocol, kind: str, robust: bool, study, folder: Path, trials: int,
+                 seed: int, sampler: str) -> Path:  # fmt: skip
+    """The winner as a complete scenario file ``folder/<name>.toml`` (no base: it runs
+    anywhere the arm's MJCF is), written to a temporary name and renamed."""
+    import tomli_w
+
+    from ..resources import models_dir
+
+    name = scenario_name(kind, robust)
+    s = api.resolve(proto.base, overrides=study.best_trial.user_attrs["overrides"])
+    data = s.to_dict()
+    model = Path(data["plant"]["model"])
+    if model.parent.resolve() == models_dir().resolve():
+        data["plant"]["model"] = model.stem  # a shipped model by its name
+    data["name"] = f"{name}-{proto.label}"
+    data["description"] = (
+        f"{kind} tuned {_how(proto, robust)} of {proto.label} "
+        f"({trials} {sampler} trials, seed {seed}) by ioc-mujoco tune"
+    )
+    head = (f"# Written by ioc-mujoco tune ({trials} {sampler} trials, seed {seed}): {kind} on "
+            f"{proto.label}, tuned {_how(proto, robust)}.\n"
+            f"# Objective: mean log10 of the worst joint's RMS error over [5, 20] s = "
+            f"{study.best_value:.4f} ({10 ** study.best_value * 1e3:.4g} mrad).\n")  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}.toml"
+    tmp = path.with_suffix(".toml.tmp")
+    tmp.write_text(head + tomli_w.dumps(data))
+    tmp.replace(path)
     return path
 
 
@@ -282,22 +430,69 @@ def _toml(v) -> str:
     return repr(v)
 
 
-def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str], tunings: list[str],
-              batch: int, sampler: str, write: bool) -> int:  # fmt: skip
+def prepare_out(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> None:
+    """Refuse a folder that already holds a search unless ``resume`` or ``overwrite``."""
+    journal = out / JOURNAL
+    if journal.exists() and not (resume or overwrite):
+        raise UserError(f"{what}: {out} already holds a {what} ({JOURNAL}); --resume to go on "
+                        "with it, --overwrite to start again")  # fmt: skip
+    if resume and overwrite:
+        raise UserError(f"{what}: --resume and --overwrite exclude each other")
+    if overwrite and journal.exists():
+        journal.unlink()
+        for lock in out.glob(JOURNAL + ".lock*"):
+            lock.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def check_kinds(kinds: list[str]) -> None:
     for kind in kinds:
         if kind not in KINDS and ":" not in kind:
             raise UserError(f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)} nor "
-                            "'package.module:Class'")  # fmt: skip
+                            "'package.module:Class' or 'file.py:Class'")  # fmt: skip
         if ":" in kind:
             user_space(kind)  # a bad class or space is refused before any trial
-    for kind in kinds:
-        for tuning in tunings:
-            robust = tuning == "robust"
+
+
+def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str] | None,
+              tunings: list[str], batch: int, sampler: str, write: bool, model: str | None = None,
+              scenario: str | None = None, sets=(), out: str | None = None,
+              resume: bool = False, overwrite: bool = False, executor: str = "local",
+              workers: int | None = None, per_joint: bool = False) -> int:  # fmt: skip
+    proto = protocol(scenario, model, sets, per_joint)
+    if not kinds:  # every built-in kind the arm supports
+        for kind in KINDS:
+            if proto.supports(kind):
+                print(f"tune: note: {kind} left out on {proto.label}: {proto.supports(kind)}",
+                      file=sys.stderr)  # fmt: skip
+        kinds = [k for k in KINDS if not proto.supports(k)]
+    check_kinds(kinds)
+    if write and not proto.pelican:
+        raise UserError(f"tune: --write replaces the shipped two-link scenarios; the winners on "
+                        f"{proto.label} go to --out")  # fmt: skip
+    folder = Path(out) if out else Path("tunes") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}"
+    prepare_out(folder, resume, overwrite)
+    todo = [(k, t == "robust") for k in kinds for t in tunings]
+    for kind, _ in todo:
+        why = proto.supports(kind)
+        if why:
+            raise UserError(f"tune: {kind} on {proto.label}: {why}")
+    print(f"tune {proto.label} ({proto.facts.n} joints) into {folder}; search dimensions: "
+          + ", ".join(f"{k} {proto.dimensions(k)}" for k in kinds), file=sys.stderr)  # fmt: skip
+    show = Progress(runs_of(proto, todo, trials, robust_trials))
+    evaluator = Evaluator(executor, workers)
+    try:
+        for kind, robust in todo:
             n = robust_trials if robust else trials
-            study = tune(kind, robust, n, seed, batch, sampler=sampler)
+            study = tune(kind, robust, n, seed, batch, progress=show, sampler=sampler,
+                         proto=proto, journal=folder / JOURNAL, evaluator=evaluator)  # fmt: skip
             best = 10**study.best_value * 1e3
+            path = write_winner(proto, kind, robust, study, folder, n, seed, sampler)
             print(f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
-                  f"({best:.4g} mrad)")  # fmt: skip
+                  f"({best:.4g} mrad): {path}")  # fmt: skip
             if write:
-                print(f"  wrote {write_scenario(kind, robust, study, n, seed, sampler)}")
+                written = write_scenario(kind, robust, study, n, seed, sampler)
+                print(f"  overwrote the shipped scenario {written}")
+    finally:
+        evaluator.close()
     return 0

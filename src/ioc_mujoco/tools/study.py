@@ -1,0 +1,406 @@
+"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N]``.
+
+The fair study on one arm: every controller kind tuned nominally and robustly with the same
+budget (``tuning.tune``, one journal for all of them, so an interrupted study goes on), the
+starting design and the winners run on the test set neither tuning saw, an ablation of the
+neural controller (its winner's law with the starting design's identifier), and:
+
+- ``DIR/report.md``: the tables and a verdict in plain words generated from the numbers, the
+  budgets, seeds and search dimensions;
+- ``DIR/results.csv``: one row per test run;
+- ``DIR/test_set.png``: the worst joint's RMS error per case and controller;
+- ``DIR/scenarios/*.toml``: the winners, as scenarios ``run --scenario`` takes;
+- ``DIR/timings.json``: wall times, kept apart so that the same seed gives the same
+  report.md, results.csv and scenarios, byte for byte.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import api
+from ..errors import UserError
+from . import tuning
+
+# trials per kind: (nominal, robust); batch: trials asked at once
+BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
+METRICS = ("worst_rms_mrad", "mean_rms_mrad", "worst_identification_mrad", "max_torque_share")
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One controller of the test set: a name, its kind and tuning, its overrides."""
+
+    name: str
+    kind: str
+    tuning: str  # "nominal", "robust", or "start" (the untuned starting design)
+    overrides: tuple[str, ...]
+
+
+SHORT_NAMES = {"inverse_optimal": "neural", "pd": "PD", "pid": "PID",
+               "computed_torque": "computed torque", "slotine_li": "Slotine-Li"}  # fmt: skip
+
+
+def _kind_name(kind: str) -> str:
+    return SHORT_NAMES.get(kind, kind.rpartition(":")[2])
+
+
+def row_of(summary: dict, limits) -> dict:
+    """The figures of one run, in mrad (None where it diverged or failed)."""
+    if "error" in summary:
+        return {"status": "error", **dict.fromkeys(METRICS)}
+    if summary["diverged"]:
+        return {"status": "diverged", **dict.fromkeys(METRICS)}
+    rms = [v for v in summary["rms_error_rad"] if v is not None]
+    ide = [v for v in summary.get("rms_identification_error") or [] if v is not None]
+    torque = summary["max_abs_torque_nm"]
+    share = max((t / lim for t, lim in zip(torque, limits, strict=True)
+                 if t is not None and math.isfinite(lim)), default=None)  # fmt: skip
+    return {
+        "status": "ok",
+        "worst_rms_mrad": max(rms) * 1e3,
+        "mean_rms_mrad": sum(rms) / len(rms) * 1e3,
+        "worst_identification_mrad": max(ide) * 1e3 if ide else None,
+        "max_torque_share": share,
+    }
+
+
+def _fmt(v) -> str:
+    """A figure for the report: 3 significant digits, D for a diverged or failed run."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "**D**"
+    return f"{v:.3g}"
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: int = 0,
+              kinds=None, executor: str = "local", workers: int | None = None,
+              progress: bool = True, resume: bool = False,
+              overwrite: bool = False) -> Path:  # fmt: skip
+    """Run the study into ``out``; returns the path of report.md."""
+    if budget not in BUDGETS:
+        raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
+    trials, robust_trials, batch = BUDGETS[budget]
+    kinds = list(kinds or tuning.KINDS)
+    tuning.check_kinds(kinds)
+    skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
+    kinds = [k for k in kinds if k not in skipped]
+    tuning.prepare_out(out, resume, overwrite, "study")
+    cases = proto.test_set()
+    runs_per_ctl = sum(len(c.seeds) for c in cases)
+    todo = [(k, r) for k in kinds for r in (False, True)]
+    entries_n = 2 * len(kinds) + 1
+    show = tuning.Progress(tuning.runs_of(proto, todo, trials, robust_trials)
+                           + runs_per_ctl * entries_n + 4, progress)  # fmt: skip
+    if progress:
+        print(f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
+              f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
+              f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
+              file=sys.stderr)  # fmt: skip
+    times: dict[str, float] = {}
+    evaluator = tuning.Evaluator(executor, workers)
+    studies = {}
+    t_all = time.perf_counter()
+    try:
+        for kind, robust in todo:
+            t0 = time.perf_counter()
+            n = robust_trials if robust else trials
+            st = tuning.tune(kind, robust, n, seed, batch, progress=show, proto=proto,
+                             journal=out / tuning.JOURNAL, evaluator=evaluator)  # fmt: skip
+            studies[kind, robust] = st
+            tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
+            times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
+        entries = [Entry(f"neural ({'paper box, default' if proto.pelican else 'start'})",
+                         "inverse_optimal", "start", ())]  # fmt: skip
+        for kind in kinds:
+            for robust in (False, True):
+                best = studies[kind, robust].best_trial.user_attrs["overrides"]
+                tag = "robust" if robust else "nominal"
+                entries.append(Entry(f"{_kind_name(kind)} ({tag})", kind, tag, tuple(best)))
+        t0 = time.perf_counter()
+        rows = _test(proto, entries, cases, evaluator, show)
+        ablation = _ablation(proto, studies, evaluator, show) if "inverse_optimal" in kinds else []
+        times["test set and ablation"] = time.perf_counter() - t0
+    finally:
+        evaluator.close()
+    times["total"] = time.perf_counter() - t_all
+    _write_csv(out / "results.csv", rows)
+    figure = _figure(out / "test_set.png", rows, entries, cases, proto.label)
+    text = report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed,
+                  (trials, robust_trials, batch), figure.name)  # fmt: skip
+    (out / "report.md").write_text(text)
+    (out / "timings.json").write_text(json.dumps({k: round(v, 2) for k, v in times.items()},
+                                                 indent=1) + "\n")  # fmt: skip
+    return out / "report.md"
+
+
+def _test(proto, entries, cases, evaluator, show) -> list[dict]:
+    jobs, meta = [], []
+    for e in entries:
+        for c in cases:
+            for s in c.seeds:
+                seed = [f"seed={s}"] if len(c.seeds) > 1 else []
+                jobs.append(list(e.overrides) + list(c.overrides) + seed)
+                meta.append((e, c.name, s))
+    python = any(":" in e.kind for e in entries)
+    summaries = evaluator(proto.base, jobs, python)
+    show.runs(f"test set: {len(jobs)} runs", len(jobs))
+    limits = proto.base.plant.torque_limit
+    return [{"arm": proto.label, "controller": e.name, "kind": e.kind, "tuning": e.tuning,
+             "case": case, "seed": s, **row_of(summ, limits)}
+            for (e, case, s), summ in zip(meta, summaries, strict=True)]  # fmt: skip
+
+
+def _ablation(proto, studies, evaluator, show) -> list[dict]:
+    """The nominal neural winner's law with the starting design's identifier (its EKF's P(0),
+    Q, R, eta and beta), and the starting design's law with the winner's identifier, on the
+    nominal plant: which of the two limits the tracking."""
+    best = studies["inverse_optimal", False].best_trial.user_attrs["overrides"]
+    start = api.resolve(proto.base)
+    won = api.resolve(proto.base, overrides=best)
+    ident = ("P0", "Q", "R", "eta", "beta")
+
+    def identifier_of(s) -> list[str]:
+        return [f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}" for k in ident]
+
+    variants = [
+        ("the nominal winner", best),
+        ("its law, the start's identifier", best + identifier_of(start)),
+        ("the start's law, its identifier", identifier_of(won)),
+        ("the start (derived design)", []),
+    ]
+    summaries = evaluator(proto.base, [v for _, v in variants])
+    show.runs("ablation: 4 runs", len(variants))
+    limits = proto.base.plant.torque_limit
+    return [{"variant": name, **row_of(s, limits)}
+            for (name, _), s in zip(variants, summaries, strict=True)]  # fmt: skip
+
+
+def _plain(v):
+    return [_plain(x) for x in v] if isinstance(v, tuple | list) else float(v)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _cell(r.get(k)) for k in cols})
+    tmp = path.with_suffix(".csv.tmp")
+    tmp.write_text(buf.getvalue())
+    tmp.replace(path)
+
+
+def read_rows(path: Path) -> list[dict]:
+    """results.csv back as rows, its figures as floats (None where a run diverged)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in METRICS:
+            r[k] = float(r[k]) if r[k] else None
+        r["seed"] = int(r["seed"])
+    return rows
+
+
+def table(rows: list[dict]) -> dict[tuple[str, str], float]:
+    """(controller, case) -> the median over seeds of the worst joint's RMS error (mrad);
+    inf where any seed diverged or failed."""
+    vals: dict[tuple[str, str], list] = {}
+    for r in rows:
+        vals.setdefault((r["controller"], r["case"]), []).append(r["worst_rms_mrad"])
+    return {k: (math.inf if any(x is None for x in v) else statistics.median(v))
+            for k, v in vals.items()}  # fmt: skip
+
+
+def _median(values) -> float:
+    return statistics.median(values) if values else math.nan
+
+
+def report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed, sizes,
+           figure) -> str:  # fmt: skip
+    """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
+    trials, robust_trials, batch = sizes
+    f = proto.facts
+    tab = table(rows)
+    names = [c.name for c in cases]
+    lines = [f"# Fair study: {proto.label}", ""]
+    lines += [
+        f"- Arm: `{proto.label}`, {f.n} joints driven; moving mass {f.mass:.4g} kg; "
+        "identification experiment b = T D⁻¹ᵢᵢ = " + ", ".join(f"{x:.3g}" for x in f.b) + ".",
+        f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
+        f"robust trials per kind (each on the {len(proto.training())} training plants); "
+        f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
+        "of the worst joint's RMS error over [5, 20] s.",
+        "- Search dimensions: " + ", ".join(f"{_kind_name(k)} {proto.dimensions(k)}"
+                                            for k, _ in studies if not _) + ".",
+        "- Training plants: " + "; ".join(proto.training()) + ".",
+        f"- Test set ({len(cases)} cases, seen by neither tuning): " + "; ".join(names) + ".",
+        "- Wall times: `timings.json` (kept out of this file, so that a rerun repeats it).",
+    ]  # fmt: skip
+    for kind, why in skipped.items():
+        lines.append(f"- {_kind_name(kind)} is left out: {why}.")
+    lines += ["", "## Tuning", "", "| controller | nominal tuning (mrad) | robust tuning (mrad) |",
+              "|---|---|---|"]  # fmt: skip
+    for kind in dict.fromkeys(k for k, _ in studies):
+        nom, rob = studies[kind, False].best_value, studies[kind, True].best_value
+        lines.append(f"| {_kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
+    lines += ["", "(geometric mean over the plants of the worst joint's RMS error over [5, 20] "
+              "s: 10^objective)", ""]  # fmt: skip
+    for tag in ("robust", "nominal"):
+        group = [e for e in entries if e.tuning in (tag, "start")]
+        lines += [f"## Test set, {tag} tunings", "",
+                  "Worst joint's RMS error over [5, 20] s, mrad (median over seeds); **D**: "
+                  "diverged.", "",
+                  "| case | " + " | ".join(e.name for e in group) + " |",
+                  "|---|" + "---|" * len(group)]  # fmt: skip
+        for case in names:
+            cells = [tab[e.name, case] for e in group]
+            finite = [c for c in cells[1:] if math.isfinite(c)]
+            best = min(finite) if finite else None
+            lines.append(f"| {case} | " + " | ".join(
+                (f"**{_fmt(c)}**" if c == best and i > 0 else _fmt(c))
+                for i, c in enumerate(cells)) + " |")  # fmt: skip
+        meds = [_median([tab[e.name, c] for c in names]) for e in group]
+        lines.append("| *median over the cases* | " + " | ".join(_fmt(m) for m in meds) + " |")
+        lines.append("")
+    lines += [f"![worst joint's RMS error per case]({figure})", ""]
+    if ablation:
+        lines += ["## What limits the neural controller", "",
+                  "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.", "",
+                  "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
+                  "|---|---|---|"]  # fmt: skip
+        for a in ablation:
+            lines.append(f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
+                         f"{_fmt(a['worst_identification_mrad'])} |")  # fmt: skip
+        lines.append("")
+    lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation) + [""]
+    return "\n".join(lines)
+
+
+def verdict(proto, entries, tab, names, ablation) -> list[str]:
+    """Plain sentences generated from the numbers."""
+    out = []
+    neural = {e.tuning: e.name for e in entries if e.kind == "inverse_optimal"}
+    for tag in ("nominal", "robust"):
+        if tag not in neural:
+            continue
+        mine = neural[tag]
+        others = [e for e in entries if e.tuning == tag and e.kind != "inverse_optimal"]
+        wins = [c for c in names if all(tab[mine, c] < tab[o.name, c] for o in others)]
+        div = [c for c in names if not math.isfinite(tab[mine, c])]
+        med = _median([tab[mine, c] for c in names])
+        s = (
+            f"- **{tag.capitalize()} tunings.** The neural controller's median worst-joint "
+            f"error over the {len(names)} test cases is {_fmt(med)} mrad"
+        )
+        parts = []
+        for o in others:
+            om = _median([tab[o.name, c] for c in names])
+            beat = [c for c in names if tab[mine, c] < tab[o.name, c]]
+            ratio = (om / med) if med > 0 and math.isfinite(om) and math.isfinite(med) else None
+            rel = (f"{ratio:.3g} times its" if ratio is not None and ratio >= 1
+                   else f"1/{1 / ratio:.3g} of its" if ratio else "against its")  # fmt: skip
+            parts.append(f"{o.name} {_fmt(om)} ({rel}; the neural one is better in "
+                         f"{len(beat)} of {len(names)} cases)")  # fmt: skip
+        s += ("; " + "; ".join(parts)) if parts else ""
+        s += (f". It is the best of the {tag} controllers in {len(wins)} case"
+              f"{'s' if len(wins) != 1 else ''}" + (f" ({', '.join(wins)})" if wins else "")
+              + (f" and diverged in {len(div)} ({', '.join(div)})." if div
+                 else " and never diverged."))  # fmt: skip
+        pid = next((o for o in others if o.kind == "pid"), None)
+        if pid is not None:
+            pm = _median([tab[pid.name, c] for c in names])
+            s += (" On the median of the test set it " + ("beats" if med < pm else "does not beat")
+                  + f" the {tag} PID ({_fmt(med)} against {_fmt(pm)} mrad).")  # fmt: skip
+        out.append(s)
+    if ablation:
+        a = {r["variant"]: r for r in ablation}
+        won, swap = a["the nominal winner"], a["its law, the start's identifier"]
+        other = a["the start's law, its identifier"]
+        if won["worst_rms_mrad"] is not None:
+            s = (f"- **What limits it.** On the nominal plant the winner tracks at "
+                 f"{_fmt(won['worst_rms_mrad'])} mrad with an identification error of "
+                 f"{_fmt(won['worst_identification_mrad'])} mrad. With the starting design's "
+                 f"identifier its law tracks at {_fmt(swap['worst_rms_mrad'])} mrad "
+                 f"(identification {_fmt(swap['worst_identification_mrad'])} mrad); the "
+                 f"starting design's law with the winner's identifier tracks at "
+                 f"{_fmt(other['worst_rms_mrad'])} mrad.")  # fmt: skip
+            worse_id = _ratio(swap["worst_rms_mrad"], won["worst_rms_mrad"])
+            worse_law = _ratio(other["worst_rms_mrad"], won["worst_rms_mrad"])
+            if worse_id >= worse_law:
+                s += (
+                    f" The identifier's values cost more ({worse_id:.3g} times) than the law's "
+                    f"({worse_law:.3g} times): identification limits the starting design."
+                )
+            else:
+                s += (f" The law's values cost more ({worse_law:.3g} times) than the "
+                      f"identifier's ({worse_id:.3g} times): the law limits the starting "
+                      "design.")  # fmt: skip
+            out.append(s)
+    return out
+
+
+def _ratio(a, b) -> float:
+    if a is None:
+        return math.inf
+    return a / b if b else math.inf
+
+
+def _figure(path: Path, rows, entries, cases, label) -> Path:
+    """The worst joint's RMS error per case, one line per controller (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tab = table(rows)
+    names = [c.name for c in cases]
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.7 * len(names)), 4.8))
+    top = max((v for v in tab.values() if math.isfinite(v)), default=1.0) * 3
+    for i, e in enumerate(entries):
+        ys = [tab[e.name, c] for c in names]
+        style = "-" if e.tuning == "robust" else (":" if e.tuning == "nominal" else "--")
+        color = f"C{(i + 1) // 2 if e.tuning != 'start' else 9}"
+        ax.plot(range(len(names)), [y if math.isfinite(y) else math.nan for y in ys], style,
+                marker="o", ms=3, color=color, label=e.name)  # fmt: skip
+        bad = [k for k, y in enumerate(ys) if not math.isfinite(y)]
+        ax.plot(bad, [top] * len(bad), "x", color=color, ms=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("worst joint's RMS error over [5, 20] s (mrad)")
+    ax.set_xticks(range(len(names)))
+    ax.set_xticklabels(names, rotation=30, ha="right", fontsize=7)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{label}: solid robust, dotted nominal tunings; x at the top: diverged",
+                 fontsize=9)  # fmt: skip
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def main_study(args) -> int:
+    proto = tuning.protocol(args.scenario, args.model, args.set or ())
+    out = (
+        Path(args.out)
+        if args.out
+        else (Path("studies_out") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}")
+    )
+    path = run_study(proto, out, args.budget, args.seed, args.kinds, args.executor,
+                     args.workers, True, args.resume, args.overwrite)  # fmt: skip
+    print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
+    return 0

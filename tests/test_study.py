@@ -1,0 +1,197 @@
+"""The fair study on any arm: relative plant sets, spaces scaled by b, resumable tunes."""
+
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+optuna = pytest.importorskip("optuna")
+pytest.importorskip("cmaes")
+
+from ioc_mujoco import api, cli  # noqa: E402
+from ioc_mujoco.tools import spaces, study, tuning  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+VERTICAL = str(ROOT / "tests" / "data" / "arms" / "vertical.xml")
+EXAMPLE = str(ROOT / "examples" / "sliding_mode.py")
+SHORT = ["duration=6.0"]  # the objective's window is clipped to [5, 6] s: a test's seconds
+
+
+@pytest.mark.parametrize("model", [None, "seven_joint_arm", VERTICAL])
+def test_no_test_case_is_a_training_plant(model):
+    proto = tuning.protocol(model=model)
+    train = [sorted(v) for k, v in proto.training().items() if k != "nominal"]
+    test = [sorted(c.overrides) for c in proto.test_set()]
+    assert train and len(test) >= 14
+    assert not [t for t in train if t in test]
+    assert len({c.name for c in proto.test_set()}) == len(test)
+
+
+def test_perturbations_are_relative_to_the_arm():
+    proto = tuning.protocol(model="seven_joint_arm")
+    m = mujoco.MjModel.from_xml_path(str(ROOT / "models" / "seven_joint_arm.xml"))
+    mass = sum(m.body_mass[1:])  # every link moves (the base is the world)
+    limits = np.array(proto.base.plant.torque_limit)
+    assert proto.facts.mass == pytest.approx(mass)
+    sets = dict(proto.training())
+    assert sets["payload 10 % of the arm's mass"] == [f"plant.payload_mass={0.1 * mass:.6g}"]
+    friction = json.loads(sets["Coulomb friction 2 % of the limits"][0].split("=", 1)[1])
+    assert friction == pytest.approx(0.02 * limits, rel=1e-5)
+    faster = {c.name: c for c in proto.test_set()}["faster references x 4"].overrides
+    omegas = [r.omega for r in proto.base.reference]
+    assert faster == tuple(f"reference.{i}.omega={4 * w:.6g}" for i, w in enumerate(omegas))
+    # and a scaled plant is a heavier arm, also where the masses come from the geoms
+    heavy = api.resolve(proto.base, overrides=["plant.mass_scale=1.3", "plant.inertia_scale=1.3"])
+    from ioc_mujoco.plants.mujoco_arm import MujocoArm
+
+    assert MujocoArm(heavy).model.body_mass[1:] == pytest.approx(1.3 * m.body_mass[1:])
+
+
+def test_the_pelican_keeps_its_sets():
+    proto = tuning.protocol()
+    assert proto.pelican and proto.training() == tuning.TRAINING
+    names = [c.name for c in proto.test_set()]
+    assert names[0] == "nominal" and "Coulomb friction (Pelican)" in names
+    assert tuning.protocol(model="two_link_planar").pelican
+
+
+@pytest.mark.parametrize("kind", ["inverse_optimal", "pd", "pid", "computed_torque"])
+@pytest.mark.parametrize("per_joint", [False, True])
+def test_arm_start_is_the_derived_design(kind, per_joint):
+    """The first trial on an arm reproduces derive.py's design: the space is scaled by b."""
+    proto = tuning.protocol(model="seven_joint_arm", per_joint=per_joint)
+    study_ = optuna.create_study()
+    study_.enqueue_trial(proto.start(kind))
+    trial = study_.ask()
+    over = proto.space(kind, trial)
+    assert len(trial.distributions) == proto.dimensions(kind)
+    assert proto.dimensions(kind) == spaces.SHARED_DIMENSIONS[kind] + (
+        spaces.PER_JOINT_DIMENSIONS[kind] * 7 if per_joint else 0)  # fmt: skip
+    assert all(o.split("=")[0].split(".")[0] in ("control", "identifier") for o in over)
+    s = api.resolve(proto.base, overrides=over)
+    base = proto.base
+    if kind == "inverse_optimal":
+        assert np.allclose(s.identifier.w_fixed, base.identifier.w_fixed, rtol=1e-12)
+        assert np.allclose(s.control.P, base.control.P, rtol=1e-9)
+        assert np.allclose(s.control.K, base.control.K, rtol=1e-12)
+    elif kind == "computed_torque":
+        assert s.control.ct_bandwidth == base.control.ct_bandwidth
+    else:
+        assert np.allclose(s.control.kp, base.control.kp, rtol=1e-9)
+        assert np.allclose(s.control.kd, base.control.kd, rtol=1e-9)
+        if kind == "pid":
+            assert np.allclose(s.control.ki, base.control.ki, rtol=1e-9)
+
+
+def test_slotine_li_is_left_out_beyond_the_two_link_arm():
+    proto = tuning.protocol(model=VERTICAL)
+    assert "two-link" in proto.supports("slotine_li")
+    assert tuning.protocol().supports("slotine_li") is None
+
+
+class _Interrupting(tuning.Evaluator):
+    """The real evaluator, interrupted (as by Ctrl-C) when its second batch starts."""
+
+    calls = 0
+
+    def __call__(self, *args, **kw):
+        self.calls += 1
+        if self.calls == 2:
+            raise KeyboardInterrupt
+        return super().__call__(*args, **kw)
+
+
+def test_an_interrupted_tune_goes_on_from_its_journal_to_the_same_trials(tmp_path):
+    proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
+    args = dict(kind="pd", robust=False, trials=8, batch=4, progress=False, proto=proto)
+    whole = tuning.tune(**args, journal=tmp_path / "a.log")
+    with pytest.raises(KeyboardInterrupt):
+        tuning.tune(**args, journal=tmp_path / "b.log", evaluator=_Interrupting())
+    resumed = tuning.tune(**args, journal=tmp_path / "b.log")
+    assert len(resumed.trials) == 8
+    assert [t.params for t in resumed.trials] == [t.params for t in whole.trials]
+    assert [t.value for t in resumed.trials] == [t.value for t in whole.trials]
+
+
+def _main(argv, capsys):
+    code = cli.main(argv)
+    return code, capsys.readouterr()
+
+
+def test_tune_refuses_a_folder_that_holds_a_tune(tmp_path, capsys):
+    argv = [
+        "tune",
+        "--model",
+        VERTICAL,
+        "--set",
+        SHORT[0],
+        "--kinds",
+        "computed_torque",
+        "--tunings",
+        "nominal",
+        "--trials",
+        "2",
+        "--batch",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
+    assert _main(argv, capsys)[0] == 0
+    code, out = _main(argv, capsys)
+    assert code == 2 and "already holds a tune" in out.err and "Traceback" not in out.err
+    assert (tmp_path / "tuned_ct.toml").exists()  # nothing already written is lost
+    assert _main(argv + ["--resume"], capsys)[0] == 0
+    assert _main(argv + ["--overwrite"], capsys)[0] == 0
+
+
+def test_tune_a_users_class_on_any_arm_writes_its_winner(tmp_path, capsys):
+    argv = [
+        "tune",
+        "--model",
+        VERTICAL,
+        "--set",
+        SHORT[0],
+        "--kind",
+        f"{EXAMPLE}:SlidingMode",
+        "--tunings",
+        "nominal",
+        "--trials",
+        "3",
+        "--batch",
+        "3",
+        "--out",
+        str(tmp_path),
+    ]
+    code, out = _main(argv, capsys)
+    assert code == 0, out.err
+    path = tmp_path / "tuned_slidingmode.toml"
+    assert str(path) in out.out
+    s = api.resolve(path)  # run --scenario takes it
+    assert s.control.kind.endswith("sliding_mode.py:SlidingMode")
+    assert set(s.control.params) == {"lam", "k", "kd", "width"}
+    assert s.plant.model == VERTICAL and s.n_joints == 2
+
+
+def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
+    proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
+    kinds = ["inverse_optimal", "pd", "slotine_li"]
+    a = study.run_study(proto, tmp_path / "a", "tiny", kinds=kinds, progress=False)
+    b = study.run_study(proto, tmp_path / "b", "tiny", kinds=kinds, progress=False)
+    names = ["report.md", "results.csv", "test_set.png", "scenarios/tuned.toml",
+             "scenarios/tuned_robust.toml", "scenarios/tuned_pd.toml",
+             "scenarios/tuned_pd_robust.toml"]  # fmt: skip
+    for name in names:
+        assert (a.parent / name).read_bytes() == (b.parent / name).read_bytes(), name
+    assert json.loads((a.parent / "timings.json").read_text())["total"] > 0
+    text = a.read_text()
+    assert "## Verdict" in text and "Slotine-Li is left out" in text
+    rows = (a.parent / "results.csv").read_text().splitlines()
+    cases = proto.test_set()
+    assert len(rows) == 1 + 5 * sum(len(c.seeds) for c in cases)  # start + 2 kinds x 2 tunings
+    s = api.resolve(a.parent / "scenarios" / "tuned_pd_robust.toml")
+    assert s.control.kind == "pd"
+    # the report's figures are the CSV's: the nominal PD's nominal case
+    table = study.table(study.read_rows(a.parent / "results.csv"))
+    assert f"| nominal | {study._fmt(table['neural (start)', 'nominal'])} |" in text
