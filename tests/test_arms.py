@@ -13,7 +13,7 @@ import pytest
 
 from ioc_mujoco import api
 from ioc_mujoco.arms.mjcf import layout, to_torque
-from ioc_mujoco.derive import identify
+from ioc_mujoco.derive import SEARCHED, identify
 from ioc_mujoco.errors import ScenarioError
 from ioc_mujoco.logs.mcap_read import read_log
 from ioc_mujoco.plants import make_plant
@@ -106,7 +106,10 @@ def test_identification_experiment_measures_the_inverse_mass_matrix():
     mujoco.mj_fullM(m, d, M)
     expected = s.control.period * np.diag(np.linalg.inv(M))
     np.testing.assert_allclose(b, expected, rtol=0.05)
-    assert s.identifier.w_fixed[3][1] == pytest.approx(b[3])  # the neural controller's w'2
+    # the neural controller's w'2: the searched design's margin times b (derive.SEARCHED)
+    assert s.identifier.w_fixed[3][1] == pytest.approx(SEARCHED["margin"] * b[3])
+    banded = api.resolve(model="seven_joint_arm", bandwidth=20.0)  # the bandwidth design: b
+    assert banded.identifier.w_fixed[3][1] == pytest.approx(b[3])
 
 
 def test_position_servos_become_torque_motors():

@@ -195,3 +195,15 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
     # the report's figures are the CSV's: the nominal PD's nominal case
     table = study.table(study.read_rows(a.parent / "results.csv"))
     assert f"| nominal | {study._fmt(table['neural (start)', 'nominal'])} |" in text
+
+
+def test_run_model_starts_from_the_searched_design():
+    """derive.py's default neural design (deadbeat, fast EKF, w'2 = 2 b) against the bandwidth
+    design (--bandwidth 20) on the seven-joint arm: 0.070 against 69.8 mrad, worst joint."""
+    worst = {}
+    for bw in (None, 20.0):
+        s = api.resolve(model="seven_joint_arm", bandwidth=bw)
+        summary = api.simulate(s, keep="none").summary
+        worst[bw] = max(summary["rms_error_rad"])
+        assert not summary["diverged"]
+    assert worst[None] < 1e-4 < 1e-2 < worst[20.0]

@@ -40,11 +40,12 @@ def resolve(
     """A validated Scenario from a name, path, dict or Scenario, with the run's overrides.
 
     ``model`` (an MJCF path or shipped model name) derives the scenario for that arm from
-    ``scenario`` as its base (``derive``; ``bandwidth``: its design's w in rad/s); its
+    ``scenario`` as its base (``derive``; ``bandwidth``: its design's w in rad/s, None for
+    the default design); its
     one-line notes are appended to ``notes``.
     """
     if model is not None:
-        from .derive import BANDWIDTH, derive
+        from .derive import derive
 
         if isinstance(scenario, scn.Scenario):
             base = scenario.to_dict()
@@ -53,7 +54,7 @@ def resolve(
         else:
             base = scenario_files.read(scenario)[0]
         pairs = scenario_files.parse_overrides(overrides, "--set")
-        data, said = derive(base, model, pairs, BANDWIDTH if bandwidth is None else bandwidth)
+        data, said = derive(base, model, pairs, bandwidth)
         if notes is not None:
             notes.extend(said)
         s = scn.build(data, f"--model {Path(str(model)).name}")

@@ -12,15 +12,25 @@ From a base scenario (``default``, or ``--scenario``) and an MJCF file, per join
   to speed, measured, not read from the model. (Gravity and the other drifts are the same in
   both pulses and cancel.)
 
-The gains, for a common design bandwidth w (``BANDWIDTH``), with m_i = T / b_i the effective
-inertia the experiment found:
-- inverse optimal (eq. 38): w'2_i = b_i; Pbar's ratio c = b12/b22 = w/2 and the scale
-  x = w'2^2 Pbar22 such that the law's velocity correction per period is 2wT (x = 2 phi /
-  (2 gain - phi), phi = 2 w T); the identifier's values are the base's first joint's;
+The gains, for a common design bandwidth w (``BANDWIDTH``, or ``--bandwidth``), with
+m_i = T / b_i the effective inertia the experiment found:
 - PD and PID: kp = m w^2, kd = 2 m w (critically damped at w), PID ki = m w^3 / 10;
-- computed torque: bandwidth w (it has the model, it needs no experiment).
-So every controller starts from the same measured number and the same target bandwidth; the
-controllers never read the model (the model-based baselines get the nominal one, as always).
+- computed torque: bandwidth w (it has the model, it needs no experiment);
+- inverse optimal (eq. 38), without ``--bandwidth``: the design the searches of ``ioc-mujoco
+  study`` found on every arm (``SEARCHED``; docs/study_arms.md): w'2_i = 2 b_i (a factor of
+  margin: where the true gain along the path exceeds w'2 the deadbeat loop below diverges, as
+  on iiwa14 with w'2 = b), a law that corrects the whole predicted speed error each period
+  (x = w'2^2 Pbar22 = 2 phi / (2 gain - phi) with phi = min(1, gain): x = 2), Pbar's ratio
+  c = b12/b22 = w/2, and a fast EKF (P(0), Q, R, eta below). Its tracking error is then its
+  identification error (0.02 to 0.16 mrad on eight arms, against 0.5 to 142 mrad for the
+  bandwidth design);
+- inverse optimal with ``--bandwidth w`` (the bandwidth design): w'2_i = b_i, Pbar's ratio
+  w/2 and x such that the law corrects phi = 2wT of the predicted speed error per period; the
+  identifier's values are the base's first joint's. Under a slow load such as gravity this
+  design is the PD's error times 1 - 2wT ("a PD in disguise": a property of this design,
+  not of the method).
+So every controller starts from the same measured number; the controllers never read the
+model (the model-based baselines get the nominal one, as always).
 
 Everything else comes from the base scenario (the identifier's hyperparameters, the law, the
 controller kind, the duration, perturbations...); its per-joint values that do not have one
@@ -44,6 +54,9 @@ from .plants.mujoco_arm import _INTEGRATORS, MujocoArm, load_spec, model_file
 from .scenario import build, set_path
 
 BANDWIDTH = 20.0  # rad/s: the closed-loop bandwidth every derived design aims at
+# The neural controller's starting design found by the searches (docs/study_arms.md): eq. 9,
+# w'2 = MARGIN b, a deadbeat correction (x = 2), and these EKF values for every joint.
+SEARCHED = {"margin": 2.0, "P0": 1e5, "Q": 0.08, "R": 0.03, "eta": [1.0, 1.0]}
 PULSE = 0.01  # the identification pulse, as a fraction of the torque limit
 PULSE_UNLIMITED = 1.0  # N m, when the joint has no torque limit
 SINE_FRACTION = 0.25  # reference amplitude: this fraction of the joint's half-range
@@ -61,13 +74,16 @@ _PER_JOINT = {  # section -> fields with a leading joint dimension
 
 
 def derive(base: dict, model: str | Path, overrides=(),
-           bandwidth: float = BANDWIDTH) -> tuple[dict, list[str]]:  # fmt: skip
+           bandwidth: float | None = None) -> tuple[dict, list[str]]:  # fmt: skip
     """The plain data of a scenario for the arm in ``model`` (see the module's docstring), and
     one-line notes on what was derived. ``overrides`` ((path, value) pairs) are applied before
     the identification experiment, so that it runs on the plant the run will drive;
-    ``bandwidth`` (rad/s) is the design's w."""
+    ``bandwidth`` (rad/s) is the design's w (None: ``BANDWIDTH``, and the neural controller
+    starts from the searched design)."""
     data = copy.deepcopy(base)
     period = float(data.get("control", {}).get("period", 0.001))
+    searched = bandwidth is None
+    bandwidth = BANDWIDTH if searched else bandwidth
     if not 0 < bandwidth < 1.0 / (2.0 * period):  # before any work on the model
         raise ScenarioError(f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
                             "(the velocity correction per period, 2 w T, below 1)")  # fmt: skip
@@ -113,7 +129,7 @@ def derive(base: dict, model: str | Path, overrides=(),
     b = identify(data)
     notes.append(f"{path.name}: identification experiment: b = T D^-1_ii = "
                  + ", ".join(f"{x:.3g}" for x in b))  # fmt: skip
-    _design(data, b, period, bandwidth)
+    _design(data, b, period, bandwidth, searched)
     for p, v in overrides:  # the user's values win over the design
         set_path(data, p, v, f"--model {path.name}")
     return data, notes
@@ -188,20 +204,27 @@ def identify(data: dict) -> np.ndarray:
     return b
 
 
-def _design(data: dict, b: np.ndarray, period: float, w: float) -> None:
+def _design(data: dict, b: np.ndarray, period: float, w: float, searched: bool = False) -> None:
     n = len(b)
     mass = period / b
     ctl = data.setdefault("control", {})
     idf = data.setdefault("identifier", {})
     gain = LAW_GAINS[ctl.get("law", "eq9")]
-    phi = 2.0 * w * period
+    if searched:  # deadbeat: the whole predicted speed error each period (x = 2)
+        phi = min(1.0, gain)
+        w2 = SEARCHED["margin"] * b
+        idf.update({k: [SEARCHED[k]] * n for k in ("P0", "Q", "R")})
+        idf["eta"] = [list(SEARCHED["eta"]) for _ in range(n)]
+    else:
+        phi = 2.0 * w * period
+        w2 = b
     x = 2.0 * phi / (2.0 * gain - phi)
     c = w / 2.0
     w1 = idf.get("w_fixed", [[period, 1.0]])[0][0]
-    idf["w_fixed"] = [[w1, float(bi)] for bi in b]
+    idf["w_fixed"] = [[w1, float(wi)] for wi in w2]
     # Pbar = K' P K with K = diag(k11, 1) and P = p [[1, r], [r, 1]]: b22 = p, b12 = k11 p r
     r = 0.5
-    p = [x / (bi * bi) for bi in b]
+    p = [x / (wi * wi) for wi in w2]
     ctl["P"] = [[[pi, r * pi], [r * pi, pi]] for pi in p]
     ctl["K"] = [[[c / r, 0.0], [0.0, 1.0]] for _ in range(n)]
     ctl["kp"] = [float(mi * w * w) for mi in mass]
