@@ -1,13 +1,12 @@
 """The published studies of docs/study_arms.md: ``ioc-mujoco study`` on every arm, a rerun of the
 seven-joint arm's compared byte for byte, and the summary table of all of them.
 
-    python scripts/study_all.py [--out studies_out] [--budget small] [--menagerie DIR]
-                                [--arms NAME ...] [--summary-only]
+    python scripts/study_all.py [--menagerie DIR] [--arms LABEL ...] [--summary-only]
 
 DIR is a folder of runnable Menagerie copies, made by
 ``python ../shared/menagerie/prepare.py DIR`` from a Menagerie checkout (the repository does not
-copy those files). Each study goes to OUT/<arm>; one that is already complete is not run again
-(``--resume`` goes on with an interrupted one). Runs are niced: they share the machine.
+copy those files). Each study goes to studies_out/<label>; one that is complete is not run
+again, an interrupted one goes on (``--resume``). Runs are niced: they share the machine.
 """
 
 from __future__ import annotations
@@ -15,37 +14,47 @@ from __future__ import annotations
 import argparse
 import filecmp
 import math
+import shlex
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ARMS = {  # label -> --model
-    "seven_joint_arm": "seven_joint_arm",
-    "two_link_planar": "two_link_planar",
-    "vertical": str(ROOT / "tests/data/arms/vertical.xml"),
-    "servo": str(ROOT / "tests/data/arms/servo.xml"),
-    "included": str(ROOT / "tests/data/arms/included.xml"),
-    "reacher_gear": str(ROOT / "tests/data/arms/reacher_gear.xml"),
-}
-MENAGERIE = {
-    "panda_nohand": "franka_emika_panda/panda_nohand.xml",
-    "ur5e": "universal_robots_ur5e/ur5e.xml",
-    "iiwa14": "kuka_iiwa_14/iiwa14.xml",
+# label -> the command, run from the repository's root (docs/study_arms.md quotes them);
+# MENAGERIE stands for --menagerie DIR
+COMMANDS = {
+    "seven_joint_arm": "ioc-mujoco study --model seven_joint_arm --budget small --out studies_out/seven_joint_arm",  # noqa: E501
+    "seven_joint_arm-rerun": "ioc-mujoco study --model seven_joint_arm --budget small --out studies_out/seven_joint_arm-rerun",  # noqa: E501
+    "vertical": "ioc-mujoco study --model tests/data/arms/vertical.xml --budget small --out studies_out/vertical",  # noqa: E501
+    "two_link_planar": "ioc-mujoco study --model two_link_planar --budget small --out studies_out/two_link_planar",  # noqa: E501
+    "servo": "ioc-mujoco study --model tests/data/arms/servo.xml --budget small --out studies_out/servo",  # noqa: E501
+    "included": "ioc-mujoco study --model tests/data/arms/included.xml --budget small --out studies_out/included",  # noqa: E501
+    "reacher_gear": "ioc-mujoco study --model tests/data/arms/reacher_gear.xml --budget small --out studies_out/reacher_gear",  # noqa: E501
+    "panda_nohand": "ioc-mujoco study --model MENAGERIE/franka_emika_panda/panda_nohand.xml --budget small --out studies_out/panda_nohand",  # noqa: E501
+    "ur5e": "ioc-mujoco study --model MENAGERIE/universal_robots_ur5e/ur5e.xml --budget small --out studies_out/ur5e",  # noqa: E501
+    "iiwa14": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget small --out studies_out/iiwa14",  # noqa: E501
 }
 SAME = ("report.md", "results.csv")
 
 
-def study(model: str, out: Path, budget: str) -> None:
+def study(label: str, menagerie: str | None) -> Path | None:
+    command = COMMANDS[label]
+    if "MENAGERIE" in command:
+        if not menagerie:
+            print(f"{label}: skipped (no --menagerie DIR)", file=sys.stderr)
+            return None
+        command = command.replace("MENAGERIE", menagerie)
+    argv = shlex.split(command)
+    out = ROOT / argv[argv.index("--out") + 1]
     if (out / "report.md").exists():
         print(f"{out}: done already", file=sys.stderr)
-        return
-    cmd = ["nice", "ioc-mujoco", "study", "--model", model, "--budget", budget, "--out", str(out)]
+        return out
     if (out / "journal.log").exists():
-        cmd.append("--resume")
-    print(" ".join(cmd), file=sys.stderr)
-    subprocess.run(cmd, check=True)
+        argv.append("--resume")
+    print(command, file=sys.stderr)
+    subprocess.run(["nice", *argv], check=True, cwd=ROOT)
+    return out
 
 
 def summary(out: Path, labels: list[str]) -> str:
@@ -76,27 +85,21 @@ def _fmt(v: float) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="studies_out")
-    ap.add_argument("--budget", default="small")
     ap.add_argument("--menagerie", help="folder of prepared Menagerie copies (prepare.py)")
-    ap.add_argument("--arms", nargs="+", help="only these labels")
+    ap.add_argument("--arms", nargs="+", help="only these labels (default: all)")
     ap.add_argument("--summary-only", action="store_true")
     args = ap.parse_args()
-    out = Path(args.out)
-    arms = dict(ARMS)
-    if args.menagerie:
-        arms.update({k: str(Path(args.menagerie) / v) for k, v in MENAGERIE.items()})
-    labels = args.arms or list(arms)
+    labels = args.arms or list(COMMANDS)
     if not args.summary_only:
         for label in labels:
-            study(arms[label], out / label, args.budget)
-        if "seven_joint_arm" in labels:  # the same seed must give the same files
-            study(arms["seven_joint_arm"], out / "seven_joint_arm-rerun", args.budget)
-            for name in SAME:
-                same = filecmp.cmp(out / "seven_joint_arm" / name,
-                                   out / "seven_joint_arm-rerun" / name, shallow=False)  # fmt: skip
-                print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")
-    print(summary(out, labels))
+            study(label, args.menagerie)
+    out = ROOT / "studies_out"
+    if {"seven_joint_arm", "seven_joint_arm-rerun"} <= set(labels):  # same seed, same files
+        for name in SAME:
+            same = filecmp.cmp(out / "seven_joint_arm" / name,
+                               out / "seven_joint_arm-rerun" / name, shallow=False)  # fmt: skip
+            print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")
+    print(summary(out, [x for x in labels if not x.endswith("-rerun")]))
     return 0
 
 

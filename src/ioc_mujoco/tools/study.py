@@ -326,6 +326,13 @@ def verdict(proto, entries, tab, names, ablation) -> list[str]:
             pm = _median([tab[pid.name, c] for c in names])
             s += (" On the median of the test set it " + ("beats" if med < pm else "does not beat")
                   + f" the {tag} PID ({_fmt(med)} against {_fmt(pm)} mrad).")  # fmt: skip
+            beat = [c for c in names if tab[mine, c] < tab[pid.name, c]]
+            lost = [c for c in names if c not in beat]
+            for verb, group in (("beats", beat), ("loses to", lost)):
+                if group:
+                    pairs = [f"{c} ({_fmt(tab[mine, c])} against {_fmt(tab[pid.name, c])})"
+                             for c in group]  # fmt: skip
+                    s += f" It {verb} that PID on {', '.join(pairs)}."
         out.append(s)
     if ablation:
         a = {r["variant"]: r for r in ablation}
@@ -350,6 +357,15 @@ def verdict(proto, entries, tab, names, ablation) -> list[str]:
                 s += (f" The law's values cost more ({worse_law:.3g} times) than the "
                       f"identifier's ({worse_id:.3g} times): the law limits the starting "
                       "design.")  # fmt: skip
+            track, ident = won["worst_rms_mrad"], won["worst_identification_mrad"]
+            if ident is not None and abs(track - ident) <= 0.25 * ident:
+                s += (f" The winner tracks at its own identification error ({_fmt(track)} against "
+                      f"{_fmt(ident)} mrad): identification, not the law, limits it.")  # fmt: skip
+            elif ident is not None:
+                s += (
+                    f" The winner's tracking error is {track / ident:.3g} times its "
+                    "identification error: the law, not the identification, limits it."
+                )
             out.append(s)
     return out
 
