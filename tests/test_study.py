@@ -207,3 +207,16 @@ def test_run_model_starts_from_the_searched_design():
         worst[bw] = max(summary["rms_error_rad"])
         assert not summary["diverged"]
     assert worst[None] < 1e-4 < 1e-2 < worst[20.0]
+
+
+def test_a_tune_on_dask_gives_the_local_trials():
+    pytest.importorskip("distributed")
+    proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
+    args = dict(kind="computed_torque", robust=False, trials=4, batch=4, progress=False)
+    local = tuning.tune(**args, proto=proto)
+    ev = tuning.Evaluator("dask", workers=2)
+    try:
+        remote = tuning.tune(**args, proto=proto, evaluator=ev)
+    finally:
+        ev.close()
+    assert [t.value for t in remote.trials] == [t.value for t in local.trials]

@@ -1,0 +1,58 @@
+"""The neural controller's two derived starting designs on every arm (docs/study_arms.md).
+
+    python scripts/derived_design.py [--menagerie DIR]
+
+For each arm, ``run --model ARM`` as derived (the searched design: deadbeat eq. 9, w'2 = 2 b,
+fast EKF) and with ``--bandwidth 20`` (the bandwidth design: w'2 = b, a correction of 2wT per
+period, the base's EKF values): the worst joint's RMS tracking and identification errors over
+[5, 20] s, in mrad (D: diverged). DIR holds prepared Menagerie copies
+(``python ../shared/menagerie/prepare.py DIR``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ioc_mujoco import api
+
+ROOT = Path(__file__).resolve().parents[1]
+ARMS = {
+    "seven_joint_arm": "seven_joint_arm",
+    "vertical": str(ROOT / "tests/data/arms/vertical.xml"),
+    "servo": str(ROOT / "tests/data/arms/servo.xml"),
+    "included": str(ROOT / "tests/data/arms/included.xml"),
+    "reacher_gear": str(ROOT / "tests/data/arms/reacher_gear.xml"),
+}
+MENAGERIE = {
+    "panda_nohand": "franka_emika_panda/panda_nohand.xml",
+    "ur5e": "universal_robots_ur5e/ur5e.xml",
+    "iiwa14": "kuka_iiwa_14/iiwa14.xml",
+}
+
+
+def errors(model: str, bandwidth: float | None) -> str:
+    s = api.resolve(model=model, bandwidth=bandwidth)
+    summary = api.simulate(s, keep="none").summary
+    if summary["diverged"]:
+        return "D"
+    track = max(summary["rms_error_rad"]) * 1e3
+    ident = max(summary["rms_identification_error"]) * 1e3
+    return f"{track:.3g} / {ident:.3g}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--menagerie", help="folder of prepared Menagerie copies")
+    args = ap.parse_args()
+    arms = dict(ARMS)
+    if args.menagerie:
+        arms.update({k: str(Path(args.menagerie) / v) for k, v in MENAGERIE.items()})
+    print("| arm | searched design (default) | bandwidth design (--bandwidth 20) |")
+    print("|---|---|---|")
+    for label, model in arms.items():
+        print(f"| {label} | {errors(model, None)} | {errors(model, 20.0)} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
