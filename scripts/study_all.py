@@ -35,6 +35,12 @@ COMMANDS = {
     "ur5e": "ioc-mujoco study --model MENAGERIE/universal_robots_ur5e/ur5e.xml --budget small --out studies_out/ur5e",  # noqa: E501
     "iiwa14": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget small --out studies_out/iiwa14",  # noqa: E501
 }
+# the other published figures (docs/study_arms.md), printed after the studies
+FIGURES = [
+    "python scripts/derived_design.py --menagerie MENAGERIE",
+    "python scripts/sl_regressor.py",
+    "python scripts/sl_regressor.py --model MENAGERIE/franka_emika_panda/panda_nohand.xml",
+]
 SAME = ("report.md", "results.csv")
 
 
@@ -88,6 +94,7 @@ def main() -> int:
     ap.add_argument("--menagerie", help="folder of prepared Menagerie copies (prepare.py)")
     ap.add_argument("--arms", nargs="+", help="only these labels (default: all)")
     ap.add_argument("--summary-only", action="store_true")
+    ap.add_argument("--figures", action="store_true", help="also print the other figures")
     args = ap.parse_args()
     labels = args.arms or list(COMMANDS)
     if not args.summary_only:
@@ -100,6 +107,15 @@ def main() -> int:
                                out / "seven_joint_arm-rerun" / name, shallow=False)  # fmt: skip
             print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")
     print(summary(out, [x for x in labels if not x.endswith("-rerun")]))
+    if args.figures:
+        for command in FIGURES:
+            if "MENAGERIE" in command and not args.menagerie:
+                command = command.replace(" --menagerie MENAGERIE", "")
+                if "MENAGERIE" in command:
+                    continue
+            command = command.replace("MENAGERIE", args.menagerie or "")
+            print(f"$ {command}", flush=True)
+            subprocess.run(["nice", *shlex.split(command)], check=True, cwd=ROOT)
     return 0
 
 
