@@ -14,16 +14,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from arm_study import ARMS as _ARMS  # the repository's arms, beside this script
+
 from ioc_mujoco import api
 
-ROOT = Path(__file__).resolve().parents[1]
-ARMS = {
-    "seven_joint_arm": "seven_joint_arm",
-    "vertical": str(ROOT / "tests/data/arms/vertical.xml"),
-    "servo": str(ROOT / "tests/data/arms/servo.xml"),
-    "included": str(ROOT / "tests/data/arms/included.xml"),
-    "reacher_gear": str(ROOT / "tests/data/arms/reacher_gear.xml"),
-}
+ARMS = {label.split(" ")[0]: model for label, model in _ARMS.items()}
 MENAGERIE = {
     "panda_nohand": "franka_emika_panda/panda_nohand.xml",
     "ur5e": "universal_robots_ur5e/ur5e.xml",

@@ -120,24 +120,29 @@ def _main(argv, capsys):
     return code, capsys.readouterr()
 
 
-def test_tune_refuses_a_folder_that_holds_a_tune(tmp_path, capsys):
-    argv = [
+def _tune_argv(kind: str, trials: int, out) -> list[str]:
+    """A nominal tune of one kind on the vertical arm, 6 s runs, into ``out``."""
+    return [
         "tune",
         "--model",
         VERTICAL,
         "--set",
         SHORT[0],
-        "--kinds",
-        "computed_torque",
+        "--kind",
+        kind,
         "--tunings",
         "nominal",
         "--trials",
-        "2",
+        str(trials),
         "--batch",
-        "2",
+        str(trials),
         "--out",
-        str(tmp_path),
+        str(out),
     ]
+
+
+def test_tune_refuses_a_folder_that_holds_a_tune(tmp_path, capsys):
+    argv = _tune_argv("computed_torque", 2, tmp_path)
     assert _main(argv, capsys)[0] == 0
     code, out = _main(argv, capsys)
     assert code == 2 and "already holds a tune" in out.err and "Traceback" not in out.err
@@ -147,24 +152,7 @@ def test_tune_refuses_a_folder_that_holds_a_tune(tmp_path, capsys):
 
 
 def test_tune_a_users_class_on_any_arm_writes_its_winner(tmp_path, capsys):
-    argv = [
-        "tune",
-        "--model",
-        VERTICAL,
-        "--set",
-        SHORT[0],
-        "--kind",
-        f"{EXAMPLE}:SlidingMode",
-        "--tunings",
-        "nominal",
-        "--trials",
-        "3",
-        "--batch",
-        "3",
-        "--out",
-        str(tmp_path),
-    ]
-    code, out = _main(argv, capsys)
+    code, out = _main(_tune_argv(f"{EXAMPLE}:SlidingMode", 3, tmp_path), capsys)
     assert code == 0, out.err
     path = tmp_path / "tuned_slidingmode.toml"
     assert str(path) in out.out
