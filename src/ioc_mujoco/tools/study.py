@@ -98,6 +98,9 @@ def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: in
     tuning.check_kinds(kinds)
     skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
     kinds = [k for k in kinds if k not in skipped]
+    if not kinds:
+        raise UserError(f"study: no controller kind to tune on {proto.label} ("
+                        + "; ".join(f"{k}: {why}" for k, why in skipped.items()) + ")")  # fmt: skip
     tuning.prepare_out(out, resume, overwrite, "study")
     cases = proto.test_set()
     runs_per_ctl = sum(len(c.seeds) for c in cases)
