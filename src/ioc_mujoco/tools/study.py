@@ -32,6 +32,8 @@ from . import tuning
 
 # trials per kind: (nominal, robust); batch: trials asked at once
 BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
+# a tracking error within this factor of the identification error: identification limits it
+IDENTIFICATION_BOUND = 1.5
 METRICS = ("worst_rms_mrad", "mean_rms_mrad", "worst_identification_mrad", "max_torque_share")
 
 
@@ -352,23 +354,18 @@ def verdict(proto, entries, tab, names, ablation) -> list[str]:
             worse_id = _ratio(swap["worst_rms_mrad"], won["worst_rms_mrad"])
             worse_law = _ratio(other["worst_rms_mrad"], won["worst_rms_mrad"])
             if worse_id >= worse_law:
-                s += (
-                    f" The identifier's values cost more ({worse_id:.3g} times) than the law's "
-                    f"({worse_law:.3g} times): identification limits the starting design."
-                )
+                s += (f" The starting design's identifier costs the winner more ({worse_id:.3g} "
+                      f"times its error) than its law does ({worse_law:.3g} times).")  # fmt: skip
             else:
-                s += (f" The law's values cost more ({worse_law:.3g} times) than the "
-                      f"identifier's ({worse_id:.3g} times): the law limits the starting "
-                      "design.")  # fmt: skip
+                s += (f" The starting design's law costs the winner more ({worse_law:.3g} times "
+                      f"its error) than its identifier does ({worse_id:.3g} times).")  # fmt: skip
             track, ident = won["worst_rms_mrad"], won["worst_identification_mrad"]
-            if ident is not None and abs(track - ident) <= 0.25 * ident:
-                s += (f" The winner tracks at its own identification error ({_fmt(track)} against "
-                      f"{_fmt(ident)} mrad): identification, not the law, limits it.")  # fmt: skip
-            elif ident is not None:
-                s += (
-                    f" The winner's tracking error is {track / ident:.3g} times its "
-                    "identification error: the law, not the identification, limits it."
-                )
+            if ident:
+                ratio = track / ident
+                close = ratio <= IDENTIFICATION_BOUND
+                s += (f" The winner's tracking error is {ratio:.3g} times its identification "
+                      "error: " + ("identification sets most of it." if close
+                                   else "the law adds most of it."))  # fmt: skip
             out.append(s)
     return out
 
