@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = {
     "seven_joint_arm": "ioc-mujoco study --model seven_joint_arm --budget small --out studies_out/seven_joint_arm",  # noqa: E501
     "seven_joint_arm-rerun": "ioc-mujoco study --model seven_joint_arm --budget small --out studies_out/seven_joint_arm-rerun",  # noqa: E501
+    "seven_joint_arm-bandwidth": "ioc-mujoco study --model seven_joint_arm --bandwidth 20 --budget small --out studies_out/seven_joint_arm-bandwidth",  # noqa: E501
     "vertical": "ioc-mujoco study --model tests/data/arms/vertical.xml --budget small --out studies_out/vertical",  # noqa: E501
     "two_link_planar": "ioc-mujoco study --model two_link_planar --budget small --out studies_out/two_link_planar",  # noqa: E501
     "servo": "ioc-mujoco study --model tests/data/arms/servo.xml --budget small --out studies_out/servo",  # noqa: E501

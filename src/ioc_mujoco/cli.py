@@ -253,7 +253,7 @@ def cmd_tune(args) -> int:
                      args.sampler, args.write, model=args.model, scenario=args.scenario,
                      sets=args.set or (), out=args.out, resume=args.resume,
                      overwrite=args.overwrite, executor=args.executor, workers=args.workers,
-                     per_joint=args.per_joint)  # fmt: skip
+                     per_joint=args.per_joint, bandwidth=args.bandwidth)  # fmt: skip
 
 
 def cmd_study(args) -> int:
@@ -265,6 +265,8 @@ def cmd_study(args) -> int:
 def _arm_args(p: argparse.ArgumentParser) -> None:
     """The options tune and study share: the arm, the base, the search's execution."""
     p.add_argument("--model", metavar="ARM.xml", help="any MuJoCo arm (default: the Pelican)")
+    p.add_argument("--bandwidth", type=float, metavar="RAD_S",
+                   help="with --model: derive.py's bandwidth design at RAD_S")  # fmt: skip
     p.add_argument("--scenario", help="base scenario (default: default)")
     p.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
     p.add_argument("--seed", type=int, default=0, help="the searches' seed")

@@ -410,7 +410,7 @@ def _figure(path: Path, rows, entries, cases, label) -> Path:
 
 
 def main_study(args) -> int:
-    proto = tuning.protocol(args.scenario, args.model, args.set or ())
+    proto = tuning.protocol(args.scenario, args.model, args.set or (), bandwidth=args.bandwidth)
     out = (
         Path(args.out)
         if args.out

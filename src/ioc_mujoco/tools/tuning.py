@@ -112,11 +112,12 @@ _PROTOCOLS: dict = {}
 
 
 def protocol(scenario: str | None = None, model: str | None = None, sets=(),
-             per_joint: bool = False) -> Protocol:  # fmt: skip
+             per_joint: bool = False, bandwidth: float | None = None) -> Protocol:  # fmt: skip
     """The protocol for an arm: ``model`` (an MJCF path or shipped name; derived as ``run
-    --model`` does), ``scenario`` (the base; default ``default``) and ``--set`` overrides.
-    The two-link planar arm without a model of another arm is the Pelican's protocol."""
-    key = (scenario, model, tuple(sets), per_joint)
+    --model`` does, ``bandwidth`` selecting derive.py's bandwidth design), ``scenario`` (the
+    base; default ``default``) and ``--set`` overrides. The two-link planar arm without a
+    model of another arm is the Pelican's protocol."""
+    key = (scenario, model, tuple(sets), per_joint, bandwidth)
     if key in _PROTOCOLS:
         return _PROTOCOLS[key]
     from ..plants.mujoco_arm import model_file
@@ -124,7 +125,10 @@ def protocol(scenario: str | None = None, model: str | None = None, sets=(),
 
     pelican_file = (models_dir() / "two_link_planar.xml").resolve()
     derive = model is not None and model_file(str(model)).resolve() != pelican_file
-    base = api.resolve(scenario or BASE, overrides=list(sets), model=model if derive else None)
+    if bandwidth is not None and not derive:
+        raise UserError("--bandwidth: only with --model of an arm other than the Pelican")
+    base = api.resolve(scenario or BASE, overrides=list(sets), model=model if derive else None,
+                       bandwidth=bandwidth)  # fmt: skip
     facts = plant_sets.arm_facts(base)
     label = facts.name if not facts.pelican else "two_link_planar"
     p = Protocol(base, facts, per_joint, label)
@@ -458,8 +462,9 @@ def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str] | Non
               tunings: list[str], batch: int, sampler: str, write: bool, model: str | None = None,
               scenario: str | None = None, sets=(), out: str | None = None,
               resume: bool = False, overwrite: bool = False, executor: str = "local",
-              workers: int | None = None, per_joint: bool = False) -> int:  # fmt: skip
-    proto = protocol(scenario, model, sets, per_joint)
+              workers: int | None = None, per_joint: bool = False,
+              bandwidth: float | None = None) -> int:  # fmt: skip
+    proto = protocol(scenario, model, sets, per_joint, bandwidth)
     if not kinds:  # every built-in kind the arm supports
         for kind in KINDS:
             if proto.supports(kind):
