@@ -1,12 +1,14 @@
-"""The neural controller's two derived starting designs on every arm (docs/study_arms.md).
+"""The neural controller's two derived starting designs on every arm, and their ablation.
 
     python scripts/derived_design.py [--menagerie DIR]
 
 For each arm, ``run --model ARM`` as derived (the searched design: deadbeat eq. 9, w'2 = 2 b,
 fast EKF) and with ``--bandwidth 20`` (the bandwidth design: w'2 = b, a correction of 2wT per
 period, the base's EKF values): the worst joint's RMS tracking and identification errors over
-[5, 20] s, in mrad (D: diverged). DIR holds prepared Menagerie copies
-(``python ../shared/menagerie/prepare.py DIR``).
+[5, 20] s, in mrad (D: diverged); then each design's law with the other's identifier (its
+EKF's P(0), Q, R, eta and beta): which of the two sets the error. DIR holds prepared Menagerie
+copies (``python ../shared/menagerie/prepare.py DIR``) or is a Menagerie checkout
+(docs/study_arms.md).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from arm_study import ARMS as _ARMS  # the repository's arms, beside this script
 
 from ioc_mujoco import api
+from ioc_mujoco.tools.study import identifier_of
 
 ARMS = {label.split(" ")[0]: model for label, model in _ARMS.items()}
 MENAGERIE = {
@@ -26,8 +29,7 @@ MENAGERIE = {
 }
 
 
-def errors(model: str, bandwidth: float | None) -> str:
-    s = api.resolve(model=model, bandwidth=bandwidth)
+def errors(s) -> str:
     summary = api.simulate(s, keep="none").summary
     if summary["diverged"]:
         return "D"
@@ -43,10 +45,18 @@ def main() -> None:
     arms = dict(ARMS)
     if args.menagerie:
         arms.update({k: str(Path(args.menagerie) / v) for k, v in MENAGERIE.items()})
-    print("| arm | searched design (default) | bandwidth design (--bandwidth 20) |")
-    print("|---|---|---|")
+    print(
+        "| arm | searched design (default) | bandwidth design (--bandwidth 20) | searched law, "
+        "bandwidth identifier | bandwidth law, searched identifier |"
+    )
+    print("|---|---|---|---|---|")
     for label, model in arms.items():
-        print(f"| {label} | {errors(model, None)} | {errors(model, 20.0)} |", flush=True)
+        searched = api.resolve(model=model)
+        banded = api.resolve(model=model, bandwidth=20.0)
+        mixed = (api.resolve(searched, overrides=identifier_of(banded)),
+                 api.resolve(banded, overrides=identifier_of(searched)))  # fmt: skip
+        cells = [errors(s) for s in (searched, banded, *mixed)]
+        print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

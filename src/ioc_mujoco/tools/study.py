@@ -176,11 +176,6 @@ def _ablation(proto, studies, evaluator, show) -> list[dict]:
     best = studies["inverse_optimal", False].best_trial.user_attrs["overrides"]
     start = api.resolve(proto.base)
     won = api.resolve(proto.base, overrides=best)
-    ident = ("P0", "Q", "R", "eta", "beta")
-
-    def identifier_of(s) -> list[str]:
-        return [f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}" for k in ident]
-
     variants = [
         ("the nominal winner", best),
         ("its law, the start's identifier", best + identifier_of(start)),
@@ -192,6 +187,15 @@ def _ablation(proto, studies, evaluator, show) -> list[dict]:
     limits = proto.base.plant.torque_limit
     return [{"variant": name, **row_of(s, limits)}
             for (name, _), s in zip(variants, summaries, strict=True)]  # fmt: skip
+
+
+IDENTIFIER_FIELDS = ("P0", "Q", "R", "eta", "beta")  # what the ablation swaps
+
+
+def identifier_of(s) -> list[str]:
+    """The overrides that give another scenario ``s``'s identifier (its EKF and sigmoid)."""
+    return [f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}"
+            for k in IDENTIFIER_FIELDS]  # fmt: skip
 
 
 def _plain(v):
