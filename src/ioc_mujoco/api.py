@@ -12,7 +12,7 @@ import numpy as np
 
 from . import scenario as scn
 from . import scenario_files
-from .control.protocol import Adapter, signal_columns
+from .control.protocol import Adapter, signal_columns, user_class
 from .control.registry import instantiate, is_builtin, make_controller, needs_nominal
 from .errors import UserError
 from .logs import rerun_log
@@ -150,13 +150,10 @@ def simulate(
                     worker.run_later(sink.close)
         for worker in workers:  # every block folded into the summary before it is read
             worker.drain()
-        resets = np.array(controller.resets).reshape(s.n_joints, 2)
-        summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
-        summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
-        if given:  # the object's class ran, whatever control.kind says
-            cls = type(controller.inner)
-            summary["controller"] = f"{cls.__module__}:{cls.__qualname__}"
-        result = _result(s, plant.joint_names, rec, keeper, every, resets, summary)
+        result = finish_run(s, plant, rec, running, keeper, every, controller.resets,
+                            diagnosis or diagnose(s, plant),
+                            user_class(controller.inner) if given else None)  # fmt: skip
+        summary = result.summary
     finally:
         for worker in workers:
             worker.drain()
@@ -166,6 +163,19 @@ def simulate(
     if out is not None:
         write_summary(result, out)
     return result
+
+
+def finish_run(s: scn.Scenario, plant, rec: loop.Record, running: RunningSummary,
+               keeper: Keeper, every: int, resets, diagnosis: list,
+               user: type | None = None) -> Result:  # fmt: skip
+    """The Result of a run from what its observers folded; ``user``: the class of the user's
+    controller object that ran (the summary names it, whatever ``control.kind`` says)."""
+    resets = np.array(resets).reshape(s.n_joints, 2)
+    summary = running.finish(rec, plant.joint_names, resets, diagnosis)
+    summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
+    if user is not None:
+        summary["controller"] = f"{user.__module__}:{user.__qualname__}"
+    return _result(s, plant.joint_names, rec, keeper, every, resets, summary)
 
 
 def log_sizes(s: scn.Scenario, mcap: bool, rrd: bool, mcap_rate=None, rrd_rate=None) -> dict:

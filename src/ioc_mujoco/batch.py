@@ -5,6 +5,11 @@ block runs, so a pool of threads keeps every core stepping physics. Every arm's 
 controller run inside the same C loop as its physics, which is what vectorization across the
 batch would buy in numpy, without the per-step Python overhead of a lockstep batch. Results are
 those of single runs, bit for bit (tests/test_kernel.py).
+
+With ``controller=obj``, a batched controller (``control.protocol``: ``batched = True``), the B
+arms run in lockstep instead (``run.lockstep``): the C side steps every arm one period on a
+pool of threads, then Python calls the controller once for all of them. Each result equals
+``simulate(scenario, controller=obj)`` bit for bit (tests/test_lockstep.py).
 """
 
 from __future__ import annotations
@@ -13,8 +18,15 @@ import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 
+from . import api
 from .api import simulate
-from .run.result import Result
+from .control.protocol import BatchAdapter, is_batched
+from .control.registry import arm_of
+from .errors import UserError
+from .plants import make_plant
+from .run import kernel, lockstep
+from .run.metrics import RunningSummary
+from .run.result import Keeper, Result, keep_rule
 
 
 def simulate_batch(
@@ -23,14 +35,20 @@ def simulate_batch(
     engine: str = "auto",
     keep_arrays: bool = True,
     on_result: Callable[[int, Result], None] | None = None,
+    controller=None,
 ) -> list[Result]:
     """Run every scenario (name, path, dict or Scenario) in closed loop; results in order.
 
     ``threads`` defaults to the number of cores. ``keep_arrays=False`` drops each run's arrays
     once its summary is computed (a 20 s run holds about 5 MB of them), for large sweeps.
     ``on_result(i, result)`` is called as each run finishes, in the thread that ran it.
+    ``controller``: a batched controller object driving all the arms in lockstep (their
+    scenarios must share the joint count and the control period); ``threads`` then sets the
+    C side's pool (default: one per 8 arms, up to the number of cores).
     """
     items = list(scenarios)
+    if controller is not None:
+        return _lockstep(items, controller, threads, keep_arrays, on_result)
     threads = threads or os.cpu_count() or 1
 
     def one(i: int) -> Result:
@@ -45,3 +63,43 @@ def simulate_batch(
         return [one(i) for i in range(len(items))]
     with ThreadPoolExecutor(max_workers=threads) as pool:
         return list(pool.map(one, range(len(items))))
+
+
+def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[Result]:
+    if not is_batched(controller):
+        raise UserError(f"simulate_batch: controller {type(controller).__name__} is not batched "
+                        "(set batched = True and take (B, n) arrays); run a single one with "
+                        "simulate(scenario, controller=obj)")  # fmt: skip
+    if not items:
+        return []
+    if kernel.load() is None:
+        raise UserError(f"simulate_batch: a batched controller needs the compiled kernel: "
+                        f"{kernel.why_not()}")  # fmt: skip
+    ss = [api.resolve(x) for x in items]
+    for s in ss:
+        if s.plant.kind != "mujoco":
+            raise UserError(f"simulate_batch: scenario {s.name}: a batched controller runs the "
+                            "MuJoCo plant only")  # fmt: skip
+        if (s.n_joints, s.control.period) != (ss[0].n_joints, ss[0].control.period):
+            raise UserError(
+                f"simulate_batch: scenario {s.name} has {s.n_joints} joints at "
+                f"{s.control.period:g} s, the first {ss[0].n_joints} at "
+                f"{ss[0].control.period:g} s; arms in lockstep must share both"
+            )
+    plants = [make_plant(s) for s in ss]
+    arms = [arm_of(s, p.joint_names, p.torque_limit) for s, p in zip(ss, plants, strict=True)]
+    every = [keep_rule(None if keep_arrays else "none", s.steps + 1, s.n_joints) for s in ss]
+    running = [RunningSummary(s) for s in ss]
+    keepers = [Keeper(e) for e in every]
+    adapter = BatchAdapter(controller, arms)
+    observers = [(r, k) for r, k in zip(running, keepers, strict=True)]
+    records = lockstep.run(plants, ss, adapter, observers, threads=threads)
+    cls = type(controller)
+    out = []
+    for i, (s, plant, rec) in enumerate(zip(ss, plants, records, strict=True)):
+        result = api.finish_run(s, plant, rec, running[i], keepers[i], every[i],
+                                [0] * (2 * s.n_joints), api.diagnose(s, plant), cls)  # fmt: skip
+        if on_result is not None:
+            on_result(i, result)
+        out.append(result)
+    return out

@@ -11,9 +11,19 @@ A controller is an object with
   topic ``/controller/signals``, Rerun ``controller/signals``); the names and sizes must be the
   same at every call, the first one right after ``reset``.
 
+A batched controller drives B arms at once, in lockstep (``simulate_batch``, the vector env):
+
+- ``batched = True`` on the class;
+- ``reset(arms)``: a list of B ``Arm``;
+- ``__call__(t, q, dq, q_ref, dq_ref) -> torques``: arrays of shape (B, n), returns (B, n);
+  t is the common time k T. An arm that has ended (its last step, or divergence) keeps
+  appearing with its last measurement; its torques are ignored;
+- optionally ``signals()``: {name: array of B rows}, row b the values of arm b.
+
 The built-in controllers implement it too (``Builtin``), over the loop's internal interface
 ``step(q, dq, ref_now, ref_next, row)`` that the compiled loop transcribes. ``Adapter`` runs any
-protocol controller in that interface.
+protocol controller in that interface; ``BatchAdapter`` runs a batched one in lockstep, and
+``OneOfBatch`` runs it on one arm (``simulate``).
 """
 
 from __future__ import annotations
@@ -145,7 +155,7 @@ class Adapter:
         self.limit = [float(x) for x in arm.torque_limit]
         self.resets = [0] * (2 * self.n)
         self._pad = [math.nan] * (N_DIAGNOSTICS * self.n)
-        self._name = type(controller).__name__
+        self._name = user_class(controller).__name__
         self._signals = callable(getattr(controller, "signals", None))
         self.signal_layout: list[tuple[str, int]] = []
         self.extra_columns: list[str] = []
@@ -200,3 +210,96 @@ class Adapter:
     def observe(self, q, dq, row) -> None:
         row += self._pad
         self.extra = [math.nan] * len(self.extra_columns)
+
+
+def user_class(controller) -> type:
+    """The class of the user's object, through the ``OneOfBatch`` wrapper."""
+    return type(controller.inner if isinstance(controller, OneOfBatch) else controller)
+
+
+def is_batched(controller) -> bool:
+    return getattr(controller, "batched", False) is True
+
+
+class OneOfBatch:
+    """A batched controller driving one arm: the single protocol, over arrays of one row."""
+
+    def __init__(self, controller):
+        self.inner = controller
+
+    def reset(self, arm: Arm) -> None:
+        self.inner.reset([arm])
+
+    def __call__(self, t, q, dq, q_ref, dq_ref):
+        u = self.inner(t, q[None], dq[None], q_ref[None], dq_ref[None])
+        return np.asarray(u, dtype=float).reshape(1, -1)[0]
+
+    def __getattr__(self, name):  # signals() only where the batched controller has it
+        if name == "signals" and callable(getattr(self.inner, "signals", None)):
+            return lambda: {k: np.asarray(v, dtype=float).reshape(1, -1)[0]
+                            for k, v in self.inner.signals().items()}  # fmt: skip
+        raise AttributeError(name)
+
+
+class BatchAdapter:
+    """A batched controller in the lockstep loop: one call per period for B arms, writing the
+    torques and the signals into the arrays the C side reads (``run.kernel.arms``)."""
+
+    def __init__(self, controller, arms: list[Arm]):
+        self.inner, self.arms = controller, list(arms)
+        self.B, self.n = len(arms), arms[0].n_joints
+        self._name = type(controller).__name__
+        self._signals = callable(getattr(controller, "signals", None))
+        self.signal_layout: list[tuple[str, int]] = []
+        self.extra_columns: list[str] = []
+
+    def _fail(self, what: str) -> ControllerError:
+        return ControllerError(f"controller {self._name}: {what}")
+
+    def _per_arm(self, values) -> dict:
+        if not isinstance(values, dict):
+            signal_layout(values)  # the same one-line error as a single controller's
+        out = {}
+        for name, v in values.items():
+            a = np.asarray(v, dtype=float)
+            if a.size % self.B or a.shape[:1] != (self.B,):
+                raise self._fail(f"signal '{name}' must have {self.B} rows (one per arm), "
+                                 f"has shape {a.shape}")  # fmt: skip
+            out[name] = a.reshape(self.B, -1)
+        return out
+
+    def reset(self) -> None:
+        try:
+            self.inner.reset(self.arms)
+            if self._signals:
+                values = self._per_arm(self.inner.signals())
+                self.signal_layout = signal_layout({k: v[0] for k, v in values.items()})
+        except ControllerError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"reset raised {type(exc).__name__}: {exc}") from exc
+        self.extra_columns = signal_columns(self.signal_layout)
+
+    def __call__(self, k: int, t: float, obs: np.ndarray, u_out: np.ndarray,
+                 extra_out: np.ndarray) -> None:  # fmt: skip
+        """Step k: torques for the (B, 4n) observations (q, dq, q_ref, dq_ref) into u_out."""
+        n = self.n
+        q, dq, qr, dqr = (obs[:, i * n : (i + 1) * n].copy() for i in range(4))
+        try:
+            u = np.asarray(self.inner(t, q, dq, qr, dqr), dtype=float)
+            if self._signals:
+                values = self._per_arm(self.inner.signals())
+                if signal_layout({k: v[0] for k, v in values.items()}) != self.signal_layout:
+                    raise self._fail("signals() changed its names or sizes")
+                if values:
+                    extra_out[:, : len(self.extra_columns)] = np.concatenate(
+                        list(values.values()), axis=1)  # fmt: skip
+        except ControllerError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"raised {type(exc).__name__} at step {k} (t = {t:g} s): "
+                             f"{exc}") from exc  # fmt: skip
+        if u.shape != (self.B, n):
+            raise self._fail(f"returned torques of shape {u.shape} at step {k}, not "
+                             f"{(self.B, n)}")  # fmt: skip
+        u_out[:] = u

@@ -12,7 +12,7 @@ from ..errors import ScenarioError
 from ..scenario import Scenario
 from .baselines import KINDS
 from .neural import InverseOptimalNeural
-from .protocol import Adapter, Arm, Controller
+from .protocol import Adapter, Arm, Controller, OneOfBatch, is_batched
 
 
 def arm_of(scenario: Scenario, joint_names: tuple[str, ...], torque_limit) -> Arm:
@@ -63,6 +63,8 @@ def instantiate(cls: type, scenario: Scenario):
 
 
 def wrap(controller, arm: Arm) -> Adapter:
+    if is_batched(controller):  # a batched controller on one arm: arrays of one row
+        controller = OneOfBatch(controller)
     if not callable(controller) or not callable(getattr(controller, "reset", None)):
         raise ScenarioError(
             f"controller: {type(controller).__name__} does not follow the protocol "

@@ -25,6 +25,8 @@ import mujoco
 import numpy as np
 
 SOURCE = Path(__file__).with_name("loop.c")
+# B arms in lockstep around one Python controller (run/lockstep.py), in the same library
+LOCKSTEP_SOURCE = Path(__file__).with_name("lockstep.c")
 CFLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-std=c99"]
 
 _lib = None
@@ -75,7 +77,7 @@ def _compiler() -> str | None:
 
 
 def _build() -> Path:
-    source = SOURCE.read_bytes()
+    source = SOURCE.read_bytes() + LOCKSTEP_SOURCE.read_bytes()
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set CC, or install gcc)")
@@ -86,8 +88,8 @@ def _build() -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        done = subprocess.run([cc, *CFLAGS, "-o", str(out), str(SOURCE), "-lm"],
-                              capture_output=True, text=True)  # fmt: skip
+        done = subprocess.run([cc, *CFLAGS, "-o", str(out), str(SOURCE), str(LOCKSTEP_SOURCE),
+                               "-lm", "-lpthread"], capture_output=True, text=True)  # fmt: skip
         if done.returncode != 0:
             raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
         os.replace(out, target)  # atomic: concurrent builders never see half a file
@@ -119,6 +121,16 @@ def load() -> ctypes.CDLL | None:
         lib.ioc_run_block.argtypes = [ctypes.POINTER(_Ctx), ctypes.c_int64, ctypes.c_int64,
                                       P_INT64, P_INT64]  # fmt: skip
         lib.mj_step_address, lib.mj_inverse_address = _mujoco_addresses()
+        # lockstep.c: the context (kernel.arms.Lock) and the pool are passed by address
+        for name in ("ioc_lock_observe", "ioc_lock_step"):
+            getattr(lib, name).restype = ctypes.c_int64
+            getattr(lib, name).argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
+        lib.ioc_lock_step_all.restype = ctypes.c_int64
+        lib.ioc_lock_step_all.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        lib.ioc_pool_new.restype = ctypes.c_void_p
+        lib.ioc_pool_new.argtypes = [ctypes.c_int64]
+        lib.ioc_pool_free.restype = None
+        lib.ioc_pool_free.argtypes = [ctypes.c_void_p]
         _lib = lib
     except (OSError, RuntimeError) as exc:
         _why_not = str(exc)

@@ -1,0 +1,161 @@
+"""B MuJoCo arms stepped in lockstep by ``lockstep.c``: the C side of ``run.lockstep`` and of
+``env.TrackingVectorEnv``.
+
+``Arms`` owns each arm's plant, inputs, row buffer and block, and the (B, .) arrays that the C
+functions read and write: ``obs`` (measured q, dq, then q_ref, dq_ref, per arm) and ``u`` (the
+torques to hold). A period is ``observe()`` (the state at each arm's step), the caller's
+controller filling ``u``, then ``step()`` (clip, log, mj_step substeps on a pool of threads).
+Each arm keeps its own step count, so arms can restart independently (autoreset).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+
+import numpy as np
+
+from ...control.protocol import N_DIAGNOSTICS
+from ..inputs import StepInputs
+from ..loop import BLOCK, block_ranges, columns
+from . import load
+
+RUNNING, ENDED, DIVERGED, NEEDS_BLOCK = 0, 1, 2, 3
+# Below this many arms a second thread costs more in wake-ups than it saves (measured on the
+# two-link arm: docs/vector.md).
+MIN_ARMS_PER_THREAD = 8
+
+_P = ctypes.c_void_p
+
+
+class Lock(ctypes.Structure):
+    _fields_ = [
+        ("B", ctypes.c_int64), ("n", ctypes.c_int64), ("cols", ctypes.c_int64),
+        ("substeps", ctypes.c_int64), ("n_extra", ctypes.c_int64), ("mj_step", _P),
+        ("model", _P), ("data", _P), ("qpos", _P), ("qvel", _P), ("ctrl", _P),
+        ("qfrc_applied", _P), ("simple", _P), ("qadr", _P), ("dadr", _P), ("act", _P),
+        ("inv_gear", _P), ("limit", _P), ("max_speed", _P), ("steps", _P), ("k", _P),
+        ("status", _P), ("lo", _P), ("hi", _P), ("rows", _P), ("q_ref", _P), ("dq_ref", _P),
+        ("noise_q", _P), ("noise_dq", _P), ("dist", _P), ("obs", _P), ("u", _P), ("extra", _P),
+    ]  # fmt: skip
+
+
+def _addr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+def default_threads(arms: int) -> int:
+    return max(1, min(os.cpu_count() or 1, arms // MIN_ARMS_PER_THREAD))
+
+
+class Arms:
+    """B arms (MuJoCo plants, same joint count and control period) and their C context."""
+
+    def __init__(self, plants: list, scenarios: list, n_extra: int = 0,
+                 threads: int | None = None, block: int = BLOCK):  # fmt: skip
+        lib = load()
+        if lib is None:
+            raise RuntimeError("the compiled kernel is not available")
+        self.lib, self.plants, self.scenarios = lib, plants, scenarios
+        B, n = len(plants), len(plants[0].joint_names)
+        self.B, self.n, self.block, self.n_extra = B, n, block, n_extra
+        self.columns = columns(n) + [f"extra[{j}]" for j in range(n_extra)]
+        cols = 2 * n + N_DIAGNOSTICS * n + n + n_extra
+        i64 = lambda v: np.ascontiguousarray(v, dtype=np.int64)  # noqa: E731
+        f64 = lambda v: np.ascontiguousarray(v, dtype=np.float64)  # noqa: E731
+        lay = [p.layout for p in plants]
+        self._a = a = {  # the arrays the context points into (kept alive here)
+            "model": np.array([p.model._address for p in plants], np.uintp),
+            "data": np.array([p.data._address for p in plants], np.uintp),
+            "qpos": np.array([_addr(p.data.qpos) for p in plants], np.uintp),
+            "qvel": np.array([_addr(p.data.qvel) for p in plants], np.uintp),
+            "ctrl": np.array([_addr(p.data.ctrl) for p in plants], np.uintp),
+            "qfrc_applied": np.array([_addr(p.data.qfrc_applied) for p in plants], np.uintp),
+            "simple": i64([x.simple for x in lay]),
+            "qadr": i64([x.qpos_adr for x in lay]), "dadr": i64([x.dof_adr for x in lay]),
+            "act": i64([x.actuators for x in lay]),
+            "inv_gear": f64([[1.0 / g for g in x.gear] for x in lay]),
+            "limit": f64([p.torque_limit for p in plants]),
+            "max_speed": f64([s.plant.max_speed for s in scenarios]),
+            "steps": i64([s.steps for s in scenarios]),
+            "k": np.zeros(B, np.int64), "status": np.full(B, ENDED, np.int64),
+            "lo": np.zeros(B, np.int64), "hi": np.zeros(B, np.int64),
+            **{name: np.zeros(B, np.uintp) for name in ("rows", "q_ref", "dq_ref", "noise_q",
+                                                         "noise_dq", "dist")},
+            "obs": np.zeros((B, 4 * n)), "u": np.zeros((B, n)),
+            "extra": np.zeros((B, max(n_extra, 1))),
+        }  # fmt: skip
+        self.k, self.status, self.obs, self.u = a["k"], a["status"], a["obs"], a["u"]
+        self.extra = a["extra"]
+        self.ctx = Lock(B=B, n=n, cols=cols, substeps=plants[0].n_substeps, n_extra=n_extra,
+                        mj_step=lib.mj_step_address,
+                        **{name: _addr(v) for name, v in a.items()})  # fmt: skip
+        self._ref = ctypes.addressof(self.ctx)
+        self.buf = [np.full((block, cols), math.nan) for _ in range(B)]
+        self.inputs = [StepInputs(s) for s in scenarios]
+        self.feed: list = [None] * B
+        self._blocks: list = [None] * B
+        self._events: list[dict] = [{} for _ in range(B)]
+        self._keep: list = [None] * B  # the current block's arrays, for the context's pointers
+        t = default_threads(B) if threads is None else max(1, int(threads))
+        self.threads = t
+        self._pool = lib.ioc_pool_new(t) if t > 1 else None
+
+    # ------------------------------------------------------------------ one arm
+
+    def restart(self, b: int, scenario=None) -> None:
+        """Arm b back to step 0 (with ``scenario``: its new seed, same plant), first block set."""
+        if scenario is not None:
+            self.scenarios[b] = scenario
+            self.inputs[b] = StepInputs(scenario)
+        s = self.scenarios[b]
+        self.plants[b].reset()
+        self.inputs[b].restart()
+        self._events[b] = dict(s.event_steps())
+        self._blocks[b] = block_ranges(s.steps, self.block, tuple(s.event_steps()))
+        self.k[b] = 0
+        self.next_block(b)
+
+    def next_block(self, b: int) -> None:
+        """Arm b's next block of inputs (its step is the block's first)."""
+        lo, hi = next(self._blocks[b])
+        if lo in self._events[b]:  # events apply before their step runs
+            self.plants[b].apply_event(self._events[b].pop(lo))
+        feed = self.inputs[b].block(lo, hi)
+        f64 = lambda v: np.ascontiguousarray(v, dtype=np.float64)  # noqa: E731
+        keep = {"rows": self.buf[b], "q_ref": f64(feed.q_ref), "dq_ref": f64(feed.dq_ref)}
+        if feed.noise is not None:
+            keep.update(noise_q=f64(feed.noise[0]), noise_dq=f64(feed.noise[1]))
+        if feed.disturbance is not None:
+            keep["dist"] = f64(feed.disturbance)
+        a = self._a
+        for name in ("rows", "q_ref", "dq_ref", "noise_q", "noise_dq", "dist"):
+            a[name][b] = _addr(keep[name]) if name in keep else 0
+        a["lo"][b], a["hi"][b] = lo, hi
+        self._keep[b], self.feed[b] = keep, feed
+        self.status[b] = RUNNING
+
+    def rows_done(self, b: int) -> int:
+        """Rows written by arm b (steps 0 .. k, its current step included once it ended)."""
+        return int(self.k[b]) + (1 if self.status[b] in (ENDED, DIVERGED) else 0)
+
+    # ------------------------------------------------------------------ all arms
+
+    def observe(self, b0: int = 0, b1: int | None = None) -> int:
+        """The state of the running arms at their step into their rows and ``obs``; returns
+        how many ended (last step, or divergence)."""
+        return self.lib.ioc_lock_observe(self._ref, b0, self.B if b1 is None else b1)
+
+    def step(self) -> int:
+        """Hold ``u`` over one period on every running arm; returns how many ended (torques
+        not finite) or used up their block (``NEEDS_BLOCK``)."""
+        return self.lib.ioc_lock_step_all(self._ref, self._pool)
+
+    def close(self) -> None:
+        if self._pool:
+            self.lib.ioc_pool_free(self._pool)
+            self._pool = None
+
+    def __del__(self):
+        self.close()

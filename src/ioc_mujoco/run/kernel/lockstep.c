@@ -1,0 +1,230 @@
+/* B arms in lockstep: the physics of one control period for every arm in C, on a small pool
+ * of threads, between two calls of one Python controller for all of them (run/lockstep.py).
+ *
+ * It does what loop.py does around a user's controller, in the same order and with the same
+ * operations (clip, then mj_step substeps; divergence read before the controller runs), so
+ * that each arm's rows equal those of its single run bit for bit (tests/test_lockstep.py).
+ * Per arm: its own MjModel and MjData, its step k, its block of inputs and of rows.
+ */
+#include <math.h>
+#include <pthread.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+typedef void (*mj_step_fn)(const void *m, void *d);
+
+enum { RUNNING = 0, ENDED = 1, DIVERGED = 2, NEEDS_BLOCK = 3 };
+#define N_DIAG 14 /* the neural controller's diagnostic columns per joint, NaN here */
+
+typedef struct {
+    int64_t B, n, cols, substeps, n_extra;
+    mj_step_fn mj_step;
+    /* per arm (B) */
+    void **model, **data;
+    double **qpos, **qvel, **ctrl, **qfrc_applied;
+    const int64_t *simple;           /* qpos = qvel = ctrl = the joints, gear 1 */
+    const int64_t *qadr, *dadr, *act; /* (B, n) */
+    const double *inv_gear, *limit;   /* (B, n) */
+    const double *max_speed;          /* (B) */
+    const int64_t *steps;             /* (B) */
+    int64_t *k, *status;              /* (B) */
+    /* per arm block views, set by the caller at each block: row 0 = step lo */
+    const int64_t *lo, *hi;
+    double **rows;
+    const double **q_ref, **dq_ref, **noise_q, **noise_dq, **dist; /* noise, dist: NULL = none */
+    /* lockstep arrays */
+    double *obs;        /* (B, 4n): measured q, dq; q_ref, dq_ref at the arm's step */
+    const double *u;    /* (B, n) the controller's torques */
+    const double *extra; /* (B, n_extra) its signals */
+} ioc_lock;
+
+/* Read the state of arms b0..b1-1 at their step: write it into their row, end the arms whose
+ * state broke the bound or that reached their last step, fill obs for the others. Returns the
+ * number of arms that ended. */
+int64_t ioc_lock_observe(ioc_lock *L, int64_t b0, int64_t b1) {
+    int64_t n = L->n, ended = 0;
+    for (int64_t b = b0; b < b1; b++) {
+        if (L->status[b] != RUNNING) continue;
+        int64_t k = L->k[b], i = k - L->lo[b];
+        double *row = L->rows[b] + i * L->cols;
+        const double *qpos = L->qpos[b], *qvel = L->qvel[b];
+        const int64_t *qa = L->qadr + b * n, *da = L->dadr + b * n;
+        double *o = L->obs + b * 4 * n;
+        int bad = 0;
+        for (int64_t j = 0; j < n; j++) {
+            row[j] = qpos[qa[j]];
+            row[n + j] = qvel[da[j]];
+        }
+        for (int64_t j = 0; j < n; j++) bad |= !(fabs(row[n + j]) <= L->max_speed[b]);
+        for (int64_t j = 0; j < n; j++) bad |= !(fabs(row[j]) < INFINITY);
+        for (int64_t j = 2 * n; j < (2 + N_DIAG) * n; j++) row[j] = NAN;
+        if (bad || k == L->steps[b]) {
+            for (int64_t j = (2 + N_DIAG) * n; j < L->cols; j++) row[j] = NAN;
+            L->status[b] = bad ? DIVERGED : ENDED;
+            ended++;
+            continue;
+        }
+        const double *rq = L->q_ref[b] + i * n, *rdq = L->dq_ref[b] + i * n;
+        for (int64_t j = 0; j < n; j++) {
+            o[j] = row[j];
+            o[n + j] = row[n + j];
+            o[2 * n + j] = rq[j];
+            o[3 * n + j] = rdq[j];
+        }
+        if (L->noise_q[b]) { /* the controller measures; the row keeps the truth */
+            const double *nq = L->noise_q[b] + i * n, *ndq = L->noise_dq[b] + i * n;
+            for (int64_t j = 0; j < n; j++) {
+                o[j] = o[j] + nq[j];
+                o[n + j] = o[n + j] + ndq[j];
+            }
+        }
+    }
+    return ended;
+}
+
+/* Hold the controller's torques over one period on arms b0..b1-1: clip, log, step. Arms whose
+ * torques are not finite end (diverged); arms whose block is used up wait for the next one.
+ * Returns the number of arms that ended or wait. */
+int64_t ioc_lock_step(ioc_lock *L, int64_t b0, int64_t b1) {
+    int64_t n = L->n, changed = 0, u_col = (2 + N_DIAG) * n;
+    for (int64_t b = b0; b < b1; b++) {
+        if (L->status[b] != RUNNING) continue;
+        int64_t k = L->k[b], i = k - L->lo[b];
+        double *row = L->rows[b] + i * L->cols;
+        const double *ub = L->u + b * n, *lim = L->limit + b * n;
+        int ubad = 0;
+        for (int64_t j = 0; j < n; j++) {
+            double v = ub[j], l = lim[j];
+            row[u_col + j] = v < -l ? -l : (v > l ? l : v);
+            ubad |= !(fabs(row[u_col + j]) < INFINITY);
+        }
+        for (int64_t j = 0; j < L->n_extra; j++) row[u_col + n + j] = L->extra[b * L->n_extra + j];
+        if (ubad) {
+            L->status[b] = DIVERGED;
+            changed++;
+            continue;
+        }
+        const int64_t *da = L->dadr + b * n, *act = L->act + b * n;
+        if (L->dist[b]) {
+            const double *d = L->dist[b] + i * n;
+            for (int64_t j = 0; j < n; j++) L->qfrc_applied[b][da[j]] = d[j];
+        }
+        double *ctrl = L->ctrl[b];
+        if (L->simple[b]) {
+            for (int64_t j = 0; j < n; j++) ctrl[j] = row[u_col + j];
+        } else {
+            const double *g = L->inv_gear + b * n;
+            for (int64_t j = 0; j < n; j++) ctrl[act[j]] = row[u_col + j] * g[j];
+        }
+        for (int64_t s = 0; s < L->substeps; s++) L->mj_step(L->model[b], L->data[b]);
+        L->k[b] = k + 1;
+        if (k + 1 == L->hi[b]) {
+            L->status[b] = NEEDS_BLOCK;
+            changed++;
+        }
+    }
+    return changed;
+}
+
+/* A pool of worker threads for ioc_lock_step: the caller's thread takes the first share of
+ * the arms, each worker one of the others. */
+#define MAX_THREADS 64
+
+typedef struct ioc_pool ioc_pool;
+
+typedef struct {
+    ioc_pool *pool;
+    int64_t index;
+} worker_arg;
+
+struct ioc_pool {
+    int64_t threads; /* shares, the caller's included */
+    pthread_t th[MAX_THREADS];
+    worker_arg args[MAX_THREADS];
+    pthread_mutex_t mu;
+    pthread_cond_t go, done;
+    int64_t generation, pending, total, quit;
+    ioc_lock *L;
+};
+
+static void share(int64_t B, int64_t parts, int64_t index, int64_t *b0, int64_t *b1) {
+    *b0 = B * index / parts;
+    *b1 = B * (index + 1) / parts;
+}
+
+static void *worker(void *p) {
+    worker_arg *a = (worker_arg *)p;
+    ioc_pool *pool = a->pool;
+    int64_t seen = 0;
+    for (;;) {
+        pthread_mutex_lock(&pool->mu);
+        while (pool->generation == seen && !pool->quit) pthread_cond_wait(&pool->go, &pool->mu);
+        if (pool->quit) {
+            pthread_mutex_unlock(&pool->mu);
+            return NULL;
+        }
+        seen = pool->generation;
+        ioc_lock *L = pool->L;
+        pthread_mutex_unlock(&pool->mu);
+        int64_t b0, b1;
+        share(L->B, pool->threads, a->index, &b0, &b1);
+        int64_t changed = ioc_lock_step(L, b0, b1);
+        pthread_mutex_lock(&pool->mu);
+        pool->total += changed;
+        if (--pool->pending == 0) pthread_cond_signal(&pool->done);
+        pthread_mutex_unlock(&pool->mu);
+    }
+}
+
+ioc_pool *ioc_pool_new(int64_t threads) {
+    if (threads < 2) return NULL; /* one thread: the caller steps alone */
+    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    ioc_pool *pool = calloc(1, sizeof(ioc_pool));
+    if (!pool) return NULL;
+    pool->threads = threads;
+    pthread_mutex_init(&pool->mu, NULL);
+    pthread_cond_init(&pool->go, NULL);
+    pthread_cond_init(&pool->done, NULL);
+    for (int64_t t = 1; t < threads; t++) {
+        pool->args[t].pool = pool;
+        pool->args[t].index = t;
+        if (pthread_create(&pool->th[t], NULL, worker, &pool->args[t]) != 0) {
+            pool->threads = t; /* the ones started so far */
+            break;
+        }
+    }
+    return pool;
+}
+
+void ioc_pool_free(ioc_pool *pool) {
+    if (!pool) return;
+    pthread_mutex_lock(&pool->mu);
+    pool->quit = 1;
+    pthread_cond_broadcast(&pool->go);
+    pthread_mutex_unlock(&pool->mu);
+    for (int64_t t = 1; t < pool->threads; t++) pthread_join(pool->th[t], NULL);
+    pthread_mutex_destroy(&pool->mu);
+    pthread_cond_destroy(&pool->go);
+    pthread_cond_destroy(&pool->done);
+    free(pool);
+}
+
+/* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread). */
+int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool) {
+    if (!pool || L->B < pool->threads) return ioc_lock_step(L, 0, L->B);
+    pthread_mutex_lock(&pool->mu);
+    pool->L = L;
+    pool->total = 0;
+    pool->pending = pool->threads - 1;
+    pool->generation++;
+    pthread_cond_broadcast(&pool->go);
+    pthread_mutex_unlock(&pool->mu);
+    int64_t b0, b1;
+    share(L->B, pool->threads, 0, &b0, &b1);
+    int64_t changed = ioc_lock_step(L, b0, b1);
+    pthread_mutex_lock(&pool->mu);
+    while (pool->pending > 0) pthread_cond_wait(&pool->done, &pool->mu);
+    changed += pool->total;
+    pthread_mutex_unlock(&pool->mu);
+    return changed;
+}
