@@ -40,7 +40,7 @@ def _pd(obs, kp, kd, lim):
 def test_a_pd_policy_reproduces_simulate_and_its_logs(tmp_path):
     s = api.resolve("default", duration=1.5, overrides=["control.kind=pd"])
     ref = api.simulate(s, engine="python", out=tmp_path / "sim")
-    env = TrackingEnv(s, out=tmp_path / "env")
+    env = TrackingEnv(s, out=tmp_path / "env", actions="torque")
     obs, info = env.reset()
     kp, kd, lim = np.array(s.control.kp), np.array(s.control.kd), env.action_space.high
     rewards, done = [], False
@@ -76,10 +76,24 @@ def test_seeded_resets_repeat_and_differ():
 
 
 def test_a_diverging_episode_terminates():
-    env = TrackingEnv(overrides=["duration=5", "plant.max_speed=2.0"])
+    env = TrackingEnv(overrides=["duration=5", "plant.max_speed=2.0"], actions="torque")
     env.reset(seed=0)
     for _ in range(5000):
         _, _, terminated, truncated, _ = env.step(env.action_space.high)
         if terminated or truncated:
             break
     assert terminated and not truncated
+
+
+def test_normalized_actions_are_fractions_of_the_torque_limits():
+    norm = TrackingEnv(overrides=["duration=0.05"])
+    raw = TrackingEnv(overrides=["duration=0.05"], actions="torque")
+    assert (norm.action_space.low == -1).all() and (norm.action_space.high == 1).all()
+    limit = raw.action_space.high
+    np.testing.assert_array_equal(limit, [150.0, 15.0])
+    a, b = norm.reset(seed=0)[0], raw.reset(seed=0)[0]
+    for action in ([0.5, -0.25], [2.0, -3.0]):  # the second beyond the box: clipped to +-1
+        a, b = norm.step(np.array(action))[0], raw.step(np.clip(action, -1, 1) * limit)[0]
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(Exception, match="needs a finite torque limit"):
+        TrackingEnv(overrides=["plant.torque_limit=[inf, inf]"])

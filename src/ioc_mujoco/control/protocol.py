@@ -17,7 +17,8 @@ A batched controller drives B arms at once, in lockstep (``simulate_batch``, the
 - ``reset(arms)``: a list of B ``Arm``;
 - ``__call__(t, q, dq, q_ref, dq_ref) -> torques``: arrays of shape (B, n), returns (B, n);
   t is the common time k T. An arm that has ended (its last step, or divergence) keeps
-  appearing with its last measurement; its torques are ignored;
+  appearing with its final measurement (its reference where that is not finite); its torques
+  are ignored;
 - optionally ``signals()``: {name: array of B rows}, row b the values of arm b.
 
 The built-in controllers implement it too (``Builtin``), over the loop's internal interface

@@ -41,6 +41,8 @@ def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list
                 arms.next_block(b)
             else:
                 finished[b] = True
+                if not np.isfinite(arms.obs[b]).all():  # a diverged arm: its torques are
+                    arms.obs[b, : 2 * arms.n] = arms.obs[b, 2 * arms.n :]  # ignored anyway
 
     start = time.perf_counter()
     try:

@@ -2,9 +2,10 @@
 ``env.TrackingVectorEnv``.
 
 ``Arms`` owns each arm's plant, inputs, row buffer and block, and the (B, .) arrays that the C
-functions read and write: ``obs`` (measured q, dq, then q_ref, dq_ref, per arm) and ``u`` (the
-torques to hold). A period is ``observe()`` (the state at each arm's step), the caller's
-controller filling ``u``, then ``step()`` (clip, log, mj_step substeps on a pool of threads).
+functions read and write: ``obs`` (measured q, dq, then q_ref, dq_ref, per arm), ``state`` (the
+true q, dq) and ``u`` (the torques to hold). A period is ``observe()`` (the state at each arm's
+step), the caller's controller filling ``u``, then ``step()`` (clip, log, mj_step substeps on a
+pool of threads).
 Each arm keeps its own step count, so arms can restart independently (autoreset).
 """
 
@@ -37,7 +38,8 @@ class Lock(ctypes.Structure):
         ("qfrc_applied", _P), ("simple", _P), ("qadr", _P), ("dadr", _P), ("act", _P),
         ("inv_gear", _P), ("limit", _P), ("max_speed", _P), ("steps", _P), ("k", _P),
         ("status", _P), ("lo", _P), ("hi", _P), ("rows", _P), ("q_ref", _P), ("dq_ref", _P),
-        ("noise_q", _P), ("noise_dq", _P), ("dist", _P), ("obs", _P), ("u", _P), ("extra", _P),
+        ("noise_q", _P), ("noise_dq", _P), ("dist", _P), ("obs", _P), ("state", _P), ("u", _P),
+        ("extra", _P),
     ]  # fmt: skip
 
 
@@ -83,10 +85,11 @@ class Arms:
             "lo": np.zeros(B, np.int64), "hi": np.zeros(B, np.int64),
             **{name: np.zeros(B, np.uintp) for name in ("rows", "q_ref", "dq_ref", "noise_q",
                                                          "noise_dq", "dist")},
-            "obs": np.zeros((B, 4 * n)), "u": np.zeros((B, n)),
+            "obs": np.zeros((B, 4 * n)), "state": np.zeros((B, 2 * n)), "u": np.zeros((B, n)),
             "extra": np.zeros((B, max(n_extra, 1))),
         }  # fmt: skip
         self.k, self.status, self.obs, self.u = a["k"], a["status"], a["obs"], a["u"]
+        self.state = a["state"]
         self.extra = a["extra"]
         self.ctx = Lock(B=B, n=n, cols=cols, substeps=plants[0].n_substeps, n_extra=n_extra,
                         mj_step=lib.mj_step_address,

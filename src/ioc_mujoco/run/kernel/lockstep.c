@@ -34,12 +34,13 @@ typedef struct {
     const double **q_ref, **dq_ref, **noise_q, **noise_dq, **dist; /* noise, dist: NULL = none */
     /* lockstep arrays */
     double *obs;        /* (B, 4n): measured q, dq; q_ref, dq_ref at the arm's step */
+    double *state;      /* (B, 2n): the true q, dq there */
     const double *u;    /* (B, n) the controller's torques */
     const double *extra; /* (B, n_extra) its signals */
 } ioc_lock;
 
-/* Read the state of arms b0..b1-1 at their step: write it into their row, end the arms whose
- * state broke the bound or that reached their last step, fill obs for the others. Returns the
+/* Read the state of arms b0..b1-1 at their step: write it into their row, state and obs, and
+ * end the arms whose state broke the bound or that reached their last step. Returns the
  * number of arms that ended. */
 int64_t ioc_lock_observe(ioc_lock *L, int64_t b0, int64_t b1) {
     int64_t n = L->n, ended = 0;
@@ -58,16 +59,11 @@ int64_t ioc_lock_observe(ioc_lock *L, int64_t b0, int64_t b1) {
         for (int64_t j = 0; j < n; j++) bad |= !(fabs(row[n + j]) <= L->max_speed[b]);
         for (int64_t j = 0; j < n; j++) bad |= !(fabs(row[j]) < INFINITY);
         for (int64_t j = 2 * n; j < (2 + N_DIAG) * n; j++) row[j] = NAN;
-        if (bad || k == L->steps[b]) {
-            for (int64_t j = (2 + N_DIAG) * n; j < L->cols; j++) row[j] = NAN;
-            L->status[b] = bad ? DIVERGED : ENDED;
-            ended++;
-            continue;
-        }
         const double *rq = L->q_ref[b] + i * n, *rdq = L->dq_ref[b] + i * n;
+        double *st = L->state + b * 2 * n;
         for (int64_t j = 0; j < n; j++) {
-            o[j] = row[j];
-            o[n + j] = row[n + j];
+            st[j] = o[j] = row[j];
+            st[n + j] = o[n + j] = row[n + j];
             o[2 * n + j] = rq[j];
             o[3 * n + j] = rdq[j];
         }
@@ -77,6 +73,11 @@ int64_t ioc_lock_observe(ioc_lock *L, int64_t b0, int64_t b1) {
                 o[j] = o[j] + nq[j];
                 o[n + j] = o[n + j] + ndq[j];
             }
+        }
+        if (bad || k == L->steps[b]) { /* its final row, with no control */
+            for (int64_t j = (2 + N_DIAG) * n; j < L->cols; j++) row[j] = NAN;
+            L->status[b] = bad ? DIVERGED : ENDED;
+            ended++;
         }
     }
     return ended;

@@ -1,0 +1,126 @@
+"""The vector env against Gymnasium's own SyncVectorEnv over TrackingEnv (its reference
+implementation of the vector API and of autoreset), and the id's registration."""
+
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+from gymnasium.utils.env_checker import check_env, data_equivalence  # noqa: E402
+from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
+
+from ioc_mujoco import ENV_ID  # noqa: E402
+from ioc_mujoco.env import TrackingEnv, TrackingVectorEnv  # noqa: E402
+from ioc_mujoco.logs.mcap_read import read_log  # noqa: E402
+from ioc_mujoco.run import kernel  # noqa: E402
+
+pytestmark = pytest.mark.skipif(kernel.load() is None, reason=f"no kernel: {kernel.why_not()}")
+
+NOISY = ["duration=0.06", "sensor.noise_std=[1e-3, 1e-2]", "plant.max_speed=3.0"]
+
+
+def _pair(mode, overrides, n=3, **kw):
+    vec = TrackingVectorEnv(num_envs=n, overrides=overrides, autoreset_mode=mode, **kw)
+    sync = SyncVectorEnv([lambda: TrackingEnv(overrides=overrides, **kw) for _ in range(n)],
+                         autoreset_mode=mode)  # fmt: skip
+    return vec, sync
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("actions", ["normalized", "torque"])
+def test_equals_sync_vector_env_over_tracking_env(mode, actions):
+    """Bit for bit, through episodes that end by truncation and by divergence (a tight speed
+    bound under random torques), autoresets and per-env seeds."""
+    vec, sync = _pair(mode, NOISY, actions=actions)
+    assert vec.observation_space == sync.observation_space
+    assert vec.action_space == sync.action_space
+    assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == mode
+    vec.action_space.seed(7)
+    ended = {"terminated": 0, "truncated": 0}
+    a, b = vec.reset(seed=11), sync.reset(seed=11)
+    assert data_equivalence(a, b, exact=True)
+    for _ in range(200):
+        action = vec.action_space.sample()
+        a, b = vec.step(action), sync.step(action)
+        assert data_equivalence(a, b, exact=True), (a, b)
+        assert vec.observation_space.contains(a[0])
+        ended["terminated"] += int(a[2].sum())
+        ended["truncated"] += int(a[3].sum())
+    assert ended["terminated"] > 0 and ended["truncated"] > 0, ended
+    vec.close()
+    sync.close()
+
+
+def test_per_env_seeds_and_determinism():
+    env = TrackingVectorEnv(num_envs=4, overrides=NOISY)
+    first, _ = env.reset(seed=[5, 6, 5, 6])
+    np.testing.assert_array_equal(first[0], first[2])
+    assert not np.array_equal(first[0], first[1])
+    traces = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=3)
+        trace = [obs]
+        for _ in range(30):
+            trace.append(env.step(np.zeros((4, 2)))[0])
+        traces.append(np.array(trace))
+    np.testing.assert_array_equal(traces[0], traces[1])
+    env.close()
+
+
+def test_disabled_autoreset_resets_by_mask():
+    vec, sync = _pair(AutoresetMode.DISABLED, ["duration=0.01"], n=2)
+    a, b = vec.reset(seed=1), sync.reset(seed=1)
+    for _ in range(10):
+        a, b = vec.step(np.zeros((2, 2))), sync.step(np.zeros((2, 2)))
+    assert a[3].all() and data_equivalence(a, b, exact=True)
+    mask = np.array([True, False])
+    a, b = vec.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask})
+    assert data_equivalence(a[0], b[0], exact=True) and list(a[1]["step"]) == [0, 10]
+
+
+def test_make_vec_on_any_arm_with_logs(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                            model="seven_joint_arm", overrides=["duration=0.02"],
+                            out=tmp_path)  # fmt: skip
+    assert isinstance(envs, TrackingVectorEnv) and envs.single_action_space.shape == (7,)
+    envs.reset(seed=0)
+    for _ in range(25):  # 20 steps, an autoreset, 4 steps of a second episode
+        envs.step(envs.action_space.sample())
+    envs.close()
+    first, second = read_log(tmp_path / "env-1" / "run.mcap"), read_log(
+        tmp_path / "env-1" / "episode-1" / "run.mcap")  # fmt: skip
+    assert list(first.steps) == list(range(21)) and list(second.steps) == list(range(4))
+
+
+def test_check_env_prints_no_warning():
+    env = gym.make(ENV_ID, overrides=["duration=0.5"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+    env.close()
+
+
+@pytest.mark.parametrize("order", ["ioc_mujoco, gymnasium", "gymnasium, ioc_mujoco"])
+def test_import_registers_the_id_in_either_order(order):
+    code = (f"import sys, {order}\n"
+            f"env = gymnasium.make({ENV_ID!r}, overrides=['duration=0.01'])\n"
+            "env.reset(seed=0)\n"
+            f"vec = gymnasium.make_vec({ENV_ID!r}, num_envs=2, overrides=['duration=0.01'])\n"
+            "print(type(env.unwrapped).__name__, type(vec).__name__)\n")  # fmt: skip
+    done = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
+                          text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["TrackingEnv", "TrackingVectorEnv"]
+
+
+def test_import_alone_loads_no_gymnasium():
+    code = "import sys, ioc_mujoco; print('gymnasium' in sys.modules, 'mujoco' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stdout.split() == ["False", "False"], done.stderr
