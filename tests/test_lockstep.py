@@ -2,6 +2,7 @@
 equal its single run bit for bit, and a numpy PD equals the compiled built-in PD."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,3 +142,59 @@ def test_bad_batched_controllers_say_so_in_one_line():
     other = api.resolve(ss[0], overrides=["control.period=0.002", "plant.timestep=0.001"])
     with pytest.raises(UserError, match="must share both"):
         ioc_mujoco.simulate_batch([ss[0], other], controller=BatchPD(1.0, 1.0))
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+BATCHED = f"{EXAMPLES / 'batched_sliding_mode.py'}:BatchedSlidingMode"
+SINGLE = f"{EXAMPLES / 'sliding_mode.py'}:SlidingMode"
+
+
+def test_the_batched_example_equals_the_single_one_row_by_row():
+    kind = lambda k: [f'control.kind="{k}"', "sensor.noise_std=[1e-4, 1e-3]"]  # noqa: E731
+    ss = [api.resolve("default", duration=0.5, seed=i, overrides=kind(BATCHED))
+          for i in range(3)]  # fmt: skip
+    from ioc_mujoco.scenario_files import load_class
+
+    batch = ioc_mujoco.simulate_batch(ss, controller=load_class(BATCHED)())
+    for s, r in zip(ss, batch, strict=True):
+        one = ioc_mujoco.simulate(api.resolve(s, overrides=kind(SINGLE)))
+        for name in ("q", "dq", "u", "signals"):
+            np.testing.assert_array_equal(getattr(r, name), getattr(one, name), err_msg=name)
+
+
+def test_sweeps_and_tune_run_a_batched_class_in_lockstep(tmp_path, monkeypatch):
+    import csv
+
+    from ioc_mujoco.run import lockstep
+    from ioc_mujoco.tools.sweep import sweep
+
+    calls = []
+    real = lockstep.run
+    monkeypatch.setattr(lockstep, "run", lambda *a, **k: calls.append(len(a[0])) or real(*a, **k))
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f"""
+duration = 1.0
+seeds = [1, 2, 3]
+[controllers.smc]
+set = ['control.kind="{BATCHED}"', "sensor.noise_std=[1e-4, 1e-3]"]
+[controllers.stiff]
+set = ['control.kind="{BATCHED}"', "control.params={{lam = 40.0}}"]
+""")
+    with open(sweep(spec, tmp_path / "out", workers=2, progress=False)) as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(calls) == [3, 3]  # one lockstep batch per controller's params
+    for row in rows:
+        over = [o for o in row["overrides"].split("; ") if o]
+        single = api.simulate(api.resolve("default", duration=1.0, seed=int(row["seed"]),
+                                          overrides=[*over]), keep="none")  # fmt: skip
+        assert float(row["rms_error_rad_1"]) == single.summary["rms_error_rad"][0], row
+
+    pytest.importorskip("optuna")
+    pytest.importorskip("cmaes")
+    from ioc_mujoco.tools import tuning
+
+    calls.clear()
+    study = tuning.tune(BATCHED, robust=True, trials=2, batch=2, progress=False)
+    assert calls == [len(tuning.TRAINING)] * 2  # each trial's plants in lockstep
+    first = tuning.evaluate([[f'control.kind="{BATCHED}"', *p] for p in tuning.TRAINING.values()])
+    assert study.trials[0].value == sum(tuning.score(r) for r in first) / len(first)

@@ -14,6 +14,7 @@ pool of threads, then Python calls the controller once for all of them. Each res
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -21,12 +22,13 @@ from concurrent.futures import ThreadPoolExecutor
 from . import api
 from .api import simulate
 from .control.protocol import BatchAdapter, is_batched
-from .control.registry import arm_of
+from .control.registry import arm_of, instantiate, is_builtin
 from .errors import UserError
-from .plants import make_plant
+from .plants import make_plants
 from .run import kernel, lockstep
 from .run.metrics import RunningSummary
 from .run.result import Keeper, Result, keep_rule
+from .scenario import with_changes
 
 
 def simulate_batch(
@@ -86,7 +88,7 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
                 f"{s.control.period:g} s, the first {ss[0].n_joints} at "
                 f"{ss[0].control.period:g} s; arms in lockstep must share both"
             )
-    plants = [make_plant(s) for s in ss]
+    plants = make_plants(ss)
     arms = [arm_of(s, p.joint_names, p.torque_limit) for s, p in zip(ss, plants, strict=True)]
     every = [keep_rule(None if keep_arrays else "none", s.steps + 1, s.n_joints) for s in ss]
     running = [RunningSummary(s) for s in ss]
@@ -95,11 +97,69 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
     observers = [(r, k) for r, k in zip(running, keepers, strict=True)]
     records = lockstep.run(plants, ss, adapter, observers, threads=threads)
     cls = type(controller)
-    out = []
+    out, diagnoses = [], []  # the diagnosis depends on the scenario, not on its seed
     for i, (s, plant, rec) in enumerate(zip(ss, plants, records, strict=True)):
+        key = with_changes(s, seed=0)
+        diagnosis = next((d for k, d in diagnoses if k == key), None)
+        if diagnosis is None:
+            diagnosis = api.diagnose(s, plant)
+            diagnoses.append((key, diagnosis))
         result = api.finish_run(s, plant, rec, running[i], keepers[i], every[i],
-                                [0] * (2 * s.n_joints), api.diagnose(s, plant), cls)  # fmt: skip
+                                [0] * (2 * s.n_joints), diagnosis, cls)  # fmt: skip
         if on_result is not None:
             on_result(i, result)
         out.append(result)
+    return out
+
+
+def batched_class(s) -> type | None:
+    """The batched user's class a scenario's ``control.kind`` names (None: any other)."""
+    from .scenario_files import load_class
+
+    if is_builtin(s.control.kind) or s.plant.kind != "mujoco":
+        return None
+    cls = load_class(s.control.kind)
+    return cls if is_batched(cls) else None
+
+
+def simulate_many(items: list, threads: int | None = None,
+                  keep_arrays: bool = False) -> list[Result | Exception]:  # fmt: skip
+    """Like ``simulate_batch``, each run's failure given back in its place, not raised. Runs
+    whose scenarios name the same batched class with the same ``control.params`` (and share the
+    joint count and period) run in lockstep under one object of it (sweeps, ``tune``)."""
+    out: list = [None] * len(items)
+    groups: dict[tuple, list[tuple[int, object]]] = {}
+    single = []
+    for i, item in enumerate(items):
+        try:
+            s = api.resolve(item)
+            cls = batched_class(s) if kernel.load() is not None else None
+        except Exception as exc:
+            out[i] = exc
+            continue
+        if cls is None:
+            single.append((i, s))
+            continue
+        key = (s.control.kind, json.dumps(s.control.params, sort_keys=True, default=str),
+               s.n_joints, s.control.period)  # fmt: skip
+        groups.setdefault(key, []).append((i, s))
+    for members in groups.values():
+        ss = [s for _, s in members]
+        try:
+            results = _lockstep(ss, instantiate(batched_class(ss[0]), ss[0]), threads,
+                                keep_arrays, None)  # fmt: skip
+        except Exception as exc:  # the group's object failed: every run of it did
+            results = [exc] * len(members)
+        for (i, _), r in zip(members, results, strict=True):
+            out[i] = r
+
+    def one(pair) -> None:
+        i, s = pair
+        try:
+            out[i] = simulate(s, keep=None if keep_arrays else "none")
+        except Exception as exc:
+            out[i] = exc
+
+    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
+        list(pool.map(one, single))
     return out

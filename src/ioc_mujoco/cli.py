@@ -338,6 +338,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--batch-duration", type=float, help="seconds per batched arm")
     bench.add_argument("--batch-repeats", type=int, default=3)
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    bench.add_argument(
+        "--vector",
+        action="store_true",
+        help="many arms per call instead: a batched numpy PD, the built-in PD in "
+        "simulate_batch, TrackingVectorEnv, SyncVectorEnv (docs/vector.md)",
+    )
+    bench.add_argument("--arms", type=int, default=64, help="arms of --vector (default 64)")
     bench.set_defaults(func=cmd_bench)
     return parser
 

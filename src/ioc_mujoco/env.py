@@ -41,7 +41,7 @@ from gymnasium.vector.utils import batch_space
 from . import ENV_ID, api, register_gymnasium
 from .control.protocol import N_DIAGNOSTICS
 from .errors import UserError
-from .plants import make_plant
+from .plants import make_plant, make_plants
 from .run.inputs import StepInputs
 from .run.kernel.arms import DIVERGED as DIVERGED_STATUS
 from .run.kernel.arms import ENDED as ENDED_STATUS
@@ -264,7 +264,7 @@ class TrackingVectorEnv(VectorEnv):
         if s.plant.kind != "mujoco":
             raise UserError("env: TrackingVectorEnv runs the MuJoCo plant only")
         self.scenario, self.num_envs, self.n = s, num_envs, s.n_joints
-        plants = [make_plant(s) for _ in range(num_envs)]
+        plants = make_plants([s] * num_envs)
         self.arms = Arms(plants, [s] * num_envs, threads=threads)
         self.single_action_space, self.single_observation_space, self._limit = spaces_of(
             s, plants[0].torque_limit, actions)  # fmt: skip

@@ -37,6 +37,25 @@ def make_plant(scenario: Scenario) -> Plant:
     return arm if scenario.plant.kind == "mujoco" else EulerArm(scenario, arm)
 
 
+def make_plants(scenarios: list[Scenario]) -> list:
+    """One MuJoCo plant per scenario; scenarios with equal plant sections and control periods,
+    and no events (which change a model), share one compiled model (``MujocoArm.twin``)."""
+    from .mujoco_arm import MujocoArm
+
+    out, made = [], []
+    for s in scenarios:
+        key = (s.plant, s.control.period, s.n_joints)
+        same = None if s.event else next((a for k, a in made if k == key), None)
+        if same is not None:
+            out.append(same.twin())
+            continue
+        arm = MujocoArm(s)
+        out.append(arm)
+        if not s.event:
+            made.append((key, arm))
+    return out
+
+
 def nominal_model(scenario: Scenario):
     """The MJCF compiled without the scenario's perturbations: what a model-based controller
     is given (its torque limits and timestep are the scenario's)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from xml.etree import ElementTree
@@ -177,6 +178,15 @@ class MujocoArm:
         self._act = list(lay.actuators)
         self._inv_gear = np.array([1.0 / g for g in lay.gear])
         self.reset()
+
+    def twin(self) -> MujocoArm:
+        """Another arm on the same compiled model, with an MjData of its own (for arms whose
+        model no event changes)."""
+        other = copy.copy(self)
+        other.data = mujoco.MjData(self.model)
+        other._qpos, other._qvel, other._ctrl = other.data.qpos, other.data.qvel, other.data.ctrl
+        other.reset()
+        return other
 
     def reset(self) -> None:
         mujoco.mj_resetData(self.model, self.data)

@@ -230,6 +230,19 @@ def format_report(r: dict) -> str:
 
 
 def main_bench(args) -> int:
+    if getattr(args, "vector", False):
+        from .bench_vector import format_vector_report, run_vector_bench
+
+        if args.arms < 1:
+            raise UserError("bench: --arms must be >= 1")
+        report = run_vector_bench(
+            scenario=args.scenario,
+            arms=args.arms,
+            duration=args.duration or 5.0,
+            repeats=args.repeats,
+        )
+        print(json.dumps(report, indent=2) if args.json else format_vector_report(report))
+        return 0
     report = run_bench(
         scenario=args.scenario,
         duration=args.duration,

@@ -149,15 +149,26 @@ def run_one(run: RunSpec, logs: str | None = None, observers: tuple = ()) -> dic
     from one, which is not caught here).
     """
     from .. import api
-    from ..run.metrics import json_safe
 
-    row = {"index": run.index, "run_id": run.run_id, "controller": run.controller,
-           "case": run.case, "seed": run.seed, "overrides": "; ".join(run.overrides)}  # fmt: skip
     try:
         s = _resolve(run)
         out = Path(logs) / run.run_id if logs else None
         # the sweep keeps a row of figures, not the run's arrays
         result = api.simulate(s, out=out, observers=observers, keep="none")
+    except Exception as exc:  # a failing run is a result, not the end of the sweep
+        return row_of(run, exc)
+    return row_of(run, result)
+
+
+def row_of(run: RunSpec, result) -> dict:
+    """A sweep's row of a run's Result, or of the Exception it failed with."""
+    from ..run.metrics import json_safe
+
+    row = {"index": run.index, "run_id": run.run_id, "controller": run.controller,
+           "case": run.case, "seed": run.seed, "overrides": "; ".join(run.overrides)}  # fmt: skip
+    try:
+        if isinstance(result, Exception):
+            raise result
         summ = json_safe(result.summary)
         holds = summ["stability_condition_holds"]
         row["predicted_stable"] = None if None in holds else all(holds)
@@ -279,8 +290,14 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
         # The batched loop where it applies: runs of the compiled loop share one process on a
         # pool of threads (ctypes releases the GIL), as in simulate_batch; the rest (baselines,
         # the Euler plant, runs that keep logs) go to a pool of processes.
-        batched = [r for r in todo if logs is None and _compiled(r)]
-        rest = [r for r in todo if r not in batched]
+        lockstep = [r for r in todo if logs is None and _lockstep(r)]
+        if lockstep:  # batched controllers: one object per class and params, arms in lockstep
+            from ..batch import simulate_many
+
+            results = simulate_many([_resolve(r) for r in lockstep], workers)
+            yield from (row_of(r, res) for r, res in zip(lockstep, results, strict=True))
+        batched = [r for r in todo if logs is None and r not in lockstep and _compiled(r)]
+        rest = [r for r in todo if r not in batched and r not in lockstep]
         for pool_cls, runs in ((ThreadPoolExecutor, batched), (ProcessPoolExecutor, rest)):
             if not runs:
                 continue
@@ -314,6 +331,17 @@ def _compiled(run: RunSpec) -> bool:
     from ..control.registry import is_builtin
 
     return s.plant.kind == "mujoco" and is_builtin(s.control.kind) and kernel.load() is not None
+
+
+def _lockstep(run: RunSpec) -> bool:
+    """Whether the run's controller is a batched user's class (run in lockstep)."""
+    from ..batch import batched_class
+    from ..run import kernel
+
+    try:
+        return kernel.load() is not None and batched_class(_resolve(run)) is not None
+    except Exception:  # a bad run: run_one will record why
+        return False
 
 
 def _execute_dask(todo, executor, workers, logs):

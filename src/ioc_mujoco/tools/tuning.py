@@ -27,11 +27,9 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import sys
 import time
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from .. import api
@@ -173,17 +171,23 @@ START = {
 
 
 def evaluate(overrides: list[list[str]], threads: int | None = None) -> list[dict]:
-    """Summaries of one run per override list (on ``BASE``), in order, spread over threads."""
+    """Summaries of one run per override list (on ``BASE``), in order, spread over threads; a
+    batched user's controller runs each trial's plants in lockstep (``simulate_many``)."""
+    from ..batch import simulate_many
 
-    def one(ov: list[str]) -> dict:
+    items, out = [], []
+    for ov in overrides:
         try:
-            r = api.simulate(api.resolve(BASE, overrides=ov), out=None, keep="none")
-            return r.summary
+            items.append(api.resolve(BASE, overrides=ov))
         except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
-            return {"error": str(exc).splitlines()[0]}
-
-    with ThreadPoolExecutor(max_workers=threads or os.cpu_count() or 1) as pool:
-        return list(pool.map(one, overrides))
+            items.append(exc)
+    runs = iter(simulate_many([s for s in items if not isinstance(s, Exception)], threads))
+    for s in items:
+        r = s if isinstance(s, Exception) else next(runs)
+        failed = isinstance(r, Exception)
+        out.append({"error": (str(r).splitlines() or [type(r).__name__])[0]} if failed
+                   else r.summary)  # fmt: skip
+    return out
 
 
 def score(summary: dict) -> float:
