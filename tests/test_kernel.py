@@ -79,3 +79,26 @@ def test_bench_refuses_a_diverging_scenario():
 
     with pytest.raises(UserError, match="stops at step 234"):
         run_bench(scenario="paper", duration=0.5, repeats=1, batch=0)
+
+
+def test_poses_in_c_equal_the_python_loop(monkeypatch):
+    """logs.kinematics computes many poses per call in C (kernel/kinematics.c)."""
+    import mujoco
+
+    from ioc_mujoco.logs.kinematics import ArmKinematics
+    from ioc_mujoco.plants.mujoco_arm import model_file
+
+    for name, joints in (
+        ("two_link_planar", None),
+        ("seven_joint_arm", ["shoulder_pitch", "elbow"]),
+    ):
+        m = mujoco.MjModel.from_xml_path(str(model_file(name)))
+        kin = ArmKinematics(m, joints)
+        q = np.random.default_rng(0).standard_normal((40, len(joints) if joints else m.nq))
+        fast = kin.poses(q)
+        with monkeypatch.context() as patch:
+            patch.setattr(kernel, "load", lambda: None)
+            slow = kin.poses(q)
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert np.ptp(fast[0], axis=0).max() > 0.01  # the poses move with q

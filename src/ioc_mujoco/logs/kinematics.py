@@ -103,6 +103,22 @@ class ArmKinematics:
         pos = np.empty((count, len(self.bodies), 3))
         quat = np.empty((count, len(self.bodies), 4))
         tip = np.empty((count, 3))
+        from ..run.kernel import load
+
+        lib = load()
+        if lib is not None and count:  # the same loop in C (kernel/kinematics.c): 6x faster
+            full = np.tile(self.qpos0, (count, 1))
+            if self.qadr is None:
+                full[:] = q
+            else:
+                full[:, self.qadr] = q
+            tip_at = (d.site_xpos[self.tip_site] if self.tip_site is not None
+                      else d.xpos[-1]).ctypes.data  # fmt: skip
+            lib.ioc_poses(lib.mj_kinematics_address, m._address, d._address, d.qpos.ctypes.data,
+                          m.nq, full.ctypes.data, count, d.xpos.ctypes.data,
+                          d.xquat.ctypes.data, m.nbody, tip_at, pos.ctypes.data,
+                          quat.ctypes.data, tip.ctypes.data)  # fmt: skip
+            return pos, quat, tip
         full = self.qpos0.copy()
         for k in range(count):
             if self.qadr is None:

@@ -29,6 +29,10 @@ SUMMARY_METADATA = "summary"
 MODEL_ATTACHMENT = "model.xml"
 SIGNALS_TOPIC = "/controller/signals"
 ASSET_PREFIX = "asset/"  # the model's mesh and texture files, by the names its XML uses
+# zstd's fast levels: on the 20 s default run's 12.3 MB of chunks, level 1 took 85 ms for
+# 7.33 MB, level -3 31 ms for 7.86 MB, lz4 35 ms for 8.94 MB (docs/vector.md); every MCAP
+# reader decodes any level.
+ZSTD_LEVEL = -3
 
 
 def versions() -> dict[str, str]:
@@ -69,7 +73,7 @@ class McapSink:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self.w = BlockMcapWriter(self._file, profile=PROFILE)
+        self.w = BlockMcapWriter(self._file, compression_level=ZSTD_LEVEL, profile=PROFILE)
         self.n = len(joint_names)
         self.period_ns = int(round(scenario.control.period * 1e9))
         self.every = steps_per_sample(rate, scenario.control.period, "mcap_rate")

@@ -27,6 +27,8 @@ import numpy as np
 SOURCE = Path(__file__).with_name("loop.c")
 # B arms in lockstep around one Python controller (run/lockstep.py), in the same library
 LOCKSTEP_SOURCE = Path(__file__).with_name("lockstep.c")
+# many poses per call for the logs' kinematics (logs/kinematics.py)
+KINEMATICS_SOURCE = Path(__file__).with_name("kinematics.c")
 CFLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-std=c99"]
 
 _lib = None
@@ -77,7 +79,8 @@ def _compiler() -> str | None:
 
 
 def _build() -> Path:
-    source = SOURCE.read_bytes() + LOCKSTEP_SOURCE.read_bytes()
+    sources = (SOURCE, LOCKSTEP_SOURCE, KINEMATICS_SOURCE)
+    source = b"".join(s.read_bytes() for s in sources)
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set CC, or install gcc)")
@@ -88,23 +91,23 @@ def _build() -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        done = subprocess.run([cc, *CFLAGS, "-o", str(out), str(SOURCE), str(LOCKSTEP_SOURCE),
-                               "-lm", "-lpthread"], capture_output=True, text=True)  # fmt: skip
+        done = subprocess.run([cc, *CFLAGS, "-o", str(out), *map(str, sources), "-lm",
+                               "-lpthread"], capture_output=True, text=True)  # fmt: skip
         if done.returncode != 0:
             raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
         os.replace(out, target)  # atomic: concurrent builders never see half a file
     return target
 
 
-def _mujoco_addresses() -> tuple[int, int]:
-    """Addresses of mj_step and mj_inverse in the mujoco wheel's own libmujoco."""
+def _mujoco_addresses() -> tuple[int, int, int]:
+    """Addresses of mj_step, mj_inverse and mj_kinematics in the mujoco wheel's libmujoco."""
     lib_dir = Path(mujoco.__file__).parent
     libs = sorted(lib_dir.glob("libmujoco.so*")) + sorted(lib_dir.glob("libmujoco*.dylib"))
     if not libs:
         raise RuntimeError(f"libmujoco not found in {lib_dir}")
     lib = ctypes.CDLL(str(libs[0]), mode=ctypes.RTLD_GLOBAL)
     address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value  # noqa: E731
-    return address(lib.mj_step), address(lib.mj_inverse)
+    return address(lib.mj_step), address(lib.mj_inverse), address(lib.mj_kinematics)
 
 
 def load() -> ctypes.CDLL | None:
@@ -120,7 +123,8 @@ def load() -> ctypes.CDLL | None:
         lib.ioc_run_block.restype = ctypes.c_int64
         lib.ioc_run_block.argtypes = [ctypes.POINTER(_Ctx), ctypes.c_int64, ctypes.c_int64,
                                       P_INT64, P_INT64]  # fmt: skip
-        lib.mj_step_address, lib.mj_inverse_address = _mujoco_addresses()
+        lib.mj_step_address, lib.mj_inverse_address, lib.mj_kinematics_address = (
+            _mujoco_addresses())  # fmt: skip
         # lockstep.c: the context (kernel.arms.Lock) and the pool are passed by address
         for name in ("ioc_lock_observe", "ioc_lock_step"):
             getattr(lib, name).restype = ctypes.c_int64
@@ -131,6 +135,10 @@ def load() -> ctypes.CDLL | None:
         lib.ioc_pool_new.argtypes = [ctypes.c_int64]
         lib.ioc_pool_free.restype = None
         lib.ioc_pool_free.argtypes = [ctypes.c_void_p]
+        lib.ioc_poses.restype = None
+        lib.ioc_poses.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int64, ctypes.c_void_p,
+                                  ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
+                                  ctypes.c_int64] + [ctypes.c_void_p] * 4  # fmt: skip
         _lib = lib
     except (OSError, RuntimeError) as exc:
         _why_not = str(exc)
