@@ -69,6 +69,13 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
 
+def compiled():
+    """The compiled kernel whose ``ioc_poses`` computes many poses per call, or None."""
+    from ..run.kernel import load
+
+    return load()
+
+
 class ArmKinematics:
     """World poses of an arm's moving bodies (and its ``tip`` site) as functions of q.
 
@@ -103,9 +110,7 @@ class ArmKinematics:
         pos = np.empty((count, len(self.bodies), 3))
         quat = np.empty((count, len(self.bodies), 4))
         tip = np.empty((count, 3))
-        from ..run.kernel import load
-
-        lib = load()
+        lib = compiled()
         if lib is not None and count:  # the same loop in C (kernel/kinematics.c): 6x faster
             full = np.tile(self.qpos0, (count, 1))
             if self.qadr is None:

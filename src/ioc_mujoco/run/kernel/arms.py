@@ -23,8 +23,8 @@ from ..loop import BLOCK, block_ranges, columns
 from . import load
 
 RUNNING, ENDED, DIVERGED, NEEDS_BLOCK = 0, 1, 2, 3
-# Below this many arms a second thread costs more in wake-ups than it saves (measured on the
-# two-link arm: docs/vector.md).
+# A thread per this many arms at most: a period of a few arms' physics (about 6 us an arm on
+# the two-link arm with RK4) is no longer than a worker's wake-up.
 MIN_ARMS_PER_THREAD = 8
 
 _P = ctypes.c_void_p

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The figures of docs/vector.md, in order: many arms per call, then the logged run's margin.
+# Each takes minutes; run on a machine as quiet as can be had (the load average is printed).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ioc-mujoco bench --vector --arms 64 --duration 5 --repeats 3
+python scripts/bench_logging.py --repeats 5
+python scripts/bench_logging.py --five
