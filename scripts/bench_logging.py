@@ -5,8 +5,9 @@
     python scripts/bench_logging.py --five   # a/d of five `ioc-mujoco bench` invocations
 
 Variants of (d), each the default 20 s run to a temporary folder: MCAP only, Rerun only, no
-/tf (to price it: the real sinks always write it), zstd level 1 (the former level), and the
-poses computed by the Python loop of mj_kinematics instead of kernel/kinematics.c. The
+/tf (to price it: the real sinks always write it), zstd level 1 instead of -3, the poses
+computed by the Python loop of mj_kinematics instead of kernel/kinematics.c, both of these,
+and the sinks on the loop's thread instead of a writer thread. The
 machine's load average is printed with the figures: on a shared machine, the ratios taken side
 by side are what count.
 """
@@ -71,6 +72,9 @@ def breakdown(repeats: int) -> None:
                                     logged("t")),
         "(d) zstd level 1": _patched(mcap_sink, "ZSTD_LEVEL", 1, logged("z")),
         "(d) poses in Python": _patched(kinematics, "compiled", lambda: None, logged("p")),
+        "(d) both: zstd 1, Python": _patched(mcap_sink, "ZSTD_LEVEL", 1, _patched(
+            kinematics, "compiled", lambda: None, logged("b"))),
+        "(d) sinks inline": logged("i", background_sinks=False),
     }  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cases}
     load = [os.getloadavg()[0]]

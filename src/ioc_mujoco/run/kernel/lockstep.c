@@ -127,54 +127,51 @@ int64_t ioc_lock_step(ioc_lock *L, int64_t b0, int64_t b1) {
     return changed;
 }
 
-/* A pool of worker threads for ioc_lock_step: the caller's thread takes the first share of
- * the arms, each worker one of the others. */
+/* A pool of worker threads for ioc_lock_step. A period's arms are cut into shares that the
+ * caller's thread and the workers claim one at a time: a worker that wakes late (a busy
+ * machine) finds the shares taken and goes back to sleep, so the pool is never much slower
+ * than the caller's thread alone. Which thread steps an arm changes none of its numbers. */
 #define MAX_THREADS 64
-
-typedef struct ioc_pool ioc_pool;
+#define SHARES_PER_THREAD 4
 
 typedef struct {
-    ioc_pool *pool;
-    int64_t index;
-} worker_arg;
-
-struct ioc_pool {
-    int64_t threads; /* shares, the caller's included */
+    int64_t threads; /* the caller's thread included */
     pthread_t th[MAX_THREADS];
-    worker_arg args[MAX_THREADS];
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    int64_t generation, pending, total, quit;
+    int64_t shares, next, completed, total, quit;
     ioc_lock *L;
-};
+} ioc_pool;
 
 static void share(int64_t B, int64_t parts, int64_t index, int64_t *b0, int64_t *b1) {
     *b0 = B * index / parts;
     *b1 = B * (index + 1) / parts;
 }
 
-static void *worker(void *p) {
-    worker_arg *a = (worker_arg *)p;
-    ioc_pool *pool = a->pool;
-    int64_t seen = 0;
-    for (;;) {
-        pthread_mutex_lock(&pool->mu);
-        while (pool->generation == seen && !pool->quit) pthread_cond_wait(&pool->go, &pool->mu);
-        if (pool->quit) {
-            pthread_mutex_unlock(&pool->mu);
-            return NULL;
-        }
-        seen = pool->generation;
+/* Claim and step shares until none is left; called and returning with the lock held. */
+static void work(ioc_pool *pool) {
+    while (pool->next < pool->shares) {
+        int64_t index = pool->next++, parts = pool->shares, b0, b1;
         ioc_lock *L = pool->L;
         pthread_mutex_unlock(&pool->mu);
-        int64_t b0, b1;
-        share(L->B, pool->threads, a->index, &b0, &b1);
+        share(L->B, parts, index, &b0, &b1);
         int64_t changed = ioc_lock_step(L, b0, b1);
         pthread_mutex_lock(&pool->mu);
         pool->total += changed;
-        if (--pool->pending == 0) pthread_cond_signal(&pool->done);
-        pthread_mutex_unlock(&pool->mu);
+        if (++pool->completed == pool->shares) pthread_cond_signal(&pool->done);
     }
+}
+
+static void *worker(void *p) {
+    ioc_pool *pool = (ioc_pool *)p;
+    pthread_mutex_lock(&pool->mu);
+    for (;;) {
+        while (!pool->quit && pool->next >= pool->shares) pthread_cond_wait(&pool->go, &pool->mu);
+        if (pool->quit) break;
+        work(pool);
+    }
+    pthread_mutex_unlock(&pool->mu);
+    return NULL;
 }
 
 ioc_pool *ioc_pool_new(int64_t threads) {
@@ -187,9 +184,7 @@ ioc_pool *ioc_pool_new(int64_t threads) {
     pthread_cond_init(&pool->go, NULL);
     pthread_cond_init(&pool->done, NULL);
     for (int64_t t = 1; t < threads; t++) {
-        pool->args[t].pool = pool;
-        pool->args[t].index = t;
-        if (pthread_create(&pool->th[t], NULL, worker, &pool->args[t]) != 0) {
+        if (pthread_create(&pool->th[t], NULL, worker, pool) != 0) {
             pool->threads = t; /* the ones started so far */
             break;
         }
@@ -213,19 +208,15 @@ void ioc_pool_free(ioc_pool *pool) {
 /* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread). */
 int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool) {
     if (!pool || L->B < pool->threads) return ioc_lock_step(L, 0, L->B);
+    int64_t parts = pool->threads * SHARES_PER_THREAD;
     pthread_mutex_lock(&pool->mu);
     pool->L = L;
-    pool->total = 0;
-    pool->pending = pool->threads - 1;
-    pool->generation++;
+    pool->shares = parts < L->B ? parts : L->B;
+    pool->next = pool->completed = pool->total = 0;
     pthread_cond_broadcast(&pool->go);
-    pthread_mutex_unlock(&pool->mu);
-    int64_t b0, b1;
-    share(L->B, pool->threads, 0, &b0, &b1);
-    int64_t changed = ioc_lock_step(L, b0, b1);
-    pthread_mutex_lock(&pool->mu);
-    while (pool->pending > 0) pthread_cond_wait(&pool->done, &pool->mu);
-    changed += pool->total;
+    work(pool);
+    while (pool->completed < pool->shares) pthread_cond_wait(&pool->done, &pool->mu);
+    int64_t changed = pool->total;
     pthread_mutex_unlock(&pool->mu);
     return changed;
 }
