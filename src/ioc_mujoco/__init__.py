@@ -75,7 +75,14 @@ class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
         return spec
 
 
-if "gymnasium" in sys.modules:
+def _gymnasium_installed() -> bool:
+    try:
+        return importlib.util.find_spec("gymnasium") is not None
+    except (ImportError, ValueError):  # a broken or blocked installation: no registration
+        return False
+
+
+if sys.modules.get("gymnasium") is not None:
     register_gymnasium()
-elif importlib.util.find_spec("gymnasium") is not None:
+elif "gymnasium" not in sys.modules and _gymnasium_installed():
     sys.meta_path.insert(0, _RegisterAfterGymnasium())
