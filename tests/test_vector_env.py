@@ -124,3 +124,20 @@ def test_import_alone_loads_no_gymnasium():
     code = "import sys, ioc_mujoco; print('gymnasium' in sys.modules, 'mujoco' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.stdout.split() == ["False", "False"], done.stderr
+
+
+def test_bench_vector_runs_and_refuses_bad_input():
+    import json
+
+    cli = [sys.executable, "-m", "ioc_mujoco", "bench", "--vector"]
+    done = subprocess.run([*cli, "--arms", "4", "--duration", "0.05", "--repeats", "1", "--json"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["arms"] == 4 and report["steps_per_arm"] == 50
+    rates = report["env_steps_per_s"]
+    assert set(rates) == {"batched_numpy_pd", "builtin_pd", "vector_env", "sync_vector_env"}
+    assert all(v > 0 for v in rates.values())
+    bad = subprocess.run([*cli, "--arms", "0"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0, bad.stderr
+    assert "--arms must be >= 1" in bad.stderr
