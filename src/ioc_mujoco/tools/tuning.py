@@ -38,7 +38,7 @@ import os
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -145,6 +145,37 @@ def _summary(base, overrides: list[str]) -> dict:
         return {"error": str(exc).splitlines()[0]}
 
 
+def _many(base, overrides: list[list[str]], threads: int) -> list[dict]:
+    """Summaries of a batch on threads in this process; runs of one batched user's class run in
+    lockstep under one object of it (``batch.simulate_many``)."""
+    from ..batch import simulate_many
+
+    out: list = [None] * len(overrides)
+    items = []
+    for i, ov in enumerate(overrides):
+        try:
+            items.append((i, api.resolve(base, overrides=ov)))
+        except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
+            out[i] = {"error": str(exc).splitlines()[0]}
+    results = simulate_many([sc for _, sc in items], threads)
+    for (i, _), r in zip(items, results, strict=True):
+        failed = isinstance(r, Exception)
+        out[i] = {"error": (str(r).splitlines() or [type(r).__name__])[0]} if failed else r.summary
+    return out
+
+
+def _batched(base, overrides: list[list[str]]) -> bool:
+    """Whether the batch's controller is a batched user's class (then lockstep beats processes)."""
+    from ..batch import batched_class
+
+    try:
+        return (
+            bool(overrides) and batched_class(api.resolve(base, overrides=overrides[0])) is not None
+        )
+    except Exception:
+        return False
+
+
 def _summaries(base, overrides: list[list[str]]) -> list[dict]:
     """One process's share of a batch (runs in a worker process: base is plain data)."""
     return [_summary(base, ov) for ov in overrides]
@@ -164,9 +195,8 @@ class Evaluator:
     def __call__(self, base, overrides: list[list[str]], python: bool = False) -> list[dict]:
         if self.executor != "local":
             return self._dask(base, overrides)
-        if not python or self.workers == 1:
-            with ThreadPoolExecutor(max_workers=self.workers) as pool:
-                return list(pool.map(lambda ov: _summary(base, ov), overrides))
+        if not python or self.workers == 1 or _batched(base, overrides):
+            return _many(base, overrides, self.workers)
         if self._procs is None:
             self._procs = ProcessPoolExecutor(max_workers=self.workers)
         chunks = [overrides[i :: self.workers] for i in range(self.workers)]
