@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arms.linearize import period_maps
+from ..arms.linearize import maps_along
 from ..paper.inverse_optimal import LAW_GAINS, pbar
 from ..paper.rhonn import sigmoid
 from ..scenario import Scenario
@@ -147,8 +147,7 @@ def linearizations(s: Scenario, model, lay, times: np.ndarray) -> list:
     """(A, B) of the arm over one control period at the reference's poses at ``times``."""
 
     q, dq, _ = s.reference_at(times)
-    sub = int(round(s.control.period / s.plant.timestep))
-    return [period_maps(model, lay, q[k], dq[k], sub) for k in range(len(times))]
+    return maps_along(model, lay, q, dq, int(round(s.control.period / s.plant.timestep)))
 
 
 def linear_part(s: Scenario, model, lay, fast=None) -> dict:
