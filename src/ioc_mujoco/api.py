@@ -116,8 +116,7 @@ def simulate(
     controller = build_controller(s, plant, controller)
     signals = []
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
-        controller.reset()
-        signals = controller.signal_layout
+        signals = controller.learn_signals(*start_inputs(s, plant))
     out = Path(out) if out is not None else None
     if out is not None:
         check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
@@ -166,6 +165,15 @@ def simulate(
     if out is not None:
         write_summary(result, out)
     return result
+
+
+def start_inputs(s: scn.Scenario, plant) -> tuple[list, list, list, list]:
+    """q, dq of the plant's start state and q_ref, dq_ref at step 0: what a controller's
+    first call is given (sensor noise aside)."""
+    plant.reset()
+    q, dq = plant.state()
+    first = StepInputs(s).block(0, 1)
+    return q, dq, first.q_ref[0].tolist(), first.dq_ref[0].tolist()
 
 
 def log_sizes(s: scn.Scenario, mcap: bool, rrd: bool, mcap_rate=None, rrd_rate=None) -> dict:

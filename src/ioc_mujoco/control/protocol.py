@@ -7,9 +7,15 @@ A controller is an object with
   with the measured joint state and the reference at that step (numpy arrays of n floats);
   returns n torques (N m; N for a slide joint), held over the period and clipped to
   ``arm.torque_limit``;
-- optionally ``signals() -> {name: float or array}``: read after each call and logged (MCAP
-  topic ``/controller/signals``, Rerun ``controller/signals``); the names and sizes must be the
-  same at every call, the first one right after ``reset``.
+- optionally ``signals() -> {name: float or array}``: read after each call (never before the
+  first) and logged (MCAP topic ``/controller/signals``, Rerun ``controller/signals``); the
+  names and sizes must be the same at every call, at most ``MAX_SIGNALS`` floats in all.
+
+Before a run the testbed learns the signals' names and sizes from one call at t = 0 from the
+start state, then resets the controller again: ``reset`` must start it afresh.
+
+Every failure of a user's controller (its constructor, ``reset``, ``__call__``, ``signals``,
+torques that are not n finite numbers) is a ``ControllerError``: one line, exit code 2.
 
 The built-in controllers implement it too (``Builtin``), over the loop's internal interface
 ``step(q, dq, ref_now, ref_next, row)`` that the compiled loop transcribes. ``Adapter`` runs any
@@ -35,6 +41,7 @@ DIAGNOSTICS = (
     "V", "dV", "yu", "l",
 )  # fmt: skip
 N_DIAGNOSTICS = len(DIAGNOSTICS)
+MAX_SIGNALS = 256  # floats a controller's signals() may return at each call, all names together
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,10 @@ def signal_layout(values: dict) -> list[tuple[str, int]]:
         if size == 0:
             raise ControllerError(f"controller: signal '{name}' is empty")
         out.append((name, size))
+    total = sum(size for _, size in out)
+    if total > MAX_SIGNALS:
+        raise ControllerError(f"controller: signals() returned {total:,} floats, more than "
+                              f"the {MAX_SIGNALS} a step can log")  # fmt: skip
     return out
 
 
@@ -136,7 +147,8 @@ class Adapter:
     """A protocol controller in the loop's internal interface.
 
     Its rows carry NaN in the neural diagnostics and, after the torques, its signals
-    (``extra_columns``). The torques are clipped to the limits, as the built-ins clip theirs.
+    (``extra_columns``, known after ``learn_signals``). The torques are clipped to the limits,
+    as the built-ins clip theirs.
     """
 
     def __init__(self, controller, arm: Arm):
@@ -147,7 +159,8 @@ class Adapter:
         self._pad = [math.nan] * (N_DIAGNOSTICS * self.n)
         self._name = type(controller).__name__
         self._signals = callable(getattr(controller, "signals", None))
-        self.signal_layout: list[tuple[str, int]] = []
+        # None until the first call's signals() fixes the names and sizes
+        self.signal_layout: list[tuple[str, int]] | None = None if self._signals else []
         self.extra_columns: list[str] = []
         self.extra: list[float] = []
         self.k = 0
@@ -159,22 +172,39 @@ class Adapter:
         self.k = 0
         try:
             self.inner.reset(self.arm)
-            if self._signals:
-                self.signal_layout = signal_layout(self.inner.signals())
         except ControllerError:
             raise
         except Exception as exc:
             raise self._fail(f"reset raised {type(exc).__name__}: {exc}") from exc
-        self.extra_columns = signal_columns(self.signal_layout)
         self.extra = [math.nan] * len(self.extra_columns)
 
-    def _read_signals(self) -> list[float]:
-        values = self.inner.signals()
-        if signal_layout(values) != self.signal_layout:
-            raise self._fail("signals() changed its names or sizes")
-        out = []
-        for v in values.values():
-            out.extend(np.asarray(v, dtype=float).ravel().tolist())
+    def learn_signals(self, q, dq, q_ref, dq_ref) -> list[tuple[str, int]]:
+        """The signals' (name, size), from one call at t = 0 with this state and reference
+        after a reset (signals() is read after a call, never before). The loop resets the
+        controller again before its run."""
+        self.reset()
+        if self.signal_layout is None:
+            self.step(list(q), list(dq), (list(q_ref), list(dq_ref), None), None, [])
+        self.extra_columns = signal_columns(self.signal_layout or [])
+        self.extra = [math.nan] * len(self.extra_columns)
+        return self.signal_layout
+
+    def _read_signals(self, t: float) -> list[float]:
+        try:
+            values = self.inner.signals()
+            layout = signal_layout(values)
+            out = []
+            for v in values.values():
+                out.extend(np.asarray(v, dtype=float).ravel().tolist())
+        except ControllerError as exc:
+            raise self._fail(f"{str(exc).removeprefix('controller: ')} (step {self.k})") from exc
+        except Exception as exc:
+            raise self._fail(f"signals() raised {type(exc).__name__} at step {self.k} "
+                             f"(t = {t:g} s): {exc}") from exc  # fmt: skip
+        if self.signal_layout is None:
+            self.signal_layout = layout  # the first call fixes the names and sizes
+        elif layout != self.signal_layout:
+            raise self._fail(f"signals() changed its names or sizes at step {self.k}")
         return out
 
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
@@ -183,8 +213,6 @@ class Adapter:
             u = self.inner(t, np.array(q), np.array(dq), np.array(ref_now[0]),
                            np.array(ref_now[1]))  # fmt: skip
             u = np.asarray(u, dtype=float).ravel()
-            if self._signals:
-                self.extra = self._read_signals()
         except ControllerError:
             raise
         except Exception as exc:
@@ -192,10 +220,16 @@ class Adapter:
                              f"{exc}") from exc  # fmt: skip
         if u.shape != (self.n,):
             raise self._fail(f"returned {u.size} torques at step {self.k}, not {self.n}")
+        torques = u.tolist()
+        if not all(map(math.isfinite, torques)):  # its fault, not the arm's divergence
+            raise self._fail(f"returned non-finite torques {torques} at step {self.k} "
+                             f"(t = {t:g} s)")  # fmt: skip
+        if self._signals:
+            self.extra = self._read_signals(t)
         self.k += 1
         row += self._pad
-        return [-lim if v < -lim else (lim if v > lim else float(v))
-                for v, lim in zip(u.tolist(), self.limit, strict=True)]  # fmt: skip
+        return [-lim if v < -lim else (lim if v > lim else v)
+                for v, lim in zip(torques, self.limit, strict=True)]  # fmt: skip
 
     def observe(self, q, dq, row) -> None:
         row += self._pad

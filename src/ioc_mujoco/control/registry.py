@@ -12,7 +12,7 @@ from ..errors import ScenarioError
 from ..scenario import Scenario
 from .baselines import KINDS
 from .neural import InverseOptimalNeural
-from .protocol import Adapter, Arm, Controller
+from .protocol import Adapter, Arm, Controller, ControllerError
 
 
 def arm_of(scenario: Scenario, joint_names: tuple[str, ...], torque_limit) -> Arm:
@@ -54,12 +54,23 @@ def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal
 
 
 def instantiate(cls: type, scenario: Scenario):
-    """A user's controller class built with ``control.params``."""
+    """A user's controller class built with ``control.params``; a constructor that refuses
+    them or raises is one line (``ControllerError``)."""
+    import inspect
+
+    params = scenario.control.params
     try:
-        return cls(**scenario.control.params)
+        inspect.signature(cls).bind(**params)
     except TypeError as exc:
         raise ScenarioError(f"control.params: {scenario.control.kind} does not take them: "
                             f"{exc}") from None  # fmt: skip
+    except ValueError:  # no signature to read (a builtin type): the call itself will say
+        pass
+    try:
+        return cls(**params)
+    except Exception as exc:
+        raise ControllerError(f"controller {getattr(cls, '__name__', cls)}: its constructor "
+                              f"raised {type(exc).__name__}: {exc}") from exc  # fmt: skip
 
 
 def wrap(controller, arm: Arm) -> Adapter:

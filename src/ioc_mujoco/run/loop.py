@@ -130,6 +130,7 @@ def run(
     inf = math.inf
     pending = dict(events)
     diverged_at = None
+    flag = stop if stop is not None else StopFlag()
 
     def run_block(feed: BlockInputs, progress: Progress) -> bool:
         nonlocal diverged_at
@@ -140,6 +141,8 @@ def run(
         done = progress.done
         try:
             for k in range(lo, hi):
+                if flag.set:  # a stop request is honoured between steps (drive says so)
+                    return False
                 i = k - lo
                 if k in pending:
                     plant.apply_event(pending.pop(k))
@@ -168,7 +171,7 @@ def run(
         finally:
             progress.done = done  # also when a step is interrupted or a controller fails
 
-    done, interrupted, wall = drive(inputs, steps, block, events, stop, observers, buf, run_block)
+    done, interrupted, wall = drive(inputs, steps, block, events, flag, observers, buf, run_block)
     return Record(done, cols, diverged_at, interrupted, wall)
 
 
@@ -186,17 +189,18 @@ def drive(inputs: StepInputs, steps: int, block: int, events, stop: StopFlag | N
     """The blocks of a run in order, shared by both engines: ``run_block(feed, progress)`` runs
     one block's steps into ``buf`` (True: the run ended), then its rows are handed over.
 
-    A stop flag ends the run between blocks; Ctrl-C or a failing user's controller inside a
-    block hands over the rows written so far. Returns (rows written, interrupted, seconds).
+    A stop flag ends the run between blocks, or inside one where ``run_block`` looks at it
+    (the Python loop does, at every step: it returns False early); Ctrl-C or a failing user's
+    controller inside a block hands over the rows written so far. Returns (rows written,
+    interrupted, seconds).
     """
     progress = Progress()
     flag = stop if stop is not None else StopFlag()
-    interrupted, feed = False, None
+    interrupted, ended, feed = False, False, None
     start = time.perf_counter()
     try:
         for lo, hi in block_ranges(steps, block, events):
             if flag.set:
-                interrupted = True
                 break
             feed = inputs.block(lo, hi)
             ended = run_block(feed, progress)
@@ -204,6 +208,7 @@ def drive(inputs: StepInputs, steps: int, block: int, events, stop: StopFlag | N
             feed = None
             if ended:
                 break
+        interrupted = flag.set and not ended
     except KeyboardInterrupt:
         interrupted = True
     except ControllerError:  # the user's controller failed: the rows up to it are kept
