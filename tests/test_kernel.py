@@ -79,3 +79,33 @@ def test_bench_refuses_a_diverging_scenario():
 
     with pytest.raises(UserError, match="stops at step 234"):
         run_bench(scenario="paper", duration=0.5, repeats=1, batch=0)
+
+
+def test_a_truncated_cached_kernel_is_rebuilt_not_a_sigbus(tmp_path):
+    """Half a cached .so (a full disk, a copy cut short) is found by its checksum and rebuilt;
+    the run goes on in the compiled loop, with the same numbers."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import ioc_mujoco; from ioc_mujoco.run import kernel; "
+            "r = ioc_mujoco.simulate('default', duration=0.3, engine='c'); "
+            "print(kernel.load() is not None, r.q[-1].tolist())")  # fmt: skip
+    env = {**os.environ, "IOC_MUJOCO_CACHE": str(tmp_path)}
+
+    def run():
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, timeout=300)  # fmt: skip
+
+    first = run()
+    assert first.returncode == 0, first.stderr
+    (lib,) = tmp_path.glob("ioc_loop-*.so")
+    check = kernel.checksum_path(lib)
+    assert check.read_text().strip() == __import__("hashlib").sha256(lib.read_bytes()).hexdigest()
+    whole = lib.read_bytes()
+    lib.write_bytes(whole[: len(whole) // 2])
+    second = run()
+    assert second.returncode == 0, (second.returncode, second.stderr)  # -7 was SIGBUS
+    assert second.stdout == first.stdout
+    assert "does not match its checksum; rebuilding it" in second.stderr
+    assert lib.read_bytes() == whole  # rebuilt, and the same build

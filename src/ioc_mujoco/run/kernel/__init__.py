@@ -81,8 +81,14 @@ def _build() -> Path:
         raise RuntimeError("no C compiler found (set CC, or install gcc)")
     key = hashlib.sha256(source + " ".join(CFLAGS).encode() + sys.platform.encode()).hexdigest()
     target = cache_dir() / f"ioc_loop-{key[:16]}.so"
-    if target.exists():
-        return target
+    check = checksum_path(target)
+    if target.exists():  # one without a checksum beside it is rebuilt too
+        recorded = check.read_text().strip() if check.exists() else None
+        if recorded == _sha256(target):
+            return target
+        if recorded is not None:  # truncated or altered: loading it could end in SIGBUS
+            print(f"ioc-mujoco: note: the cached kernel {target} does not match its "
+                  "checksum; rebuilding it", file=sys.stderr)  # fmt: skip
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
@@ -90,8 +96,22 @@ def _build() -> Path:
                               capture_output=True, text=True)  # fmt: skip
         if done.returncode != 0:
             raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
-        os.replace(out, target)  # atomic: concurrent builders never see half a file
+        staged = checksum_path(out)
+        staged.write_text(_sha256(out) + "\n")
+        # atomic: concurrent builders never see half a file; the checksum first, so that a
+        # kill between the two leaves a mismatch (rebuilt), never an unchecked library
+        os.replace(staged, check)
+        os.replace(out, target)
     return target
+
+
+def checksum_path(library: Path) -> Path:
+    """Where the SHA-256 of a cached kernel is kept: beside it."""
+    return library.with_name(library.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _mujoco_addresses() -> tuple[int, int]:
