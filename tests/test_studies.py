@@ -120,6 +120,22 @@ set = ["control.P.0=[[0.2, 0.1], [0.1, 0.2]]", "control.K.0=[[90.0, 0.0], [0.0, 
 """
 
 
+BAD = """
+class Bad:
+    def reset(self, arm):
+        pass
+    def __call__(self, t, q, dq, q_ref, dq_ref):
+        raise ArithmeticError("my law fails at once")
+"""
+
+
+def _broken(tmp_path) -> str:
+    """A case that fails while it runs (a bad field fails before any run: see
+    tests/test_sweep_faults.py)."""
+    (tmp_path / "bad.py").write_text(BAD)
+    return f"control.kind={tmp_path / 'bad.py'}:Bad"
+
+
 def _rows(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -129,7 +145,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     from ioc_mujoco.tools.sweep import sweep
 
     spec = tmp_path / "spec.toml"
-    spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
+    spec.write_text(SPEC.format(broken=_broken(tmp_path)))
     out = tmp_path / "out"
     rows = _rows(sweep(spec, out, workers=2, progress=False))
     assert len(rows) == 8 and (out / "results.png").exists()
@@ -137,7 +153,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     assert status[("io", "broken")] == "error" and status[("io", "diverges")] == "diverged"
     assert status[("pd", "nominal")] == "ok" and status[("io", "payload")] == "ok"
     broken = next(r for r in rows if r["case"] == "broken")
-    assert "payload_mass" in broken["error"] and "must be >= 0" in broken["error"]
+    assert broken["error"].startswith("ControllerError: controller Bad: raised ArithmeticError")
     # resume: a second call runs nothing and gives the same file
     before = (out / "results.csv").read_text()
     from ioc_mujoco.tools import sweep as sweep_mod
@@ -166,7 +182,7 @@ def test_sweep_on_a_local_dask_cluster_gives_the_same_results(tmp_path):
     from ioc_mujoco.tools.sweep import sweep
 
     spec = tmp_path / "spec.toml"
-    spec.write_text(SPEC.format(broken="plant.payload_mass=-1.0"))
+    spec.write_text(SPEC.format(broken=_broken(tmp_path)))
     local = sweep(spec, tmp_path / "local", workers=2, progress=False).read_text()
     dask = sweep(spec, tmp_path / "dask", executor="dask", workers=2, progress=False).read_text()
     assert dask == local

@@ -56,6 +56,16 @@ def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal
 def instantiate(cls: type, scenario: Scenario):
     """A user's controller class built with ``control.params``; a constructor that refuses
     them or raises is one line (``ControllerError``)."""
+    params = check_params(cls, scenario)
+    try:
+        return cls(**params)
+    except Exception as exc:
+        raise ControllerError(f"controller {getattr(cls, '__name__', cls)}: its constructor "
+                              f"raised {type(exc).__name__}: {exc}") from exc  # fmt: skip
+
+
+def check_params(cls: type, scenario: Scenario) -> dict:
+    """``control.params``, if the class's constructor takes them (else one line)."""
     import inspect
 
     params = scenario.control.params
@@ -66,11 +76,7 @@ def instantiate(cls: type, scenario: Scenario):
                             f"{exc}") from None  # fmt: skip
     except ValueError:  # no signature to read (a builtin type): the call itself will say
         pass
-    try:
-        return cls(**params)
-    except Exception as exc:
-        raise ControllerError(f"controller {getattr(cls, '__name__', cls)}: its constructor "
-                              f"raised {type(exc).__name__}: {exc}") from exc  # fmt: skip
+    return params
 
 
 def wrap(controller, arm: Arm) -> Adapter:

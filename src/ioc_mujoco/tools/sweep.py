@@ -22,7 +22,9 @@ import hashlib
 import itertools
 import json
 import os
+import signal
 import sys
+import threading
 import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
@@ -68,22 +70,17 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
     unknown = sorted(set(spec) - allowed)
     if unknown:
         _fail(path, f"{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    _check_fields(path, spec)
     base = spec.get("scenario", "default")
     seeds = spec.get("seeds", [0])
-    if not isinstance(seeds, list) or not all(isinstance(s, int) and s >= 0 for s in seeds):
-        _fail(path, "seeds: must be a list of non-negative integers")
     controllers = spec.get("controllers", {"default": {}})
-    if not isinstance(controllers, dict) or not controllers:
-        _fail(path, "controllers: must be a table of name = {scenario = ..., set = [...]}")
     designs = [k for k in ("case", "grid", "random") if k in spec]
     if len(designs) > 1:
         _fail(path, f"use one design, not {' and '.join(designs)}")
     cases: list[tuple[str, list[str]]] = [("base", [])]
     if "case" in spec:
         cases = []
-        for i, c in enumerate(spec["case"]):
-            if not isinstance(c, dict) or "name" not in c:
-                _fail(path, f"case[{i}]: needs a name and a set = [...] list")
+        for c in spec["case"]:
             cases.append((str(c["name"]), [str(v) for v in c.get("set", [])]))
     elif "grid" in spec:
         fields = list(spec["grid"])
@@ -101,16 +98,10 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         rng = np.random.default_rng(seed)
         cases = []
         for k in range(int(samples)):
-            sets = []
-            for f, r in rnd.items():
-                if not isinstance(r, dict) or not {"low", "high"} <= set(r):
-                    _fail(path, f"random.{f}: must be {{low = ..., high = ...}}")
-                sets.append(f"{f}={float(rng.uniform(r['low'], r['high'])):.6g}")
+            sets = [f"{f}={float(rng.uniform(r['low'], r['high'])):.6g}" for f, r in rnd.items()]
             cases.append((f"sample {k}", sets))
     runs = []
     for (cname, ctl), (case, sets), seed in itertools.product(controllers.items(), cases, seeds):
-        if not isinstance(ctl, dict):
-            _fail(path, f"controllers.{cname}: must be a table")
         overrides = tuple([str(v) for v in ctl.get("set", [])] + sets)
         scenario = str(ctl.get("scenario", base))
         model = ctl.get("model", spec.get("model"))
@@ -121,6 +112,95 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         runs.append(RunSpec(len(runs), run_id, cname, case, seed, scenario, overrides,
                             spec.get("duration"), model))  # fmt: skip
     return spec, runs
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_strings(v) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
+def _check_fields(path: Path, spec: dict) -> None:
+    """Each field of a spec has the type and range it needs (one line naming the first that
+    does not), before any run is made of it."""
+    for key in ("name", "description", "scenario", "model"):
+        if key in spec and not isinstance(spec[key], str):
+            _fail(path, f"{key}: must be a string, not {spec[key]!r}")
+    if "duration" in spec and not (_is_number(spec["duration"]) and spec["duration"] > 0):
+        _fail(path, f"duration: must be a number of seconds > 0, not {spec['duration']!r}")
+    seeds = spec.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(_is_int(s) and s >= 0 for s in seeds):
+        _fail(path, f"seeds: must be a non-empty list of integers >= 0, not {seeds!r}")
+    controllers = spec.get("controllers", {"default": {}})
+    if not isinstance(controllers, dict) or not controllers:
+        _fail(path, "controllers: must be a table of name = {scenario = ..., set = [...]}")
+    for name, ctl in controllers.items():
+        where = f"controllers.{name}"
+        if not isinstance(ctl, dict):
+            _fail(path, f"{where}: must be a table {{scenario = ..., set = [...], model = ...}}")
+        extra = sorted(set(ctl) - {"scenario", "set", "model"})
+        if extra:
+            _fail(path, f"{where}.{extra[0]}: unknown key (allowed: model, scenario, set)")
+        for key in ("scenario", "model"):
+            if key in ctl and not isinstance(ctl[key], str):
+                _fail(path, f"{where}.{key}: must be a string, not {ctl[key]!r}")
+        if not _is_strings(ctl.get("set", [])):
+            _fail(path, f'{where}.set: must be a list of "PATH=VALUE" strings')
+    if "case" in spec:
+        if not isinstance(spec["case"], list) or not spec["case"]:
+            _fail(path, "case: must be one or more [[case]] tables")
+        for i, c in enumerate(spec["case"]):
+            if not isinstance(c, dict) or not isinstance(c.get("name"), str):
+                _fail(path, f"case[{i}]: needs a name and a set = [...] list")
+            extra = sorted(set(c) - {"name", "set"})
+            if extra:
+                _fail(path, f"case[{i}].{extra[0]}: unknown key (allowed: name, set)")
+            if not _is_strings(c.get("set", [])):
+                _fail(path, f'case[{i}].set: must be a list of "PATH=VALUE" strings')
+    if "grid" in spec:
+        grid = spec["grid"]
+        if not isinstance(grid, dict) or not grid:
+            _fail(path, "grid: must be a table of field = [values]")
+        for f, v in grid.items():
+            if not isinstance(v, list) or not v:
+                _fail(path, f"grid.{f}: needs a non-empty list of values")
+    if "random" in spec:
+        rnd = spec["random"]
+        if not isinstance(rnd, dict):
+            _fail(path, "random: must be a table (samples, seed, field = {low, high})")
+        samples, seed = rnd.get("samples", 10), rnd.get("seed", 0)
+        if not (_is_int(samples) and samples > 0):
+            _fail(path, f"random.samples: must be an integer > 0, not {samples!r}")
+        if not (_is_int(seed) and seed >= 0):
+            _fail(path, f"random.seed: must be an integer >= 0, not {seed!r}")
+        for f, r in rnd.items():
+            if f in ("samples", "seed"):
+                continue
+            if not (isinstance(r, dict) and set(r) == {"low", "high"}
+                    and _is_number(r["low"]) and _is_number(r["high"])
+                    and r["low"] <= r["high"]):  # fmt: skip
+                _fail(path, f"random.{f}: must be {{low = ..., high = ...}}, numbers, low <= high")
+
+
+def check_runs(path: str | Path, runs: list[RunSpec]) -> None:
+    """Every run's scenario resolves and its controller class loads, before any run: a bad
+    field is one line naming the controller, the case and the field."""
+    from ..control.registry import check_params, is_builtin
+    from ..scenario_files import load_class
+
+    for run in runs:
+        try:
+            s = _resolve(run)
+            if not is_builtin(s.control.kind):
+                check_params(load_class(s.control.kind), s)
+        except UserError as exc:
+            _fail(Path(path), f"controllers.{run.controller}, case '{run.case}': {exc}")
 
 
 def _resolve_model(spec_path: Path, model) -> str:
@@ -204,6 +284,7 @@ def sweep(
 ) -> Path:
     """Run a sweep; returns DIR/results.csv."""
     spec, runs = load_spec(spec_path)
+    check_runs(spec_path, runs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results, partial = out / "results.csv", out / "partial.jsonl"
@@ -284,7 +365,9 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
         for pool_cls, runs in ((ThreadPoolExecutor, batched), (ProcessPoolExecutor, rest)):
             if not runs:
                 continue
-            with pool_cls(max_workers=workers) as pool:
+            extra = {} if pool_cls is ThreadPoolExecutor else {
+                "initializer": die_with_parent, "initargs": (os.getpid(),)}  # fmt: skip
+            with pool_cls(max_workers=workers, **extra) as pool:
                 futures = [pool.submit(run_one, run, logs) for run in runs]
                 for fut in as_completed(futures):
                     yield fut.result()
@@ -295,12 +378,49 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
     raise UserError(f"sweep: --executor must be local, dask or dask://HOST:PORT, not {executor}")
 
 
-@functools.lru_cache(maxsize=4096)
 def _resolve(run: RunSpec):
-    """The run's scenario, resolved once (``_compiled`` and ``run_one`` both need it)."""
+    """The run's scenario (``check_runs``, ``_compiled`` and ``run_one`` need it): resolved
+    once per scenario, overrides, duration and model; the seed set on it."""
+    from ..scenario import with_changes
+
+    return with_changes(_resolve_once(run.scenario, run.overrides, run.duration, run.model),
+                        seed=int(run.seed))  # fmt: skip
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent: int) -> None:
+    """Run in each worker process as it starts: it ends when the sweep's process does, even
+    by SIGKILL, which leaves the pool no chance to stop it. On Linux the kernel sends it
+    SIGKILL (prctl PR_SET_PDEATHSIG); elsewhere a thread looks at its parent twice a second."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+        except (OSError, AttributeError):
+            _watch_parent(parent)
+    else:
+        _watch_parent(parent)
+    if os.getppid() != parent:  # it died before the request was made
+        os._exit(1)
+
+
+def _watch_parent(parent: int) -> None:
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="ioc-mujoco-parent-watch", daemon=True).start()
+
+
+@functools.lru_cache(maxsize=4096)
+def _resolve_once(scenario: str, overrides: tuple[str, ...], duration, model):
     from .. import api
 
-    return api.resolve(run.scenario, run.duration, run.seed, list(run.overrides), run.model)
+    return api.resolve(scenario, duration, None, list(overrides), model)
 
 
 def _compiled(run: RunSpec) -> bool:
