@@ -393,7 +393,7 @@ def test_an_unreachable_viewer_is_a_warning_and_the_files_are_complete(tmp_path)
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 0 and "Traceback" not in done.stderr
-    assert "warning: Rerun viewer" in done.stderr
+    assert "warning: --connect: no Rerun viewer at" in done.stderr
     assert (tmp_path / "summary.json").exists() and not read_log(tmp_path / "run.mcap").recovered
     verify = subprocess.run(
         [RERUN, "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True

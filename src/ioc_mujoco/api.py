@@ -78,7 +78,7 @@ def simulate(
     observers: tuple[Callable, ...] = (),
     mcap: bool = True,
     rrd: bool = True,
-    spawn: bool = False,
+    spawn: bool | int = False,
     connect: str | None = None,
     stop: loop.StopFlag | None = None,
     engine: str = "auto",
@@ -92,8 +92,10 @@ def simulate(
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
-    DIR/run.mcap and DIR/run.rrd. ``spawn``/``connect`` stream to a Rerun viewer. Sinks are
-    passive: they read the loop's rows and change no number of the run.
+    DIR/run.mcap and DIR/run.rrd. ``spawn`` (True, or a port) opens a Rerun viewer and
+    ``connect`` (its address) reaches one; either streams the run to it, and a viewer that is
+    not there is a warning, the run going on. Sinks are passive: they read the loop's rows and
+    change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
@@ -109,6 +111,8 @@ def simulate(
     ``scenario`` being its base. ``background_sinks`` writes the logs on a second thread
     (``logs.worker``), overlapping the simulation; False writes them inline, between blocks.
     """
+    if connect is not None:  # a malformed address is refused before anything is written
+        rerun_log.viewer_url(connect)
     s = resolve(scenario, duration, seed, overrides, model)
     every = keep_rule(keep, s.steps + 1, s.n_joints)
     plant = make_plant(s)
@@ -263,13 +267,17 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
                          rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant),
                          signals=signals)
             )  # fmt: skip
-        if (out is not None and rrd) or spawn or connect:
-            rrd_path = out / "run.rrd" if out is not None and rrd else None
+        rrd_path = out / "run.rrd" if out is not None and rrd else None
+        viewers, problems = rerun_log.viewer_sinks(spawn, connect)
+        if problems:
+            rest = "the run goes on" + (", writing its files" if out is not None else "")
+            rerun_log.warn_viewers(problems, rest)
+        if rrd_path is not None or viewers:
 
             def stream():
                 return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
-                                             spawn=spawn, connect=connect,
-                                             signals=bool(signals), model=plant.model)  # fmt: skip
+                                             viewers=viewers, signals=bool(signals),
+                                             model=plant.model)  # fmt: skip
 
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,

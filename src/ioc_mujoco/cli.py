@@ -1,4 +1,4 @@
-"""Command line: ``ioc-mujoco run | replay | plot | sweep | check | bench``; thin over the API.
+"""The ``ioc-mujoco`` command: run, replay, plot, sweep, check, tune and bench.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -18,9 +18,61 @@ EXIT_OK, EXIT_USAGE, EXIT_DIVERGED = 0, 2, 3
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
 
+DESCRIPTION = (
+    "ioc-mujoco: discrete-time inverse optimal neural control of MuJoCo arms, with baselines, "
+    "logs (MCAP, Rerun), sweeps and gain searches."
+)
+EPILOG = (
+    "Exit codes: 0 success; 2 bad input (one line on stderr; --debug for the traceback); "
+    "3 the run diverged (check: predicted unstable); 130 interrupted (SIGINT), 143 (SIGTERM). "
+    "'ioc-mujoco COMMAND --help' describes each command."
+)
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults shown where there is one to show (not None, not an off switch) and the help
+    does not already say it."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        off = action.default is None or action.default is False  # 0 is a default to show
+        if off or action.default == argparse.SUPPRESS or "default" in text:
+            return text
+        if isinstance(action.default, list):  # as it is typed: words, not a Python list
+            return f"{text} (default: {' '.join(map(str, action.default))})"
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # one line, exit 2, as for every other bad input
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+class _Version(argparse.Action):
+    """--version: one line, unwrapped, read only when asked for."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_line())
+        parser.exit(EXIT_OK)
+
+
+def version_line() -> str:
+    """This package's version and those of the packages its figures depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from .resources import version as own
+
+    parts = []
+    for dist in ("mujoco", "numpy", "rerun-sdk", "mcap"):
+        try:
+            parts.append(f"{dist} {version(dist)}")
+        except PackageNotFoundError:
+            parts.append(f"{dist} missing")
+    return f"ioc-mujoco {own()} ({', '.join(parts)}; Python {sys.version.split()[0]})"
 
 
 def _progress(total: int):
@@ -52,11 +104,10 @@ def print_summary(summary: dict, out: Path | None) -> None:
     from .run.metrics import json_safe
 
     s = json_safe(summary)
-    w0, w1 = s["rms_error_window_s"]
     lines = [
         ("scenario", f"{s['scenario']} ({s['plant']} plant, {s['controller']})"),
         ("steps", f"{s['steps']} ({s['duration_s']:.3f} s simulated)"),
-        (f"RMS error [{w0:g}, {w1:g}] s (rad)", _fmt(s["rms_error_rad"])),
+        window_line(s),
         ("max |error| in window (rad)", _fmt(s["max_abs_error_rad"])),
         ("max |torque| (N m)", _fmt(s["max_abs_torque_nm"])),
         ("RMS identification error (rad)", _fmt(s["rms_identification_error"])),
@@ -80,6 +131,21 @@ def print_summary(summary: dict, out: Path | None) -> None:
     width = max(len(k) for k, _ in lines)
     for key, value in lines:
         print(f"  {key:<{width}}  {value}")
+
+
+def window_line(s: dict) -> tuple[str, str]:
+    """The RMS error's line: its window, cut where a run diverged or was interrupted."""
+    w0, w1 = s["rms_error_window_s"]
+    why = ("diverged" if s["diverged"] else "was interrupted") if s["diverged"] or s[
+        "interrupted"] else None  # fmt: skip
+    if why is None:
+        return f"RMS error [{w0:g}, {w1:g}] s (rad)", _fmt(s["rms_error_rad"])
+    end = s["duration_s"]
+    if end <= w0:
+        return (f"RMS error from {w0:g} s (rad)",
+                f"none: the run {why} at t = {end:g} s, before the window")  # fmt: skip
+    cut = f"(window cut: the run {why} at t = {end:g} s)"
+    return f"RMS error [{w0:g}, {end:g}] s (rad)", f"{_fmt(s['rms_error_rad'])}  {cut}"
 
 
 class _Signals:
@@ -157,7 +223,7 @@ def cmd_run(args) -> int:
             observers=observers,
             mcap=mcap,
             rrd=rrd,
-            spawn=args.spawn,
+            spawn=args.viewer_port if args.spawn else False,
             connect=args.connect,
             stop=flag,
             engine=args.engine,
@@ -194,7 +260,8 @@ def cmd_replay(args) -> int:
     rrd = Path(args.rrd) if args.rrd else None
     if rrd is None and not args.spawn and not args.connect:
         rrd = path.with_name(path.stem + "-replay.rrd")
-    done, seconds = replay(path, rrd=rrd, spawn=args.spawn, connect=args.connect)
+    spawn = args.viewer_port if args.spawn else False
+    done, seconds = replay(path, rrd=rrd, spawn=spawn, connect=args.connect)
     _warn_recovered(done, done.states, done.last_step)
     where = f" -> {rrd}" if rrd else ""
     print(f"replayed {done.states} states of {path} in {seconds:.2f} s{where}")
@@ -254,29 +321,50 @@ def cmd_tune(args) -> int:
 
 
 def _viewer_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--spawn", action="store_true", help="open a Rerun viewer and stream to it")
-    p.add_argument("--connect", metavar="URL", help="stream to a Rerun viewer at URL")
+    p.add_argument("--spawn", action="store_true",
+                   help="open a Rerun viewer on this machine (or use the one already on "
+                        "--viewer-port) and stream to it")  # fmt: skip
+    p.add_argument("--viewer-port", type=int, default=9876, metavar="PORT",
+                   help="the port of the viewer --spawn opens")  # fmt: skip
+    p.add_argument("--connect", metavar="URL",
+                   help="stream to the Rerun viewer at URL (rerun+http://HOST:PORT/proxy, "
+                        "HOST:PORT or PORT); one that does not answer within 2 s is a "
+                        "warning, and the files are written all the same")  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="ioc-mujoco", description=__doc__.splitlines()[0])
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _Parser(prog="ioc-mujoco", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks on errors (here or after the command)")  # fmt: skip
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="print the versions of ioc-mujoco, MuJoCo, NumPy, Rerun and "
+                             "MCAP, and exit")  # fmt: skip
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                                title="commands", metavar="COMMAND")  # fmt: skip
 
-    run = sub.add_parser("run", help="run one scenario in closed loop")
-    run.add_argument("--scenario", default="default", help="shipped name or TOML path")
+    run = sub.add_parser("run", help="run one scenario in closed loop",
+                         description="Run one scenario in closed loop (the arm, the identifier, "
+                         "the controller) and write DIR/run.mcap, DIR/run.rrd and "
+                         "DIR/summary.json; prints the summary.")  # fmt: skip
+    run.add_argument("--scenario", default="default",
+                     help="shipped name, TOML path, or a run's MCAP log (its "
+                          "scenario)")  # fmt: skip
     run.add_argument("--model", metavar="ARM.xml",
                      help="any MuJoCo arm: derive its scenario (--scenario: the base)")  # fmt: skip
     run.add_argument("--bandwidth", type=float, metavar="RAD_S",
-                     help="with --model: the design bandwidth of the gains (20 rad/s)")  # fmt: skip
-    run.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
-    run.add_argument("--out", help="output folder (default: runs/<scenario>-<timestamp>)")
-    run.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
-    run.add_argument(
-        "--set", action="append", metavar="PATH=VALUE", help="override a scenario field"
-    )
+                     help="with --model: the design bandwidth of the gains (default: 20 "
+                          "rad/s)")  # fmt: skip
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="seconds simulated (default: the scenario's)")  # fmt: skip
+    run.add_argument("--out", metavar="DIR",
+                     help="output folder (default: runs/<scenario>-<timestamp>)")  # fmt: skip
+    run.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
+    run.add_argument("--set", action="append", metavar="PATH=VALUE",
+                     help="override a scenario field by its dotted path; repeat it for "
+                          "more")  # fmt: skip
     run.add_argument("--engine", choices=("auto", "c", "python"), default="auto",
-                     help="c: compiled loop; python: reference loop; auto (default)")  # fmt: skip
+                     help="c: the compiled loop; python: the reference loop; auto: the "
+                          "compiled one where it applies")  # fmt: skip
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
     run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
     run.add_argument(
@@ -291,54 +379,87 @@ def build_parser() -> argparse.ArgumentParser:
     _viewer_args(run)
     run.set_defaults(func=cmd_run)
 
-    rep = sub.add_parser("replay", help="rebuild the Rerun recording of a run from its MCAP")
-    rep.add_argument("log", metavar="RUN.mcap")
-    rep.add_argument("--rrd", metavar="OUT.rrd", help="write here (default: RUN-replay.rrd)")
+    rep = sub.add_parser("replay", help="rebuild the Rerun recording of a run from its MCAP",
+                         description="Rebuild the Rerun recording of a run from its MCAP log "
+                         "alone, as the live run drew it: into an .rrd file or a "
+                         "viewer.")  # fmt: skip
+    rep.add_argument("log", metavar="RUN.mcap", help="the run's MCAP log")
+    rep.add_argument("--rrd", metavar="OUT.rrd",
+                     help="write here (default: RUN-replay.rrd, unless a viewer is asked "
+                          "for)")  # fmt: skip
     _viewer_args(rep)
     rep.set_defaults(func=cmd_replay)
 
-    plot = sub.add_parser("plot", help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log")
-    plot.add_argument("log", metavar="RUN.mcap")
-    plot.add_argument("-o", "--output", metavar="FIG.png", help="default: RUN.png")
+    plot = sub.add_parser("plot", help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log",
+                          description="Draw the paper's Fig. 1 (tracking, per joint) and "
+                          "Fig. 2 (torques) from a run's MCAP log into a PNG.")  # fmt: skip
+    plot.add_argument("log", metavar="RUN.mcap", help="the run's MCAP log")
+    plot.add_argument("-o", "--output", metavar="FIG.png", help="the figure (default: RUN.png)")
     plot.set_defaults(func=cmd_plot)
 
-    sw = sub.add_parser("sweep", help="many runs: scenario fields x controllers x seeds")
-    sw.add_argument("spec", metavar="SPEC.toml")
-    sw.add_argument("--out", required=True, help="output folder (results.csv, results.png)")
-    sw.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
-    sw.add_argument("--workers", type=int, help="processes (default: one per core)")
+    sw = sub.add_parser("sweep", help="many runs: scenario fields x controllers x seeds",
+                        description="Many runs from a spec (controllers x cases, a grid or "
+                        "random draws, x seeds), one row of results.csv each; the spec is "
+                        "checked field by field before any run, and a sweep run again "
+                        "skips the runs it has.")  # fmt: skip
+    sw.add_argument("spec", metavar="SPEC.toml", help="the sweep's spec")
+    sw.add_argument("--out", required=True, metavar="DIR",
+                    help="output folder (results.csv, timings.csv, results.png)")  # fmt: skip
+    sw.add_argument("--executor", default="local",
+                    help="local (processes on this machine), dask (a local Dask cluster) or "
+                         "dask://HOST:PORT (a running scheduler)")  # fmt: skip
+    sw.add_argument("--workers", type=int, metavar="N",
+                    help="processes or threads (default: one per core)")  # fmt: skip
     sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
     sw.set_defaults(func=cmd_sweep)
 
-    chk = sub.add_parser("check", help="diagnose a scenario's gains without running it")
+    chk = sub.add_parser("check", help="diagnose a scenario's gains without running it",
+                         description="Diagnose a scenario's gains on its arm without running "
+                         "it: the linear error model's stability radius per joint; exit 3 "
+                         "when it predicts divergence.")  # fmt: skip
     chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
-    chk.add_argument("--set", action="append", metavar="PATH=VALUE", help="override a field")
+    chk.add_argument("--set", action="append", metavar="PATH=VALUE",
+                     help="override a scenario field by its dotted path; repeat it for "
+                          "more")  # fmt: skip
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     chk.set_defaults(func=cmd_check)
 
-    tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)")
+    tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)",
+                          description="Fair gain searches for every controller kind (Optuna's "
+                          "CMA-ES or TPE, seeded), on the nominal arm and on the training "
+                          "set of perturbed arms.")  # fmt: skip
     tune.add_argument("--trials", type=int, default=1000, help="trials per kind, nominal")
     tune.add_argument("--robust-trials", type=int, default=300,
                       help="trials per kind, robust (each runs every training plant)")  # fmt: skip
-    tune.add_argument("--sampler", choices=("cmaes", "tpe"), default="cmaes")
-    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument("--sampler", choices=("cmaes", "tpe"), default="cmaes",
+                      help="Optuna's sampler")  # fmt: skip
+    tune.add_argument("--seed", type=int, default=0, help="the samplers' seed")
     tune.add_argument("--batch", type=int, default=16, help="trials asked at once (threads)")
     tune.add_argument("--kinds", nargs="+", default=["inverse_optimal", "pd", "pid",
                       "computed_torque", "slotine_li"], help="controller kinds")  # fmt: skip
     tune.add_argument("--tunings", nargs="+", choices=("nominal", "robust"),
-                      default=["nominal", "robust"])  # fmt: skip
-    tune.add_argument("--write", action="store_true", help="write scenarios/tuned*.toml")
+                      default=["nominal", "robust"], help="which searches")  # fmt: skip
+    tune.add_argument("--write", action="store_true",
+                      help="overwrite the shipped scenarios (tuned*.toml in the package) with "
+                           "the winners")  # fmt: skip
     tune.set_defaults(func=cmd_tune)
 
-    bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process")
+    bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process",
+                           description="The closed loop's speed against MuJoCo's own (bare "
+                           "mj_step), each engine, logs on and off, side by side in one "
+                           "process; and a batch of arms on threads.")  # fmt: skip
     bench.add_argument("--scenario", default="default", help="shipped name or TOML path")
     bench.add_argument("--duration", type=float, help="seconds per run (default: scenario's)")
     bench.add_argument("--repeats", type=int, default=5, help="repeats of each case")
     bench.add_argument("--batch", type=int, default=256, help="arms in the batched case (0: skip)")
-    bench.add_argument("--batch-duration", type=float, help="seconds per batched arm")
-    bench.add_argument("--batch-repeats", type=int, default=3)
+    bench.add_argument("--batch-duration", type=float, metavar="S",
+                       help="seconds per batched arm (default: --duration)")  # fmt: skip
+    bench.add_argument("--batch-repeats", type=int, default=3, help="repeats of the batched case")
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
     bench.set_defaults(func=cmd_bench)
+    for command in sub.choices.values():  # --debug after the command too
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show tracebacks on errors")  # fmt: skip
     return parser
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ..errors import LogError
+from ..errors import LogError, UserError
 from ..logs import rerun_log
 from ..logs.mcap_read import RunLog, iter_log, log_header
 from ..logs.topics import TOPICS
@@ -39,7 +39,7 @@ class Replayed:
 def replay(
     path: str | Path,
     rrd: Path | None = None,
-    spawn: bool = False,
+    spawn: bool | int = False,
     connect: str | None = None,
     block: int = 1000,
 ) -> tuple[Replayed, float]:
@@ -51,6 +51,10 @@ def replay(
     start = time.perf_counter()
     path = Path(path)
     head = log_header(path)
+    viewers, problems = rerun_log.viewer_sinks(spawn, connect)
+    if problems and rrd is None and not viewers:
+        raise UserError(f"{problems[0]}: nothing to replay to")
+    rerun_log.warn_viewers(problems, "the replay goes on" + (f" into {rrd}" if rrd else ""))
     # as the live run drew it: every step up to FULL_RATE_S, min/max envelopes beyond
     every = 1
     if float(head["scenario"].get("duration", 0.0)) > rerun_log.FULL_RATE_S:
@@ -67,7 +71,7 @@ def replay(
                 model = compile_model(part)
                 stream = rerun_log.open_stream(
                     part.metadata.get("rerun_recording_id") or None, part.joint_names, rrd,
-                    spawn, connect, signals=bool(part.signal_names), model=model,
+                    viewers, signals=bool(part.signal_names), model=model,
                 )  # fmt: skip
                 logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
                                                every, part.signal_names)  # fmt: skip
