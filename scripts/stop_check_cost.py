@@ -2,6 +2,7 @@
 side by side in one process: ``loop.run`` as shipped, and the same source with the look
 compiled out.
 
+    python scripts/stop_check_cost.py
     python scripts/stop_check_cost.py [--kind pd] [--duration 2] [--repeats 9]
 
 A built-in controller in the Python loop (``engine="python"``) is the cheapest step there is,
