@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,11 +34,9 @@ UNLINKED = "ioc-mujoco run --duration 2 --out unlinked --connect 127.0.0.1:9877"
 
 
 def _listening(port: int) -> bool:
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-        return True
-    except OSError:
-        return False
+    from ioc_mujoco.logs.rerun_log import unreachable
+
+    return unreachable(f"rerun+http://127.0.0.1:{port}/proxy", 0.2) is None
 
 
 def _stop(viewer: subprocess.Popen) -> None:

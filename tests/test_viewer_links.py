@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from ioc_mujoco.logs.rerun_log import unreachable
+
 rerun_cli = pytest.importorskip("rerun_cli")
 
 RERUN = Path(rerun_cli.__file__).with_name("rerun")  # the binary itself, not a Python wrapper
@@ -26,11 +28,7 @@ def _free_port() -> int:
 
 
 def _listening(port: int) -> bool:
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-        return True
-    except OSError:
-        return False
+    return unreachable(f"rerun+http://127.0.0.1:{port}/proxy", 0.2) is None
 
 
 def _stop(pid: int) -> None:

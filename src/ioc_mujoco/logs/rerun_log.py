@@ -145,7 +145,7 @@ def viewer_url(text: str) -> str:
     return text
 
 
-def _unreachable(url: str, timeout: float = CONNECT_TIMEOUT_S) -> str | None:
+def unreachable(url: str, timeout: float = CONNECT_TIMEOUT_S) -> str | None:
     """Why nothing answers at a viewer's address (None: something listens there)."""
     parts = urlsplit(url)
     port = parts.port or (80 if parts.scheme == "rerun+http" else 443)
@@ -205,7 +205,7 @@ def viewer_sinks(spawn: bool | int = False, connect: str | None = None) -> tuple
     if spawn is not False and spawn is not None:
         port = SPAWN_PORT if spawn is True else int(spawn)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
-        if _unreachable(url, 0.2) is None:  # a viewer is already there: use it
+        if unreachable(url, 0.2) is None:  # a viewer is already there: use it
             sinks.append(rr.GrpcSink(url))
         elif _no_display():
             problems.append("--spawn: no display (DISPLAY and WAYLAND_DISPLAY are unset), no "
@@ -214,7 +214,7 @@ def viewer_sinks(spawn: bool | int = False, connect: str | None = None) -> tuple
             try:
                 with _children_quiet():  # Rerun spawns only for an enabled recording
                     rr.spawn(port=port, connect=False, recording=rr.RecordingStream(APP_ID))
-                why = _unreachable(url)  # spawn() waits until it listens, or gives up
+                why = unreachable(url)  # spawn() waits until it listens, or gives up
             except Exception as exc:  # no rerun executable, or it failed to start
                 why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             if why is None:
@@ -223,7 +223,7 @@ def viewer_sinks(spawn: bool | int = False, connect: str | None = None) -> tuple
                 problems.append(f"--spawn: the Rerun viewer did not start on port {port} ({why})")
     if connect is not None:
         url = viewer_url(connect)
-        why = _unreachable(url)
+        why = unreachable(url)
         if why is None:
             sinks.append(rr.GrpcSink(url))
         else:
