@@ -104,12 +104,17 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
-def test_a_sigkilled_sweeps_workers_are_gone(tmp_path):
-    """Runs of a user's controller go to a pool of processes; each would take minutes."""
+@pytest.mark.parametrize("executor", ["local", "dask"])
+def test_a_sigkilled_sweeps_workers_are_gone(tmp_path, executor):
+    """Runs of a user's controller go to a pool of processes (or a local Dask cluster's
+    workers); each would take minutes."""
+    if executor == "dask":
+        pytest.importorskip("distributed")
     spec = tmp_path / "spec.toml"
     spec.write_text(f"duration = 600.0\nseeds = [0, 1]\n[controllers.mine]\nset = ['{MINE}']\n")
     proc = subprocess.Popen(CLI + ["sweep", str(spec), "--out", str(tmp_path / "out"),
-                                   "--workers", "2"], stderr=subprocess.PIPE)  # fmt: skip
+                                   "--workers", "2", "--executor", executor],
+                            stderr=subprocess.PIPE)  # fmt: skip
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 60
