@@ -92,6 +92,19 @@ def test_each_controller_failure_is_one_line_exit_2(tmp_path, params, line):
     assert "diverged" not in proc.stdout + proc.stderr  # the controller's fault, not the arm's
 
 
+def test_a_forgotten_return_is_said_as_such():
+    class NoReturn:
+        def reset(self, arm):
+            pass
+
+        def __call__(self, t, q, dq, q_ref, dq_ref):
+            self.u = -q
+
+    with pytest.raises(ControllerError, match=r"^controller NoReturn: returned None at step 0, "
+                                              r"not 2 torques$"):  # fmt: skip
+        api.simulate("default", duration=0.05, controller=NoReturn())
+
+
 def test_non_finite_torques_keep_the_log_up_to_their_step(tmp_path):
     proc = _run(tmp_path, '{fail = "nan", at = 200}')
     assert proc.returncode == 2

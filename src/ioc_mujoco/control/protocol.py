@@ -212,6 +212,8 @@ class Adapter:
         try:
             u = self.inner(t, np.array(q), np.array(dq), np.array(ref_now[0]),
                            np.array(ref_now[1]))  # fmt: skip
+            if u is None:  # a forgotten return: say so, not "1 torque"
+                raise self._fail(f"returned None at step {self.k}, not {self.n} torques")
             u = np.asarray(u, dtype=float).ravel()
         except ControllerError:
             raise
