@@ -105,6 +105,16 @@ def test_a_forgotten_return_is_said_as_such():
         api.simulate("default", duration=0.05, controller=NoReturn())
 
 
+def test_signals_that_change_their_sizes_are_refused_at_that_step():
+    class Growing(Sized):
+        def signals(self):
+            return {"v": self.last[: 1 + int(self.last[0] >= 0.005)]}  # 2 floats from step 5
+
+    with pytest.raises(ControllerError, match=r"^controller Growing: signals\(\) changed its names "
+                                              r"or sizes at step 5$"):  # fmt: skip
+        api.simulate("default", duration=0.05, controller=Growing(3))
+
+
 def test_non_finite_torques_keep_the_log_up_to_their_step(tmp_path):
     proc = _run(tmp_path, '{fail = "nan", at = 200}')
     assert proc.returncode == 2

@@ -136,8 +136,7 @@ def print_summary(summary: dict, out: Path | None) -> None:
 def window_line(s: dict) -> tuple[str, str]:
     """The RMS error's line: its window, cut where a run diverged or was interrupted."""
     w0, w1 = s["rms_error_window_s"]
-    why = ("diverged" if s["diverged"] else "was interrupted") if s["diverged"] or s[
-        "interrupted"] else None  # fmt: skip
+    why = "diverged" if s["diverged"] else ("was interrupted" if s["interrupted"] else None)
     if why is None:
         return f"RMS error [{w0:g}, {w1:g}] s (rad)", _fmt(s["rms_error_rad"])
     end = s["duration_s"]
