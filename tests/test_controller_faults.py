@@ -184,7 +184,10 @@ def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
     try:
-        time.sleep(3.0)  # start-up, then some 50 ms steps
+        deadline = time.monotonic() + 60  # start-up (imports, a loaded machine): the log opens
+        while not (tmp_path / "o" / "run.mcap").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)  # some 50 ms steps
         sent = time.perf_counter()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)

@@ -111,10 +111,10 @@ def test_replay_connect_streams_the_replay_to_the_viewer(tmp_path, viewer):
 
 
 def test_connect_to_no_viewer_is_one_warning_and_the_files_are_written(tmp_path):
-    port = _free_port()  # nothing listens there
-    start = time.perf_counter()
     from ioc_mujoco.logs import rerun_log
 
+    port = _free_port()  # nothing listens there
+    start = time.perf_counter()
     sinks, problems = rerun_log.viewer_sinks(connect=str(port))
     assert sinks == [] and time.perf_counter() - start < 3.0
     assert problems == [f"--connect: no Rerun viewer at rerun+http://127.0.0.1:{port}/proxy "
