@@ -10,6 +10,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import rerun_checks
 
 from ioc_mujoco import api
 from ioc_mujoco.arms.mjcf import layout, to_torque
@@ -49,12 +50,7 @@ def test_every_arm_runs_from_the_cli_with_logs_that_check(name, kind, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["diverged"]
     assert all(math.isfinite(v) for v in summary["rms_error_rad"])
-    for check in (
-        ["mcap", "check", str(out / "run.mcap")],
-        ["rrd", "verify", str(out / "run.rrd")],
-    ):
-        done = subprocess.run([RERUN, *check], capture_output=True, text=True)
-        assert done.returncode == 0, done.stdout + done.stderr
+    rerun_checks(out)
     log = read_log(out / "run.mcap")
     assert len(log.joint_names) == {"gear": 2, "include": 3, "gravity": 2, "seven": 7,
                                     "servo": 5}[name]  # fmt: skip
@@ -131,9 +127,10 @@ BAD = {
         <site name="a"/></body><site name="b" pos="1 0 0"/></worldbody>
         <tendon><spatial name="t"><site site="a"/><site site="b"/></spatial></tendon>
         <actuator><motor name="pull" tendon="t"/></actuator></mujoco>""",
-                        "actuator 'pull' acts on a tendon"),
+                        "no controllable joint remains (joint 'h': no actuator; actuator 'pull' "
+                        "acts on a tendon)"),
     "no actuator": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
-        </worldbody></mujoco>""", "no joint is driven by a motor"),
+        </worldbody></mujoco>""", "no controllable joint remains (joint 'h': no actuator)"),
     "two motors": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
         </worldbody><actuator><motor name="a" joint="h"/><motor name="b" joint="h"/>
         </actuator></mujoco>""", "has two motors"),
@@ -225,7 +222,7 @@ set = ["control.kind=pid"]
 
 @pytest.mark.parametrize("bandwidth", [20.0, 60.0])
 def test_under_gravity_the_neural_law_is_the_pd_times_one_minus_2wt(bandwidth):
-    """README "The open testbed": with the derived design, the law cancels only the fraction
+    """docs/open_testbed.md: with the derived design, the law cancels only the fraction
     phi = 2 w T of the drift its identifier predicts, so under gravity its error is the PD's
     times 1 - phi (0.96 at 20 rad/s, 0.88 at 60)."""
     rms = {}

@@ -185,7 +185,8 @@ def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
                             text=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 60  # start-up (imports, a loaded machine): the log opens
-        while not (tmp_path / "o" / "run.mcap").exists() and time.monotonic() < deadline:
+        # (under a temporary name while it is written)
+        while not list((tmp_path / "o").glob("run.mcap*")) and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.0)  # some 50 ms steps
         sent = time.perf_counter()
@@ -200,7 +201,7 @@ def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
     assert "Traceback" not in err
     log = read_log(tmp_path / "o" / "run.mcap")
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["interrupted"] is True and 0 < log.steps[-1] < 1000
+    assert summary["interrupted"] is True and 0 < log.steps[-1] < 400  # ~20 calls of 50 ms
     assert summary["steps"] == log.steps[-1]  # the last state logged is the one it stopped at
 
 

@@ -12,6 +12,7 @@ import tomllib
 import mujoco
 import numpy as np
 import pytest
+from conftest import rrd_rows
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -166,17 +167,9 @@ def test_cli_checks_pass_on_both_files(logged):
 
 def _rrd_series(path, entity, column=0):
     """(steps, values) of one column of a scalar entity, read back with RrdReader."""
-    from rerun.chunk import RrdReader
-
-    steps, values = [], []
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != entity:
-            continue
-        rb = chunk.to_record_batch()
-        if "step" not in rb.schema.names:
-            continue
-        steps += rb.column("step").to_pylist()
-        values += [v[column] for v in rb.column("Scalars:scalars").to_pylist()]
+    rows = rrd_rows(path, entity, "Scalars:scalars")
+    steps = [step for step, _ in rows]
+    values = [v[column] for _, v in rows]
     order = np.argsort(steps, kind="stable")
     return np.array(steps)[order], np.array(values)[order]
 
@@ -258,7 +251,7 @@ def _start_run(tmp_path, duration=300):
     out = tmp_path / "run"
     proc = subprocess.Popen(CLI + ["run", "--duration", str(duration), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    mcap = out / "run.mcap"
+    mcap = out / "run.mcap.partial"  # its name while it is written
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait for a few blocks on disk
         if mcap.exists() and mcap.stat().st_size > 2_000_000:
@@ -296,11 +289,12 @@ def test_sigkill_is_recovered(tmp_path):
     proc, out = _start_run(tmp_path)
     proc.kill()
     proc.wait(timeout=30)
-    log = read_log(out / "run.mcap")
+    assert not (out / "run.mcap").exists()  # a killed writer's file keeps its temporary name
+    log = read_log(out / "run.mcap.partial")
     assert log.recovered and len(log.steps) >= 1000
     assert np.array_equal(log.steps, np.arange(len(log.steps)))  # whole blocks, no gaps
     rrd = tmp_path / "recovered.rrd"
-    done = subprocess.run(CLI + ["replay", str(out / "run.mcap"), "--rrd", str(rrd)],
+    done = subprocess.run(CLI + ["replay", str(out / "run.mcap.partial"), "--rrd", str(rrd)],
                           capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 0 and "warning" in done.stderr and "truncated" in done.stderr
     # The recovered states are those of an uninterrupted run.

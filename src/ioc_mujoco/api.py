@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 import sys
 import uuid
 from collections.abc import Callable
@@ -15,7 +17,8 @@ from . import scenario_files
 from .control.protocol import Adapter, signal_columns
 from .control.registry import instantiate, is_builtin, make_controller, needs_nominal
 from .errors import UserError
-from .logs import rerun_log
+from .logs import outdir, rerun_log
+from .logs.contacts import ContactScanner
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .plants import make_plant, nominal_model
@@ -24,6 +27,7 @@ from .run.inputs import StepInputs
 from .run.metrics import RunningSummary, json_safe
 from .run.result import ARRAY_NAMES, Keeper, Result, keep_rule
 
+OVERWRITE_HINT = "--overwrite (overwrite=True) replaces it"
 MAX_LAG = 8  # blocks the writer thread may be behind the loop (a SIGKILL loses at most these)
 SWITCH_INTERVAL_S = 0.0005  # measured: the logged run's median time falls 11 % from 5 ms
 
@@ -53,6 +57,8 @@ def resolve(
         else:
             base = scenario_files.read(scenario)[0]
         pairs = scenario_files.parse_overrides(overrides, "--set")
+        if duration is not None:  # the references are checked over the run's whole length
+            base = {**base, "duration": float(duration)}
         data, said = derive(base, model, pairs, BANDWIDTH if bandwidth is None else bandwidth)
         if notes is not None:
             notes.extend(said)
@@ -88,14 +94,16 @@ def simulate(
     rrd_rate: float | None = None,
     controller=None,
     model: str | Path | None = None,
+    overwrite: bool = False,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
-    DIR/run.mcap and DIR/run.rrd. ``spawn`` (True, or a port) opens a Rerun viewer and
-    ``connect`` (its address) reaches one; either streams the run to it, and a viewer that is
-    not there is a warning, the run going on. Sinks are passive: they read the loop's rows and
-    change no number of the run.
+    DIR/run.mcap and DIR/run.rrd, under a lock on DIR (``logs.outdir``); a DIR that holds a
+    run already is refused unless ``overwrite`` (its old files are removed first).
+    ``spawn`` (True, or a port) opens a Rerun viewer and ``connect`` (its address) reaches one;
+    either streams the run to it, and a viewer that is not there is a warning, the run going
+    on. Sinks are passive: they read the loop's rows and change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
@@ -122,26 +130,41 @@ def simulate(
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
         signals = controller.learn_signals(*start_inputs(s, plant))
     out = Path(out) if out is not None else None
+    run = functools.partial(_run, s, plant, controller, given, signals, every, out, observers,
+                            mcap, rrd, spawn, connect, stop, engine, background_sinks,
+                            mcap_rate, rrd_rate)  # fmt: skip
+    if out is None:
+        return run()
+    # one writer at a time, and an old run's files never left beside (or under) the new ones
+    with outdir.claim(out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
+        return run()
+
+
+def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd, spawn,
+         connect, stop, engine, background_sinks, mcap_rate, rrd_rate) -> Result:  # fmt: skip
+    """The run of ``simulate`` once its folder is claimed: sinks, loop, summary."""
     if out is not None:
         check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
     sinks = _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals)
     workers = []
     switch = sys.getswitchinterval()
     running, keeper = RunningSummary(s), Keeper(every)
+    # first: it hands each block's contact points on to the sinks (block.contacts)
+    contacts = ContactScanner(plant.model, plant.joint_names)
     if background_sinks and sinks:  # one writer thread, at most MAX_LAG blocks behind the loop
         # The summary and the kept rows are folded there too, so that between blocks the loop
         # does as little as it can while holding the GIL.
-        workers = [SinkWorker([running, keeper, *sinks], max_pending=MAX_LAG)]
+        workers = [SinkWorker([contacts, running, keeper, *sinks], max_pending=MAX_LAG)]
         # Between blocks the loop needs the GIL back from the writers at once, not after
         # Python's default 5 ms switch interval (a whole block of simulation).
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-    feeds = tuple(workers) if workers else (running, keeper, *sinks)
+    feeds = tuple(workers) if workers else (contacts, running, keeper, *sinks)
     diagnosis: list = []
     if workers and not s.event:  # it reads the model, which an event would change meanwhile
         # The stability diagnosis (about 15 ms) depends on the scenario only: on the writer
         # thread it overlaps the loop instead of adding to it.
         workers[0].run_later(lambda: diagnosis.extend(diagnose(s, plant)))
-    summary = None
+    summary, failure = None, None
     try:
         rec = _engine(engine, plant, controller)(
             plant, controller, StepInputs(s), s.steps, s.plant.max_speed,
@@ -156,16 +179,34 @@ def simulate(
         resets = np.array(controller.resets).reshape(s.n_joints, 2)
         summary = running.finish(rec, plant.joint_names, resets, diagnosis or diagnose(s, plant))
         summary.update({f"passive_{k}": v for k, v in passive_parts(plant).items()})
+        summary["torque_unlimited"] = [
+            j
+            for j, lim in zip(plant.joint_names, plant.torque_limit, strict=True)
+            if math.isinf(lim)
+        ]
+        summary.update(contacts.summary())
         if given:  # the object's class ran, whatever control.kind says
             cls = type(controller.inner)
             summary["controller"] = f"{cls.__module__}:{cls.__qualname__}"
         result = _result(s, plant.joint_names, rec, keeper, every, resets, summary)
+    except BaseException as exc:
+        failure = exc
+        raise
     finally:
+        closing = []  # errors met while closing: the first is raised if nothing else was
         for worker in workers:
-            worker.drain()
+            try:
+                worker.drain()
+            except BaseException as exc:
+                closing.append(exc)
         sys.setswitchinterval(switch)
         for sink in sinks:  # even after an exception: the files stay readable up to it
-            sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
+            try:
+                sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
+            except Exception as exc:
+                closing.append(exc)
+        if closing and failure is None:
+            raise closing[0]
     if out is not None:
         write_summary(result, out)
     return result
@@ -282,7 +323,7 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
                                     rerun_log.envelope_every(s, rrd_rate),
-                                    signals=tuple(signal_columns(signals)))
+                                    signals=tuple(signal_columns(signals)), rrd=rrd_path)
             )  # fmt: skip
     except BaseException:
         for sink in sinks:
@@ -291,14 +332,18 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
     return sinks
 
 
-def passive_parts(plant) -> dict[str, list[str]]:
-    """The joints and actuators of the plant's model that no controller drives."""
+def passive_parts(plant) -> dict:
+    """The joints and actuators of the plant's model that no controller drives: names, why
+    each joint is left out, and the ctrl each actuator holds."""
     lay = plant.layout
-    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators)}
+    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators),
+            "why": dict(lay.left_out),
+            "ctrl": dict(zip(lay.passive_actuators, lay.passive_ctrl, strict=True))}  # fmt: skip
 
 
 def write_summary(result: Result, out: Path) -> Path:
+    """DIR/summary.json, written under a temporary name and renamed."""
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "summary.json"
-    path.write_text(json.dumps(json_safe(result.summary), indent=2) + "\n")
-    return path
+    return outdir.write_text(
+        out / "summary.json", json.dumps(json_safe(result.summary), indent=2) + "\n"
+    )

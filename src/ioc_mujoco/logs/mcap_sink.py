@@ -10,10 +10,13 @@ import mujoco
 import numpy as np
 import tomli_w
 
+from ..arms.contacts import geom_label
 from . import schema
 from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
+from .outdir import LogWriteError, commit, partial
 from .topics import (
+    CONTACTS_TOPIC,
     MEASUREMENT,
     TF_EVERY,
     TF_TOPIC,
@@ -68,7 +71,21 @@ class McapSink:
     ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        # written as run.mcap.partial, renamed by close(): the name appears once it is whole
+        self._file = open(partial(self.path), "wb")  # noqa: SIM115 - closed in close()
+        try:
+            self._open(scenario, joint_names, model, model_xml, measured, recording_id, rate,
+                       assets, passive, signals)  # fmt: skip
+        except OSError as exc:
+            self._file.close()
+            partial(self.path).unlink(missing_ok=True)  # nothing of the run was in it yet
+            raise self._failed(exc) from exc
+
+    def _failed(self, exc: OSError) -> LogWriteError:
+        return LogWriteError(f"cannot write {self.path}: {exc.strerror or exc}")
+
+    def _open(self, scenario, joint_names, model, model_xml, measured, recording_id, rate,
+              assets, passive, signals) -> None:  # fmt: skip
         self.w = BlockMcapWriter(self._file, profile=PROFILE)
         self.n = len(joint_names)
         self.period_ns = int(round(scenario.control.period * 1e9))
@@ -91,6 +108,8 @@ class McapSink:
             "foxglove.FrameTransform", schema.frame_transform_descriptor_set()
         )
         self.tf_channel = self.w.register_channel(TF_TOPIC, tf_schema)
+        self.contacts_channel = self.w.register_channel(CONTACTS_TOPIC, ids["Contacts"])
+        self._contact_layouts: dict[int, schema.ContactsLayout] = {}
         self.signals = None
         if signals:  # a protocol controller's signals(), under a schema generated for them
             self.signals = schema.SignalsLayout(list(signals))
@@ -113,6 +132,7 @@ class McapSink:
                 "rerun_recording_id": recording_id,
                 "passive": json.dumps(passive or {}),
                 "signals": json.dumps([list(x) for x in signals or []]),
+                "contact_geoms": json.dumps([geom_label(model, g) for g in range(model.ngeom)]),
                 **versions(),
             },
         )
@@ -121,6 +141,12 @@ class McapSink:
             self.w.add_attachment(ASSET_PREFIX + name, "application/octet-stream", data)
 
     def __call__(self, block) -> None:
+        try:
+            self._block(block)
+        except OSError as exc:  # a full disk: the chunks written so far stay readable
+            raise self._failed(exc) from exc
+
+    def _block(self, block) -> None:
         arrays = block.arrays()
         steps = block.steps
         if self.every > 1:  # keep every k-th step (the final state is added by close)
@@ -130,7 +156,35 @@ class McapSink:
             steps = steps[pick]
             if not len(steps):
                 return
+        if block.contacts is not None:
+            self._write_contacts(block.contacts, steps)
         self._write(arrays, steps)
+
+    def _write_contacts(self, cp, steps: np.ndarray) -> None:
+        """The contacts of the kept steps, one message per step in contact, as runs of steps
+        with equal counts (one message layout per run)."""
+        cp_steps = cp.step
+        keep = np.isin(cp_steps, steps)
+        if not keep.any():
+            return
+        cp_steps = cp_steps[keep]
+        geom, pos, dist = cp.geom[keep], cp.pos[keep], cp.dist[keep]
+        seq, first, counts = np.unique(cp_steps, return_index=True, return_counts=True)
+        cuts = np.flatnonzero(np.diff(counts)) + 1  # where the count changes
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(seq)], strict=True):
+            c = int(counts[lo])
+            rows = (first[lo:hi, None] + np.arange(c)).ravel()  # contacts of these steps
+            m = hi - lo
+            values = {"geom1": geom[rows, 0].reshape(m, c), "geom2": geom[rows, 1].reshape(m, c),
+                      "position": pos[rows].reshape(m, 3 * c),
+                      "distance": dist[rows].reshape(m, c)}  # fmt: skip
+            layout = self._contact_layouts.setdefault(c, schema.ContactsLayout(c))
+            records = np.zeros(m, message_dtype(layout.dtype))  # the template cache is per
+            layout.fill_constants(records["data"])  # channel and length, not per layout
+            for fname, column in values.items():
+                records["data"][fname] = column
+            times = fill_headers(records, self.contacts_channel, seq[lo:hi], self.period_ns)
+            self.w.write_block(self.contacts_channel, records, times, flush=False)
 
     def _write(self, arrays: dict, steps: np.ndarray) -> None:
         arrays["held"] = arrays["l"] >= 0
@@ -180,8 +234,14 @@ class McapSink:
                            flush=False)  # fmt: skip
 
     def close(self, summary: dict | None = None) -> None:
+        """Write the last state, the summary and the index, and give the file its name.
+
+        After a failed write (a full disk) the file is still closed and named: a reader
+        recovers every chunk before the failure.
+        """
         if self._file.closed:
             return
+        error = None
         try:
             last = getattr(self, "_last", None)
             if last is not None and last[1][0] % self.every != 0:  # the run's last state too
@@ -191,5 +251,12 @@ class McapSink:
 
                 self.w.add_metadata(SUMMARY_METADATA, {"json": json.dumps(json_safe(summary))})
             self.w.finish()
-        finally:
-            self._file.close()
+        except OSError as exc:
+            error = exc
+        try:
+            self._file.close()  # flushes what is buffered: it may fail on a full disk too
+        except OSError as exc:
+            error = error or exc
+        commit(self.path)
+        if error is not None:
+            raise self._failed(error) from error

@@ -24,6 +24,7 @@ import rerun.blueprint as rrb
 
 from ..errors import UserError
 from .kinematics import ArmKinematics, quat_rotate, wxyz_to_xyzw
+from .outdir import LogWriteError, commit, partial
 from .topics import steps_per_sample
 
 APP_ID = "ioc_mujoco"
@@ -37,6 +38,7 @@ POSE_EVERY = 20  # steps between 3D poses of a full-rate recording (50 Hz)
 TRAIL_EVERY = 100  # steps between frames of the tip's trace (10 Hz)
 TRAIL_SAMPLES = 100  # 3D samples (100 Hz) a trace frame spans: the last 1 s
 GHOST_ALPHA = 0.25
+CONTACTS_ENTITY = "arm/contact_points"  # world positions of the contacts (logs.contacts)
 TRACKING = ("q_ref", "q (plant)", "x̂1 (neural)")  # the columns of tracking/<joint>
 TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
@@ -246,28 +248,66 @@ def open_stream(
     model: mujoco.MjModel | None = None,
 ) -> rr.RecordingStream:
     """A recording stream to an .rrd file and/or viewers (``viewer_sinks``), with the default
-    blueprint."""
+    blueprint.
+
+    The file is written as RUN.rrd.partial; ``finish(stream, rrd)`` checks it and names it.
+    """
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
     stream.set_log_time_enabled(False)
     sinks = list(viewers)
     if rrd is not None:
-        rrd.parent.mkdir(parents=True, exist_ok=True)
-        sinks.insert(0, rr.FileSink(str(rrd)))
+        try:  # Rerun's sink would only log a warning on a folder it cannot write
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+            partial(rrd).open("wb").close()
+        except OSError as exc:
+            raise LogWriteError(f"cannot write {rrd}: {exc.strerror or exc}") from None
+        sinks.insert(0, rr.FileSink(str(partial(rrd))))
     if sinks:
         stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names, signals,
                                                              view_of(model)))  # fmt: skip
     return stream
 
 
-def finish(stream: rr.RecordingStream) -> None:
+def finish(stream: rr.RecordingStream, rrd: Path | None = None) -> None:
     """Flush and close a stream; an unreachable viewer (``--connect``, ``--spawn``) is a
-    warning, not an error: the .rrd file is complete either way."""
+    warning, not an error. The stream's file ``rrd`` is then checked and given its name: one
+    that Rerun could not write whole (a full disk: Rerun itself only warns) is a
+    LogWriteError, kept under its name for what it holds."""
+    viewer_error = None
     try:
         stream.flush()
     except RuntimeError as exc:
-        print(f"ioc-mujoco: warning: Rerun viewer: {str(exc).splitlines()[0]}", file=sys.stderr)
+        viewer_error = str(exc).splitlines()[0]
     finally:
         stream.disconnect()
+    if rrd is not None:
+        problem = rrd_problem(partial(rrd))
+        commit(rrd)
+        if problem:  # the flush failed for the file, not for a viewer
+            raise LogWriteError(f"cannot write {rrd}: {problem}")
+    if viewer_error:
+        print(f"ioc-mujoco: warning: Rerun viewer: {viewer_error}", file=sys.stderr)
+
+
+def rrd_problem(path: Path) -> str | None:
+    """What is wrong with a recording file (None: it is whole, its footer in place).
+
+    Rerun writes a footer with the recording's manifest when the stream closes; a file cut
+    short by a full disk has none, and Rerun's reader says so with a warning.
+    """
+    from rerun.chunk import RrdReader
+
+    try:
+        if path.stat().st_size == 0:
+            return "the recording is empty"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            RrdReader(path).recordings()
+    except (OSError, RuntimeError) as exc:
+        return f"the recording is truncated ({str(exc).splitlines()[0]})"
+    if any("footer" in str(w.message) for w in caught):
+        return "the recording is truncated (it has no footer: was the disk full?)"
+    return None
 
 
 def envelope_every(s, rate: float | None = None) -> int:
@@ -296,6 +336,7 @@ class RerunLogger:
         self.kin = ArmKinematics(model, self.joints)
         self._tips: list[np.ndarray] = []  # 3D samples of the tip, for the trace
         self._tip_steps: list[int] = []
+        self._touching = False  # the last step drawn had contacts (the next one clears them)
 
     @staticmethod
     def pose_steps(every: int, period: float) -> int:
@@ -314,6 +355,8 @@ class RerunLogger:
                 rgba = (np.array(geom.rgba) * [1, 1, 1, alpha] * 255).astype(np.uint8)
                 log(f"{root}/{geom.body}/{leaf}", *_draw(geom, rgba), static=True)
         log("arm/tip_trace", rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
+            static=True)  # fmt: skip
+        log(CONTACTS_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[[255, 0, 200]]),
             static=True)  # fmt: skip
         for entity, names, colors, _, _ in self._series():
             if self.every > 1:  # min and max of each bucket, in the series' colour
@@ -394,6 +437,27 @@ class RerunLogger:
             if root == "arm":
                 self._trace(s3, tip)
 
+    def log_contacts(self, cp, steps: np.ndarray) -> None:
+        """The contact points (``arms.contacts.ContactPoints``) of the steps of a block: at
+        every step in contact and at the first step after (an empty set clears them); with
+        envelopes, at the 3D poses' steps only."""
+        counts = cp.counts(steps)
+        touching = counts > 0
+        if self.every > 1:
+            draw = steps % self.pose_every == 0
+        else:
+            before = np.r_[self._touching, touching[:-1]]
+            draw = touching | before
+        if len(steps):
+            self._touching = bool(touching[-1])
+        if not draw.any():
+            return
+        rows = np.isin(cp.step, steps[draw])
+        self.stream.send_columns(
+            CONTACTS_ENTITY, indexes=self._times(steps[draw]),
+            columns=rr.Points3D.columns(positions=cp.pos[rows]).partition(counts[draw]),
+        )  # fmt: skip
+
     def _envelopes(self, a: dict, steps: np.ndarray, controlled: np.ndarray) -> None:
         """Per bucket of ``every`` steps, the min and max of each series, at the bucket's start.
 
@@ -444,7 +508,8 @@ class RerunSink:
     """
 
     def __init__(self, open_stream, model, joint_names, period, every=1, flush_steps=20000,
-                 signals: tuple[str, ...] = ()):  # fmt: skip
+                 signals: tuple[str, ...] = (), rrd: Path | None = None):  # fmt: skip
+        self.rrd = rrd  # the file the stream writes, checked and named by close()
         self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
                                          signals)  # fmt: skip
         self.logger: RerunLogger | None = None
@@ -461,7 +526,9 @@ class RerunSink:
         return self.logger
 
     def __call__(self, block) -> None:
-        self._started()
+        logger = self._started()
+        if block.contacts is not None:  # independent of the series' buckets: sent at once
+            logger.log_contacts(block.contacts, block.steps)
         self._blocks.append((block.arrays(), block.steps))
         self._pending += block.hi - block.lo
         if self._pending >= self.flush_steps:
@@ -485,7 +552,9 @@ class RerunSink:
     def close(self) -> None:
         if self._closed:
             return
-        logger = self._started()
-        self.flush(final=True)
-        finish(logger.stream)
         self._closed = True
+        logger = self._started()
+        try:
+            self.flush(final=True)
+        finally:
+            finish(logger.stream, self.rrd)

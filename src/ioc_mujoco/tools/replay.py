@@ -9,10 +9,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..arms.contacts import ContactPoints, ContactProbe
 from ..errors import LogError, UserError
-from ..logs import rerun_log
-from ..logs.mcap_read import RunLog, iter_log, log_header
-from ..logs.topics import TOPICS
+from ..logs import outdir, rerun_log
+from ..logs.mcap_read import RunLog, iter_log, log_header, require_topics
 
 
 def compile_model(log: RunLog) -> mujoco.MjModel:
@@ -22,6 +22,17 @@ def compile_model(log: RunLog) -> mujoco.MjModel:
         raise LogError(
             f"{log.path}: its model.xml does not compile: {exc}".splitlines()[0]
         ) from None
+
+
+def contacts(part: RunLog, lo: int, hi: int, probe: ContactProbe) -> ContactPoints:
+    """The contact points of rows lo..hi of a piece of a log: those it logged, else found again
+    from its positions."""
+    steps = part.steps[lo:hi]
+    if part.contacts is None:
+        return probe.at(part.arrays["q"][lo:hi], steps)
+    cp = part.contacts
+    keep = (cp.step >= steps[0]) & (cp.step <= steps[-1])
+    return ContactPoints(cp.step[keep], cp.geom[keep], cp.pos[keep], cp.dist[keep])
 
 
 @dataclass
@@ -65,9 +76,7 @@ def replay(
     try:
         for part in iter_log(path, align=span):
             if logger is None:
-                missing = [t.name for t in TOPICS if t.name not in part.counts]
-                if missing:
-                    raise LogError(f"{path}: ioc-mujoco log without topics {', '.join(missing)}")
+                require_topics(part)
                 model = compile_model(part)
                 stream = rerun_log.open_stream(
                     part.metadata.get("rerun_recording_id") or None, part.joint_names, rrd,
@@ -76,6 +85,7 @@ def replay(
                 logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
                                                every, part.signal_names)  # fmt: skip
                 logger.log_static()
+                probe = ContactProbe(model, part.joint_names)  # for a log without contacts
             steps = part.steps
             edges = np.searchsorted(steps, np.arange(steps[0] - steps[0] % span,
                                                      steps[-1] + span + 1, span))  # fmt: skip
@@ -83,10 +93,16 @@ def replay(
                 if hi > lo:
                     logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()},
                                      steps[lo:hi])  # fmt: skip
+                    logger.log_contacts(contacts(part, lo, hi, probe), steps[lo:hi])
             states += len(steps)
             last = part
-    finally:
-        if stream is not None:
+    except BaseException:
+        if stream is not None:  # no half replay is left under the recording's name
             rerun_log.finish(stream)
+            if rrd is not None:
+                outdir.partial(rrd).unlink(missing_ok=True)
+        raise
+    if stream is not None:
+        rerun_log.finish(stream, rrd)
     done = Replayed(path, states, int(last.steps[-1]), last.recovered, last.problem, last.summary)
     return done, time.perf_counter() - start
