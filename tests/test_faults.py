@@ -135,7 +135,7 @@ seeds = [0]
 [controllers]
 pd = {{ scenario = "tuned_pd" }}
 [grid]
-"reference.amplitude" = {values}
+"plant.payload_mass" = {values}
 """
 
 
@@ -150,8 +150,8 @@ def _rows(out: Path) -> list[str]:
 
 
 def test_a_second_sweep_into_a_sweep_folder_is_refused_and_resume_goes_on(tmp_path):
-    big = _spec(tmp_path, "big", "[[1.0, 1.0], [1.2, 1.2], [1.4, 1.4]]")
-    small = _spec(tmp_path, "small", "[[0.5, 0.5]]")
+    big = _spec(tmp_path, "big", "[0.0, 0.5, 1.0]")
+    small = _spec(tmp_path, "small", "[2.0]")
     out = tmp_path / "o"
     assert cli("sweep", big, "--out", out, "--workers", "1").returncode == 0
     first = (out / "results.csv").read_text()
@@ -170,7 +170,7 @@ def test_a_second_sweep_into_a_sweep_folder_is_refused_and_resume_goes_on(tmp_pa
 
 
 def test_resume_finishes_a_sweep_cut_short(tmp_path):
-    big = _spec(tmp_path, "big", "[[1.0, 1.0], [1.2, 1.2], [1.4, 1.4]]")
+    big = _spec(tmp_path, "big", "[0.0, 0.5, 1.0]")
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert cli("sweep", big, "--out", whole, "--workers", "1").returncode == 0
     assert cli("sweep", big, "--out", cut, "--workers", "1").returncode == 0
