@@ -86,7 +86,7 @@ def simulate(
     observers: tuple[Callable, ...] = (),
     mcap: bool = True,
     rrd: bool = True,
-    spawn: bool = False,
+    spawn: bool | int = False,
     connect: str | None = None,
     stop: loop.StopFlag | None = None,
     engine: str = "auto",
@@ -103,8 +103,9 @@ def simulate(
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
     DIR/run.mcap and DIR/run.rrd, under a lock on DIR (``logs.outdir``); a DIR that holds a
     run already is refused unless ``overwrite`` (its old files are removed first).
-    ``spawn``/``connect`` stream to a Rerun viewer. Sinks are passive: they read the loop's
-    rows and change no number of the run.
+    ``spawn`` (True, or a port) opens a Rerun viewer and ``connect`` (its address) reaches one;
+    either streams the run to it, and a viewer that is not there is a warning, the run going
+    on. Sinks are passive: they read the loop's rows and change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
@@ -120,6 +121,8 @@ def simulate(
     ``scenario`` being its base. ``background_sinks`` writes the logs on a second thread
     (``logs.worker``), overlapping the simulation; False writes them inline, between blocks.
     """
+    if connect is not None:  # a malformed address is refused before anything is written
+        rerun_log.viewer_url(connect)
     s = resolve(scenario, duration, seed, overrides, model)
     every = keep_rule(keep, s.steps + 1, s.n_joints)
     plant = make_plant(s)
@@ -127,8 +130,7 @@ def simulate(
     controller = build_controller(s, plant, controller)
     signals = []
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
-        controller.reset()
-        signals = controller.signal_layout
+        signals = controller.learn_signals(*start_inputs(s, plant))
     out = Path(out) if out is not None else None
     run = functools.partial(_run, s, plant, controller, given, signals, every, out, observers,
                             mcap, rrd, spawn, connect, stop, engine, background_sinks,
@@ -231,6 +233,15 @@ def finish_run(s: scn.Scenario, plant, rec: loop.Record, running: RunningSummary
     return _result(s, plant.joint_names, rec, keeper, every, resets, summary)
 
 
+def start_inputs(s: scn.Scenario, plant) -> tuple[list, list, list, list]:
+    """q, dq of the plant's start state and q_ref, dq_ref at step 0: what a controller's
+    first call is given (sensor noise aside)."""
+    plant.reset()
+    q, dq = plant.state()
+    first = StepInputs(s).block(0, 1)
+    return q, dq, first.q_ref[0].tolist(), first.dq_ref[0].tolist()
+
+
 def log_sizes(s: scn.Scenario, mcap: bool, rrd: bool, mcap_rate=None, rrd_rate=None) -> dict:
     """The estimated bytes of the run's MCAP and .rrd (``logs.sizes``)."""
     from .logs.sizes import estimate
@@ -321,13 +332,17 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
                          rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant),
                          signals=signals)
             )  # fmt: skip
-        if (out is not None and rrd) or spawn or connect:
-            rrd_path = out / "run.rrd" if out is not None and rrd else None
+        rrd_path = out / "run.rrd" if out is not None and rrd else None
+        viewers, problems = rerun_log.viewer_sinks(spawn, connect)
+        if problems:
+            rest = "the run goes on" + (", writing its files" if out is not None else "")
+            rerun_log.warn_viewers(problems, rest)
+        if rrd_path is not None or viewers:
 
             def stream():
                 return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
-                                             spawn=spawn, connect=connect,
-                                             signals=bool(signals), model=plant.model)  # fmt: skip
+                                             viewers=viewers, signals=bool(signals),
+                                             model=plant.model)  # fmt: skip
 
             sinks.append(
                 rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
