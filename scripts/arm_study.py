@@ -49,6 +49,9 @@ def run(model: str, kind: str, base: str, duration: float, bandwidth: float) -> 
 
 
 def main() -> None:
+    from ioc_mujoco.logs.mcap_sink import versions
+
+    print("versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--base", default="default", help="the base scenario (--scenario)")

@@ -15,6 +15,9 @@ def fmt(values, scale=1e3):
 
 
 def main() -> None:
+    from ioc_mujoco.logs.mcap_sink import versions
+
+    print("versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
     print("| scenario | plant | RMS error joint 1 / 2 (mrad), [5, 20] s | max abs torque (N m) "
           "| steps where (10) fails | diverged | command |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")

@@ -165,6 +165,9 @@ def figure(rows: list[dict], png: Path) -> Path:
 
 
 def main() -> None:
+    from ioc_mujoco.logs.mcap_sink import versions
+
+    print("versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
     ap.add_argument("--confusion", action="store_true")

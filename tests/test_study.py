@@ -145,7 +145,7 @@ def test_tune_refuses_a_folder_that_holds_a_tune(tmp_path, capsys):
     argv = _tune_argv("computed_torque", 2, tmp_path)
     assert _main(argv, capsys)[0] == 0
     code, out = _main(argv, capsys)
-    assert code == 2 and "already holds a tune" in out.err and "Traceback" not in out.err
+    assert code == 2 and "holds a tune already" in out.err and "Traceback" not in out.err
     assert (tmp_path / "tuned_ct.toml").exists()  # nothing already written is lost
     assert _main(argv + ["--resume"], capsys)[0] == 0
     assert _main(argv + ["--overwrite"], capsys)[0] == 0

@@ -28,6 +28,7 @@ from pathlib import Path
 
 from .. import api
 from ..errors import UserError
+from ..logs.mcap_sink import versions
 from . import tuning
 
 # trials per kind: (nominal, robust); batch: trials asked at once
@@ -103,52 +104,54 @@ def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: in
     if not kinds:
         raise UserError(f"study: no controller kind to tune on {proto.label} ("
                         + "; ".join(f"{k}: {why}" for k, why in skipped.items()) + ")")  # fmt: skip
-    tuning.prepare_out(out, resume, overwrite, "study")
-    cases = proto.test_set()
-    runs_per_ctl = sum(len(c.seeds) for c in cases)
-    todo = [(k, r) for k in kinds for r in (False, True)]
-    entries_n = 2 * len(kinds) + 1
-    show = tuning.Progress(tuning.runs_of(proto, todo, trials, robust_trials)
-                           + runs_per_ctl * entries_n + 4, progress)  # fmt: skip
-    if progress:
-        print(f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
-              f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
-              f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
-              file=sys.stderr)  # fmt: skip
-    times: dict[str, float] = {}
-    evaluator = tuning.Evaluator(executor, workers)
-    studies = {}
-    t_all = time.perf_counter()
-    try:
-        for kind, robust in todo:
+    with tuning.claimed(out, resume, overwrite, "study"):
+        cases = proto.test_set()
+        runs_per_ctl = sum(len(c.seeds) for c in cases)
+        todo = [(k, r) for k in kinds for r in (False, True)]
+        entries_n = 2 * len(kinds) + 1
+        show = tuning.Progress(tuning.runs_of(proto, todo, trials, robust_trials)
+                               + runs_per_ctl * entries_n + 4, progress)  # fmt: skip
+        if progress:
+            print(f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
+                  f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
+                  f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
+                  file=sys.stderr)  # fmt: skip
+        times: dict[str, float] = {}
+        evaluator = tuning.Evaluator(executor, workers)
+        studies = {}
+        t_all = time.perf_counter()
+        try:
+            for kind, robust in todo:
+                t0 = time.perf_counter()
+                n = robust_trials if robust else trials
+                st = tuning.tune(kind, robust, n, seed, batch, progress=show, proto=proto,
+                                 journal=out / tuning.JOURNAL, evaluator=evaluator)  # fmt: skip
+                studies[kind, robust] = st
+                tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
+                times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
+            entries = [Entry(f"neural ({'paper box, default' if proto.pelican else 'start'})",
+                             "inverse_optimal", "start", ())]  # fmt: skip
+            for kind in kinds:
+                for robust in (False, True):
+                    best = studies[kind, robust].best_trial.user_attrs["overrides"]
+                    tag = "robust" if robust else "nominal"
+                    entries.append(Entry(f"{_kind_name(kind)} ({tag})", kind, tag, tuple(best)))
             t0 = time.perf_counter()
-            n = robust_trials if robust else trials
-            st = tuning.tune(kind, robust, n, seed, batch, progress=show, proto=proto,
-                             journal=out / tuning.JOURNAL, evaluator=evaluator)  # fmt: skip
-            studies[kind, robust] = st
-            tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
-            times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
-        entries = [Entry(f"neural ({'paper box, default' if proto.pelican else 'start'})",
-                         "inverse_optimal", "start", ())]  # fmt: skip
-        for kind in kinds:
-            for robust in (False, True):
-                best = studies[kind, robust].best_trial.user_attrs["overrides"]
-                tag = "robust" if robust else "nominal"
-                entries.append(Entry(f"{_kind_name(kind)} ({tag})", kind, tag, tuple(best)))
-        t0 = time.perf_counter()
-        rows = _test(proto, entries, cases, evaluator, show)
-        ablation = _ablation(proto, studies, evaluator, show) if "inverse_optimal" in kinds else []
-        times["test set and ablation"] = time.perf_counter() - t0
-    finally:
-        evaluator.close()
-    times["total"] = time.perf_counter() - t_all
-    _write_csv(out / "results.csv", rows)
-    figure = _figure(out / "test_set.png", rows, entries, cases, proto.label)
-    text = report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed,
-                  (trials, robust_trials, batch), figure.name)  # fmt: skip
-    (out / "report.md").write_text(text)
-    (out / "timings.json").write_text(json.dumps({k: round(v, 2) for k, v in times.items()},
-                                                 indent=1) + "\n")  # fmt: skip
+            rows = _test(proto, entries, cases, evaluator, show)
+            ablation = (
+                _ablation(proto, studies, evaluator, show) if "inverse_optimal" in kinds else []
+            )
+            times["test set and ablation"] = time.perf_counter() - t0
+        finally:
+            evaluator.close()
+        times["total"] = time.perf_counter() - t_all
+        _write_csv(out / "results.csv", rows)
+        figure = _figure(out / "test_set.png", rows, entries, cases, proto.label)
+        text = report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed,
+                      (trials, robust_trials, batch), figure.name)  # fmt: skip
+        (out / "report.md").write_text(text)
+        (out / "timings.json").write_text(json.dumps({k: round(v, 2) for k, v in times.items()},
+                                                     indent=1) + "\n")  # fmt: skip
     return out / "report.md"
 
 
@@ -259,6 +262,8 @@ def report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed
         "- Training plants: " + "; ".join(proto.training()) + ".",
         f"- Test set ({len(cases)} cases, seen by neither tuning): " + "; ".join(names) + ".",
         "- Wall times: `timings.json` (kept out of this file, so that a rerun repeats it).",
+        "- Versions (the figures are bit-exact for these only): "
+        + ", ".join(f"{k} {v}" for k, v in versions().items()) + ".",
     ]  # fmt: skip
     for kind, why in skipped.items():
         lines.append(f"- {_kind_name(kind)} is left out: {why}.")

@@ -38,12 +38,15 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import api
 from ..errors import UserError
+from ..logs import outdir
 from ..resources import scenarios_dir
 from . import plant_sets
 from .spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
@@ -464,19 +467,14 @@ def _toml(v) -> str:
     return repr(v)
 
 
-def prepare_out(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> None:
-    """Refuse a folder that already holds a search unless ``resume`` or ``overwrite``."""
-    journal = out / JOURNAL
-    if journal.exists() and not (resume or overwrite):
-        raise UserError(f"{what}: {out} already holds a {what} ({JOURNAL}); --resume to go on "
-                        "with it, --overwrite to start again")  # fmt: skip
-    if resume and overwrite:
-        raise UserError(f"{what}: --resume and --overwrite exclude each other")
-    if overwrite and journal.exists():
-        journal.unlink()
-        for lock in out.glob(JOURNAL + ".lock*"):
-            lock.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+@contextmanager
+def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Iterator[None]:
+    """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); a folder that already
+    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first)."""
+    names = [JOURNAL, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
+    flags = "--resume to go on with it, --overwrite to start again"
+    with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags):
+        yield
 
 
 def check_kinds(kinds: list[str]) -> None:
@@ -506,28 +504,30 @@ def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str] | Non
         raise UserError(f"tune: --write replaces the shipped two-link scenarios; the winners on "
                         f"{proto.label} go to --out")  # fmt: skip
     folder = Path(out) if out else Path("tunes") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}"
-    prepare_out(folder, resume, overwrite)
-    todo = [(k, t == "robust") for k in kinds for t in tunings]
-    for kind, _ in todo:
-        why = proto.supports(kind)
-        if why:
-            raise UserError(f"tune: {kind} on {proto.label}: {why}")
-    print(f"tune {proto.label} ({proto.facts.n} joints) into {folder}; search dimensions: "
-          + ", ".join(f"{k} {proto.dimensions(k)}" for k in kinds), file=sys.stderr)  # fmt: skip
-    show = Progress(runs_of(proto, todo, trials, robust_trials))
-    evaluator = Evaluator(executor, workers)
-    try:
-        for kind, robust in todo:
-            n = robust_trials if robust else trials
-            study = tune(kind, robust, n, seed, batch, progress=show, sampler=sampler,
-                         proto=proto, journal=folder / JOURNAL, evaluator=evaluator)  # fmt: skip
-            best = 10**study.best_value * 1e3
-            path = write_winner(proto, kind, robust, study, folder, n, seed, sampler)
-            print(f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
-                  f"({best:.4g} mrad): {path}")  # fmt: skip
-            if write:
-                written = write_scenario(kind, robust, study, n, seed, sampler)
-                print(f"  overwrote the shipped scenario {written}")
-    finally:
-        evaluator.close()
+    with claimed(folder, resume, overwrite):
+        todo = [(k, t == "robust") for k in kinds for t in tunings]
+        for kind, _ in todo:
+            why = proto.supports(kind)
+            if why:
+                raise UserError(f"tune: {kind} on {proto.label}: {why}")
+        dims = ", ".join(f"{k} {proto.dimensions(k)}" for k in kinds)
+        print(f"tune {proto.label} ({proto.facts.n} joints) into {folder}; search dimensions: "
+              f"{dims}", file=sys.stderr)  # fmt: skip
+        show = Progress(runs_of(proto, todo, trials, robust_trials))
+        evaluator = Evaluator(executor, workers)
+        try:
+            for kind, robust in todo:
+                n = robust_trials if robust else trials
+                study = tune(kind, robust, n, seed, batch, progress=show, sampler=sampler,
+                             proto=proto, journal=folder / JOURNAL,
+                             evaluator=evaluator)  # fmt: skip
+                best = 10**study.best_value * 1e3
+                path = write_winner(proto, kind, robust, study, folder, n, seed, sampler)
+                print(f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
+                      f"({best:.4g} mrad): {path}")  # fmt: skip
+                if write:
+                    written = write_scenario(kind, robust, study, n, seed, sampler)
+                    print(f"  overwrote the shipped scenario {written}")
+        finally:
+            evaluator.close()
     return 0
