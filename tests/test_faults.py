@@ -230,8 +230,10 @@ def test_a_disk_that_fills_mid_run_ends_it_with_one_line_and_a_readable_mcap(tmp
         done = subprocess.CompletedProcess(args, proc.returncode, "", err)
         assert done.returncode == 2, err
         line = one_line(done)
-        name = "run.rrd" if which == "rrd only" else "run.mcap"
-        assert line.startswith(f"ioc-mujoco: cannot write {out / name}:"), line
+        # with both logs on, whichever file meets the full disk first is the one named: the
+        # MCAP as a rule, the .rrd when Rerun opens its stream (and writes its blueprint) late
+        names = ("run.rrd",) if which == "rrd only" else ("run.mcap", "run.rrd")
+        assert any(line.startswith(f"ioc-mujoco: cannot write {out / n}:") for n in names), line
         assert not (out / "summary.json").exists()
         (disk / "filler").unlink()  # room again for the replay below
         if which == "rrd only":
@@ -465,3 +467,22 @@ def test_the_lock_is_held_for_the_run_and_released_after(tmp_path):
 def test_the_partial_name_helper_commits_atomically(tmp_path):
     path = outdir.write_text(tmp_path / "a.json", "{}\n")
     assert path.read_text() == "{}\n" and not outdir.partial(path).exists()
+
+
+def test_a_recording_that_cannot_open_on_a_full_disk_is_a_write_error(tmp_path):
+    """Rerun writes the blueprint when its stream opens: a disk already full fails there, and
+    that is one line naming the file, as for any other write."""
+    from ioc_mujoco.logs.outdir import LogWriteError
+    from ioc_mujoco.logs.rerun_log import RerunSink
+
+    def full():
+        raise RuntimeError("Failed to encode LogMsg: Failed to write: No space left on device")
+
+    rrd = tmp_path / "run.rrd"
+    sink = RerunSink(full, None, ("j1",), 0.001, rrd=rrd)
+    with pytest.raises(LogWriteError, match=f"cannot write {rrd}: Failed to encode"):
+        sink(None)
+    other = RerunSink(lambda: (_ for _ in ()).throw(RuntimeError("bad blueprint")), None,
+                      ("j1",), 0.001, rrd=rrd)  # fmt: skip
+    with pytest.raises(RuntimeError, match="bad blueprint"):  # not a write: left as it is
+        other(None)

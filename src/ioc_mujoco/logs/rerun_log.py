@@ -521,8 +521,17 @@ class RerunSink:
 
     def _started(self) -> RerunLogger:
         if self.logger is None:
-            self.logger = self._open()
-            self.logger.log_static()
+            try:
+                self.logger = self._open()
+                self.logger.log_static()
+            except RuntimeError as exc:
+                # opening writes the blueprint at once: a disk already full fails here, where
+                # later writes only warn
+                if self.rrd is None or "write" not in str(exc).lower():
+                    raise
+                raise LogWriteError(
+                    f"cannot write {self.rrd}: {str(exc).splitlines()[0]}"
+                ) from None
         return self.logger
 
     def __call__(self, block) -> None:
