@@ -16,6 +16,7 @@ import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import zlib
 from pathlib import Path
@@ -27,7 +28,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 
 import ioc_mujoco
 from ioc_mujoco.errors import LogError
-from ioc_mujoco.logs import outdir
+from ioc_mujoco.logs import outdir, rerun_log
 from ioc_mujoco.logs.mcap_read import read_log
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
@@ -249,6 +250,34 @@ def test_a_disk_that_fills_mid_run_ends_it_with_one_line_and_a_readable_mcap(tmp
                                   overrides=["evaluation.window=[0.0, inf]"])  # fmt: skip
         np.testing.assert_array_equal(log.arrays["q"], ref.q[: len(log.steps)])
         assert cli("replay", out / "run.mcap", "--rrd", tmp_path / "r.rrd").returncode == 0
+
+
+def test_a_rerun_writer_that_stops_answering_ends_the_run_in_one_line(tmp_path, monkeypatch):
+    """Rerun 0.41's file sink can wait forever on a writer thread that a full disk stopped
+    (seen as a hung run under load): every call that waits on it is given a time limit."""
+
+    class Stalled:  # a stream whose flush waits on a writer that will never answer
+        disconnected = False
+
+        def flush(self):
+            threading.Event().wait()
+
+        def disconnect(self):
+            self.disconnected = True
+
+    monkeypatch.setattr(rerun_log, "RERUN_WAIT_S", 0.2)
+    rrd = tmp_path / "run.rrd"
+    outdir.partial(rrd).write_bytes(b"RRF2 part of a recording")
+    start = time.monotonic()
+    with pytest.raises(outdir.LogWriteError) as caught:
+        rerun_log.finish(Stalled(), rrd)
+    assert time.monotonic() - start < 5
+    assert str(caught.value).startswith(f"cannot write {rrd}: Rerun's writer stopped answering")
+    assert rrd.read_bytes() == b"RRF2 part of a recording"  # kept, under its name
+    assert not outdir.partial(rrd).exists()
+    assert rerun_log.bounded(lambda: 7, rrd) == 7
+    with pytest.raises(ZeroDivisionError):  # a call's own error is its own
+        rerun_log.bounded(lambda: 1 / 0, rrd)
 
 
 def read_only(target: Path):

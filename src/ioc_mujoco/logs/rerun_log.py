@@ -30,6 +30,10 @@ from .topics import steps_per_sample
 APP_ID = "ioc_mujoco"
 SPAWN_PORT = 9876  # Rerun's default viewer port
 CONNECT_TIMEOUT_S = 2.0  # a viewer that does not accept a connection by then is not there
+# Rerun 0.41's file sink can wait forever on a writer thread that a full disk has stopped (its
+# set_sinks, flush and disconnect all wait for that thread's answer); no call of a healthy
+# sink takes more than a second or two, so one that takes this long is taken as that stall
+RERUN_WAIT_S = 30.0
 VIEWER_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 FULL_RATE_S = 600.0  # runs up to 10 min of simulated time are recorded at every step
 ENVELOPE_HZ = 10.0  # longer ones as per-bucket min/max envelopes at this rate by default
@@ -263,9 +267,38 @@ def open_stream(
             raise LogWriteError(f"cannot write {rrd}: {exc.strerror or exc}") from None
         sinks.insert(0, rr.FileSink(str(partial(rrd))))
     if sinks:
-        stream.set_sinks(*sinks, default_blueprint=blueprint(joint_names, signals,
-                                                             view_of(model)))  # fmt: skip
+        view = blueprint(joint_names, signals, view_of(model))
+        bounded(lambda: stream.set_sinks(*sinks, default_blueprint=view), rrd)
     return stream
+
+
+def bounded(call, rrd: Path | None, seconds: float | None = None):
+    """``call()``, one of Rerun's calls that wait on its sinks, given ``seconds`` to return.
+
+    One that does not is a LogWriteError naming ``rrd``, and Rerun's own shutdown at exit,
+    which would wait on the same thread, is dropped. The stalled call is left on a daemon
+    thread.
+    """
+    seconds = RERUN_WAIT_S if seconds is None else seconds
+    box: dict = {}
+
+    def target():
+        try:
+            box["value"] = call()
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["error"] = exc
+
+    waiter = threading.Thread(target=target, name="ioc-rerun-wait", daemon=True)
+    waiter.start()
+    waiter.join(seconds)
+    if waiter.is_alive():
+        rr.unregister_shutdown()
+        what = rrd if rrd is not None else "the Rerun stream"
+        raise LogWriteError(f"cannot write {what}: Rerun's writer stopped answering for "
+                            f"{seconds:g} s (is the disk full?)")  # fmt: skip
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")
 
 
 def finish(stream: rr.RecordingStream, rrd: Path | None = None) -> None:
@@ -275,11 +308,15 @@ def finish(stream: rr.RecordingStream, rrd: Path | None = None) -> None:
     LogWriteError, kept under its name for what it holds."""
     viewer_error = None
     try:
-        stream.flush()
-    except RuntimeError as exc:
-        viewer_error = str(exc).splitlines()[0]
-    finally:
-        stream.disconnect()
+        try:
+            bounded(stream.flush, rrd)
+        except RuntimeError as exc:
+            viewer_error = str(exc).splitlines()[0]
+        bounded(stream.disconnect, rrd)
+    except LogWriteError:
+        if rrd is not None:
+            commit(rrd)  # what it holds, under its name
+        raise
     if rrd is not None:
         problem = rrd_problem(partial(rrd))
         commit(rrd)
@@ -513,6 +550,7 @@ class RerunSink:
         self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
                                          signals)  # fmt: skip
         self.logger: RerunLogger | None = None
+        self._failed: LogWriteError | None = None  # an open that failed is not tried again
         self.every = every
         self.flush_steps = flush_steps
         self._blocks: list = []  # (arrays, steps) gathered since the last flush
@@ -520,6 +558,8 @@ class RerunSink:
         self._closed = False
 
     def _started(self) -> RerunLogger:
+        if self._failed is not None:
+            raise self._failed
         if self.logger is None:
             try:
                 self.logger = self._open()
@@ -529,9 +569,12 @@ class RerunSink:
                 # later writes only warn
                 if self.rrd is None or "write" not in str(exc).lower():
                     raise
-                raise LogWriteError(
-                    f"cannot write {self.rrd}: {str(exc).splitlines()[0]}"
-                ) from None
+                self._failed = LogWriteError(f"cannot write {self.rrd}: "
+                                             f"{str(exc).splitlines()[0]}")  # fmt: skip
+                raise self._failed from None
+            except LogWriteError as exc:
+                self._failed = exc
+                raise
         return self.logger
 
     def __call__(self, block) -> None:
@@ -562,6 +605,10 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
+        if self._failed is not None:
+            if self.rrd is not None and partial(self.rrd).exists():
+                commit(self.rrd)
+            return
         logger = self._started()
         try:
             self.flush(final=True)
