@@ -92,6 +92,27 @@ def test_batched_pd_equals_single_runs_and_the_builtin_pd(threads):
         assert r.summary["rms_error_rad"] == builtin.summary["rms_error_rad"]
 
 
+def test_block_boundaries_change_nothing(monkeypatch):
+    """Blocks of 7 steps: every arm crosses many block ends, where it is observed after its
+    next block is given, and its rows still equal its single run."""
+    import functools
+
+    from ioc_mujoco.run import lockstep
+
+    monkeypatch.setattr(lockstep, "Arms", functools.partial(lockstep.Arms, block=7))
+    ss = _scenarios()
+    pd = BatchPD(ss[0].control.kp, ss[0].control.kd)
+    for s, r in zip(ss, ioc_mujoco.simulate_batch(ss, controller=pd, threads=2), strict=True):
+        one = ioc_mujoco.simulate(s, controller=pd)
+        assert (r.steps, r.diverged_at) == (one.steps, one.diverged_at)
+        for name in ARRAYS:
+            if getattr(one, name) is not None:
+                np.testing.assert_array_equal(getattr(r, name), getattr(one, name), name)
+        # the summary's sums run block by block: other blocks, other rounding
+        np.testing.assert_allclose(r.summary["rms_error_rad"], one.summary["rms_error_rad"],
+                                   rtol=1e-13)  # fmt: skip
+
+
 def test_signals_per_arm_and_a_model_arm():
     ss = [api.resolve("default", model="seven_joint_arm", duration=0.3, seed=i,
                       overrides=["control.kind=pd"]) for i in range(3)]  # fmt: skip

@@ -55,6 +55,26 @@ def test_equals_sync_vector_env_over_tracking_env(mode, actions):
     sync.close()
 
 
+def test_block_boundaries_change_nothing(monkeypatch):
+    """Blocks of 5 steps (each env is observed after its next block is given): still equal to
+    SyncVectorEnv, through episodes that end at a block's first step and elsewhere."""
+    import functools
+
+    from ioc_mujoco.run.kernel import arms
+
+    monkeypatch.setattr(arms, "Arms", functools.partial(arms.Arms, block=5))
+    vec, sync = _pair(AutoresetMode.NEXT_STEP, NOISY, actions="torque")
+    vec.action_space.seed(3)
+    a, b = vec.reset(seed=2), sync.reset(seed=2)
+    assert data_equivalence(a, b, exact=True)
+    for _ in range(150):
+        action = vec.action_space.sample()
+        a, b = vec.step(action), sync.step(action)
+        assert data_equivalence(a, b, exact=True), (a, b)
+    vec.close()
+    sync.close()
+
+
 def test_per_env_seeds_and_determinism():
     env = TrackingVectorEnv(num_envs=4, overrides=NOISY)
     first, _ = env.reset(seed=[5, 6, 5, 6])

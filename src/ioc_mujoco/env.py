@@ -89,24 +89,29 @@ def spaces_of(s, torque_limit, actions: str) -> tuple[spaces.Box, spaces.Box, np
     return action_space, spaces.Box(-high, high, dtype=np.float64), limit
 
 
-def torques(actions: np.ndarray, mode: str, limit: np.ndarray) -> np.ndarray:
-    """The torques (N m, clipped to the limits) that the actions ask for."""
+def torques(actions: np.ndarray, mode: str, limit: np.ndarray,
+            out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """The torques (N m, clipped to the limits) that the actions ask for (into ``out``)."""
     if mode == "normalized":
-        return np.clip(actions, -1.0, 1.0) * limit
-    return np.clip(actions, -limit, limit)
+        return np.multiply(np.clip(actions, -1.0, 1.0), limit, out=out)
+    return np.clip(actions, -limit, limit, out=out)
 
 
 def reward(state: np.ndarray, ref: np.ndarray, velocity_weight: float) -> np.ndarray:
     """The reward of the true state (q, dq) against the reference (q_ref, dq_ref), on the last
     axis (one arm, or B arms)."""
     n = state.shape[-1] // 2
-    e, de = state[..., :n] - ref[..., :n], state[..., n:] - ref[..., n:]
-    err = np.sum(e**2, axis=-1) + velocity_weight * np.sum(de**2, axis=-1)
+    sq = state - ref
+    sq *= sq
+    err = sq[..., :n].sum(axis=-1) + velocity_weight * sq[..., n:].sum(axis=-1)
     return np.where(np.isfinite(err), -err, FAILED_REWARD)
 
 
 def clip_observation(obs: np.ndarray, high: np.ndarray) -> np.ndarray:
-    return np.clip(np.nan_to_num(obs, nan=0.0, posinf=1e300, neginf=-1e300), -high, high)
+    """The observation inside its box: NaN as 0, then clipped to ±``high``."""
+    if not np.isfinite(obs).all():  # the common case skips a pass (a vector env's hot path)
+        obs = np.nan_to_num(obs, nan=0.0, posinf=1e300, neginf=-1e300)
+    return np.minimum(np.maximum(obs, -high), high)
 
 
 class TrackingEnv(gym.Env):
@@ -308,20 +313,22 @@ class TrackingVectorEnv(VectorEnv):
             raise RuntimeError("TrackingVectorEnv: call reset() before step()")
         arms, B = self.arms, self.num_envs
         a = np.asarray(actions, dtype=np.float64).reshape(B, self.n)
-        arms.u[:] = torques(a, self.actions, self._limit)
+        torques(a, self.actions, self._limit, out=arms.u)
         resetting = self._autoreset.copy()  # NEXT_STEP: these envs reset instead of stepping
-        if arms.step():
+        if arms.step(observe=True):
             self._settle()
-        if arms.observe():
-            self._settle()
-        for b in np.flatnonzero(resetting):
-            self._restart(int(b))
         status = arms.status
-        terminated = (status == DIVERGED_STATUS) & ~resetting
-        truncated = (status == ENDED_STATUS) & ~resetting
+        if resetting.any():
+            for b in np.flatnonzero(resetting):
+                self._restart(int(b))
+            terminated = (status == DIVERGED_STATUS) & ~resetting
+            truncated = (status == ENDED_STATUS) & ~resetting
+        else:
+            terminated, truncated = status == DIVERGED_STATUS, status == ENDED_STATUS
         rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
         rewards[resetting] = 0.0
-        rewards[terminated & ~np.isfinite(arms.u).all(1)] = FAILED_REWARD  # torques not finite
+        if terminated.any():
+            rewards[terminated & ~np.isfinite(arms.u).all(1)] = FAILED_REWARD  # torques not finite
         done = terminated | truncated
         infos = self._infos()
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
@@ -370,13 +377,16 @@ class TrackingVectorEnv(VectorEnv):
         """Hand over the rows of envs that ended or used up their block; next blocks."""
         arms = self.arms
         for b in np.flatnonzero((arms.status != 0) & ~self._handed):
-            if self._sinks[b]:
-                hand_over(self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b))
-                arms.buf[b][:] = math.nan
-            if arms.status[b] == NEEDS_BLOCK_STATUS:
+            while True:
+                if self._sinks[b]:
+                    hand_over(self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b))
+                    arms.buf[b][:] = math.nan
+                if arms.status[b] != NEEDS_BLOCK_STATUS:
+                    self._handed[b] = True
+                    break
                 arms.next_block(b)
-            else:
-                self._handed[b] = True
+                if not arms.observe(b, b + 1):  # its block's first step, observed
+                    break
 
     def _open_logs(self, b: int) -> None:
         if self.out is None:

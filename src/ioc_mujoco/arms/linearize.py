@@ -6,12 +6,16 @@ perturbed state: the maps carry the mass matrix, gravity's stiffness, Coriolis, 
 coupling between joints, in the controlled joints' coordinates [q (n), dq (n)] with the joint
 torque as input (ctrl = torque / gear). ``mjd_transitionFD`` does the same for one step but
 refuses RK4, the plant's integrator. Passive joints start where the file puts them, at rest.
+Every perturbed period of every pose is stepped in one ``mujoco.rollout`` call: the same
+``mj_step`` calls from the same states, without a Python round trip each (19.5 against 3 ms
+for the default scenario's diagnosis).
 """
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from .mjcf import ArmLayout, home_qpos
 
@@ -27,44 +31,63 @@ def period_maps(
     d: mujoco.MjData | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(A, B): [q, dq]_{k+1} ~ A [q, dq]_k + B u_k about the state (q, dq) with zero torque.
-    ``d``: scratch data to reuse between calls (every field a step reads is set afresh)."""
-    d = mujoco.MjData(model) if d is None else d
-    qadr, dadr, act = list(lay.qpos_adr), list(lay.dof_adr), list(lay.actuators)
-    home = np.array(home_qpos(model)[0])
-    inv_gear = 1.0 / np.asarray(lay.gear)
-    n = len(qadr)
+    ``d``: scratch data to reuse between calls."""
+    return maps_along(model, lay, np.atleast_2d(q), np.atleast_2d(dq), substeps, d)[0]
 
-    def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        # what a step reads, set afresh (cheaper than mj_resetData, and as deterministic)
-        d.time = 0.0
-        d.qvel[:] = 0.0
-        d.act[:] = 0.0
-        d.ctrl[:] = 0.0
-        d.qacc_warmstart[:] = 0.0
-        d.qpos[:] = home
-        d.qpos[qadr] = x[:n]
-        d.qvel[dadr] = x[n:]
-        d.ctrl[act] = u * inv_gear
-        mujoco.mj_step(model, d, substeps)
-        return np.concatenate([d.qpos[qadr], d.qvel[dadr]])
 
-    x0, u0 = np.concatenate([q, dq]), np.zeros(n)
-    A, B = np.empty((2 * n, 2 * n)), np.empty((2 * n, n))
-    for k in range(2 * n):
-        dx = np.zeros(2 * n)
-        dx[k] = EPS
-        A[:, k] = (step(x0 + dx, u0) - step(x0 - dx, u0)) / (2 * EPS)
-    for k in range(n):
-        du = np.zeros(n)
-        du[k] = EPS * max(1.0, float(np.max(np.abs(lay.gear))))
-        B[:, k] = (step(x0, u0 + du) - step(x0, u0 - du)) / (2 * du[k])
-    return A, B
+def _state_offsets(model: mujoco.MjModel, d: mujoco.MjData) -> tuple[int, int]:
+    """Where qpos and qvel start in a full physics state (``mj_getState``)."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    probe = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_resetData(model, d)
+    d.qpos[0], d.qvel[0] = 7.25, 9.5  # values a reset state never holds
+    mujoco.mj_getState(model, d, probe, spec)
+    return int(np.flatnonzero(probe == 7.25)[0]), int(np.flatnonzero(probe == 9.5)[0])
 
 
 def maps_along(
-    model: mujoco.MjModel, lay: ArmLayout, q: np.ndarray, dq: np.ndarray, substeps: int
+    model: mujoco.MjModel,
+    lay: ArmLayout,
+    q: np.ndarray,
+    dq: np.ndarray,
+    substeps: int,
+    d: mujoco.MjData | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``period_maps`` at each row of (q, dq), on one scratch MjData (a fresh one per pose cost
-    a sixth of the diagnosis: 23 against 19.5 ms on the default scenario)."""
-    d = mujoco.MjData(model)
-    return [period_maps(model, lay, q[k], dq[k], substeps, d) for k in range(len(q))]
+    """``period_maps`` at each row of (q, dq): 2 (3n) perturbed periods a pose, all stepped in
+    one rollout (each from rest elsewhere: time, act, ctrl and warmstart zero, passive joints
+    at the file's pose)."""
+    d = mujoco.MjData(model) if d is None else d
+    qadr, dadr, act = list(lay.qpos_adr), list(lay.dof_adr), list(lay.actuators)
+    n, poses = len(qadr), len(q)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    oq, ov = _state_offsets(model, d)
+    mujoco.mj_resetData(model, d)
+    d.qpos[:] = home_qpos(model)[0]
+    rest = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d, rest, spec)
+    # perturbations per pose: +-EPS on each of the 2n state entries, then +-du on each torque
+    du = EPS * max(1.0, float(np.max(np.abs(lay.gear))))
+    dx = np.zeros((6 * n, 2 * n))
+    dx[0 : 4 * n : 2, :] = np.eye(2 * n) * EPS
+    dx[1 : 4 * n : 2, :] = -np.eye(2 * n) * EPS
+    dtau = np.zeros((6 * n, n))
+    dtau[4 * n :: 2, :] = np.eye(n) * du
+    dtau[4 * n + 1 :: 2, :] = -np.eye(n) * du
+    x = np.concatenate([q, dq], axis=1)[:, None, :] + dx[None]  # (poses, 6n, 2n)
+    states = np.tile(rest, (poses * 6 * n, 1))
+    states[:, [oq + a for a in qadr]] = x[..., :n].reshape(-1, n)
+    states[:, [ov + a for a in dadr]] = x[..., n:].reshape(-1, n)
+    control = np.zeros((poses * 6 * n, 1, model.nu))
+    control[:, 0, act] = np.tile(dtau / np.asarray(lay.gear), (poses, 1))
+    out, _ = rollout.rollout(model, d, states, control, nstep=substeps,
+                             initial_warmstart=np.zeros((1, model.nv)))  # fmt: skip
+    end = out[:, -1, :]
+    after = np.concatenate([end[:, [oq + a for a in qadr]], end[:, [ov + a for a in dadr]]],
+                           axis=1).reshape(poses, 6 * n, 2 * n)  # fmt: skip
+    diff = after[:, 0::2, :] - after[:, 1::2, :]  # (poses, 3n, 2n): + minus -
+    maps = []
+    for k in range(poses):
+        A = (diff[k, : 2 * n] / (2 * EPS)).T
+        B = (diff[k, 2 * n :] / (2 * du)).T
+        maps.append((A, B))
+    return maps

@@ -37,9 +37,12 @@ def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list
         """Hand over the rows of arms that ended or used up their block; start next blocks."""
         for b in np.flatnonzero((arms.status != 0) & ~finished):
             hand(b)
-            if arms.status[b] == NEEDS_BLOCK:
+            while arms.status[b] == NEEDS_BLOCK:
                 arms.next_block(b)
-            else:
+                if not arms.observe(b, b + 1):  # its block's first step, observed
+                    break
+                hand(b)  # it ended there
+            if arms.status[b] != 0:
                 finished[b] = True
                 if not np.isfinite(arms.obs[b]).all():  # a diverged arm: its torques are
                     arms.obs[b, : 2 * arms.n] = arms.obs[b, 2 * arms.n :]  # ignored anyway
@@ -49,16 +52,14 @@ def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list
         for b in range(B):
             arms.restart(b)
         k = 0
-        while True:
-            if arms.observe():
-                settle()
-            if finished.all():
-                break
+        if arms.observe():
+            settle()
+        while not finished.all():
             if flag.set:
                 interrupted = True
                 break
             controller(k, k * period, arms.obs, arms.u, arms.extra)
-            if arms.step():
+            if arms.step(observe=True):  # and the next step observed
                 settle()
             k += 1
     except KeyboardInterrupt:

@@ -150,10 +150,12 @@ class Arms:
         how many ended (last step, or divergence)."""
         return self.lib.ioc_lock_observe(self._ref, b0, self.B if b1 is None else b1)
 
-    def step(self) -> int:
+    def step(self, observe: bool = False) -> int:
         """Hold ``u`` over one period on every running arm; returns how many ended (torques
-        not finite) or used up their block (``NEEDS_BLOCK``)."""
-        return self.lib.ioc_lock_step_all(self._ref, self._pool)
+        not finite) or used up their block (``NEEDS_BLOCK``). With ``observe``, the arms
+        still running are then observed (``observe()``) on the same threads, and those that
+        ended there are counted too; an arm given its next block is observed by the caller."""
+        return self.lib.ioc_lock_step_all(self._ref, self._pool, int(observe))
 
     def close(self) -> None:
         if self._pool:

@@ -139,7 +139,7 @@ typedef struct {
     pthread_t th[MAX_THREADS];
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    int64_t shares, next, completed, total, quit;
+    int64_t shares, next, completed, total, quit, observe;
     ioc_lock *L;
 } ioc_pool;
 
@@ -156,6 +156,7 @@ static void work(ioc_pool *pool) {
         pthread_mutex_unlock(&pool->mu);
         share(L->B, parts, index, &b0, &b1);
         int64_t changed = ioc_lock_step(L, b0, b1);
+        if (pool->observe) changed += ioc_lock_observe(L, b0, b1);
         pthread_mutex_lock(&pool->mu);
         pool->total += changed;
         if (++pool->completed == pool->shares) pthread_cond_signal(&pool->done);
@@ -205,12 +206,18 @@ void ioc_pool_free(ioc_pool *pool) {
     free(pool);
 }
 
-/* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread). */
-int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool) {
-    if (!pool || L->B < pool->threads) return ioc_lock_step(L, 0, L->B);
+/* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread);
+ * with ``observe``, each arm still running is then observed at its new step by the same
+ * thread (ioc_lock_observe), so that the observation runs in parallel too. */
+int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool, int64_t observe) {
+    if (!pool || L->B < pool->threads) {
+        int64_t changed = ioc_lock_step(L, 0, L->B);
+        return observe ? changed + ioc_lock_observe(L, 0, L->B) : changed;
+    }
     int64_t parts = pool->threads * SHARES_PER_THREAD;
     pthread_mutex_lock(&pool->mu);
     pool->L = L;
+    pool->observe = observe;
     pool->shares = parts < L->B ? parts : L->B;
     pool->next = pool->completed = pool->total = 0;
     pthread_cond_broadcast(&pool->go);
