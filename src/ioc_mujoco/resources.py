@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _dist_version
 from pathlib import Path
@@ -33,6 +34,7 @@ def shipped_models() -> list[str]:
     return sorted(p.stem for p in models_dir().glob("*.xml"))
 
 
+@functools.cache  # the metadata lookup scans site-packages: 2 ms, once per run's logs
 def version() -> str:
     """The installed package's version ("0.0.0+src" in a source tree that is not installed)."""
     try:
