@@ -130,7 +130,9 @@ int64_t ioc_lock_step(ioc_lock *L, int64_t b0, int64_t b1) {
 /* A pool of worker threads for ioc_lock_step. A period's arms are cut into shares that the
  * caller's thread and the workers claim one at a time: a worker that wakes late (a busy
  * machine) finds the shares taken and goes back to sleep, so the pool is never much slower
- * than the caller's thread alone. Which thread steps an arm changes none of its numbers. */
+ * than the caller's thread alone. The caller claims from the first share on, the workers from
+ * the last one back, so that from period to period an arm tends to stay on the same core and
+ * in its cache. Which thread steps an arm changes none of its numbers. */
 #define MAX_THREADS 64
 #define SHARES_PER_THREAD 4
 
@@ -139,7 +141,7 @@ typedef struct {
     pthread_t th[MAX_THREADS];
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    int64_t shares, next, completed, total, quit, observe;
+    int64_t shares, front, back, completed, total, quit, observe; /* unclaimed: front..back */
     ioc_lock *L;
 } ioc_pool;
 
@@ -148,10 +150,11 @@ static void share(int64_t B, int64_t parts, int64_t index, int64_t *b0, int64_t 
     *b1 = B * (index + 1) / parts;
 }
 
-/* Claim and step shares until none is left; called and returning with the lock held. */
-static void work(ioc_pool *pool) {
-    while (pool->next < pool->shares) {
-        int64_t index = pool->next++, parts = pool->shares, b0, b1;
+/* Claim and step shares until none is left (from the front for the caller, from the back
+ * for a worker); called and returning with the lock held. */
+static void work(ioc_pool *pool, int from_back) {
+    while (pool->front <= pool->back) {
+        int64_t index = from_back ? pool->back-- : pool->front++, parts = pool->shares, b0, b1;
         ioc_lock *L = pool->L;
         pthread_mutex_unlock(&pool->mu);
         share(L->B, parts, index, &b0, &b1);
@@ -167,9 +170,9 @@ static void *worker(void *p) {
     ioc_pool *pool = (ioc_pool *)p;
     pthread_mutex_lock(&pool->mu);
     for (;;) {
-        while (!pool->quit && pool->next >= pool->shares) pthread_cond_wait(&pool->go, &pool->mu);
+        while (!pool->quit && pool->front > pool->back) pthread_cond_wait(&pool->go, &pool->mu);
         if (pool->quit) break;
-        work(pool);
+        work(pool, 1);
     }
     pthread_mutex_unlock(&pool->mu);
     return NULL;
@@ -180,6 +183,7 @@ ioc_pool *ioc_pool_new(int64_t threads) {
     if (threads > MAX_THREADS) threads = MAX_THREADS;
     ioc_pool *pool = calloc(1, sizeof(ioc_pool));
     if (!pool) return NULL;
+    pool->back = -1; /* no share to claim yet */
     pool->threads = threads;
     pthread_mutex_init(&pool->mu, NULL);
     pthread_cond_init(&pool->go, NULL);
@@ -219,9 +223,10 @@ int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool, int64_t observe) {
     pool->L = L;
     pool->observe = observe;
     pool->shares = parts < L->B ? parts : L->B;
-    pool->next = pool->completed = pool->total = 0;
+    pool->front = pool->completed = pool->total = 0;
+    pool->back = pool->shares - 1;
     pthread_cond_broadcast(&pool->go);
-    work(pool);
+    work(pool, 0);
     while (pool->completed < pool->shares) pthread_cond_wait(&pool->done, &pool->mu);
     int64_t changed = pool->total;
     pthread_mutex_unlock(&pool->mu);
