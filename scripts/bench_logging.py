@@ -60,7 +60,7 @@ def breakdown(repeats: int) -> None:
     api.simulate(s, keep="none")  # the kernel is built on first use
 
     def logged(name, **kw):
-        return lambda: api.simulate(s, out=tmp / name, keep="none", **kw)
+        return lambda: api.simulate(s, out=tmp / name, keep="none", overwrite=True, **kw)
 
     cases = {
         "(a) mujoco.rollout": lambda: rollout.rollout(m, d, state0[None], ctrl, state=out_state),

@@ -102,8 +102,12 @@ def main() -> int:
         for label in labels:
             study(label, args.menagerie)
     out = ROOT / "studies_out"
+    pair = [out / "seven_joint_arm", out / "seven_joint_arm-rerun"]
     if {"seven_joint_arm", "seven_joint_arm-rerun"} <= set(labels):  # same seed, same files
         for name in SAME:
+            if not all((p / name).exists() for p in pair):
+                print(f"seven_joint_arm rerun: {name} not there to compare (run it first)")
+                continue
             same = filecmp.cmp(out / "seven_joint_arm" / name,
                                out / "seven_joint_arm-rerun" / name, shallow=False)  # fmt: skip
             print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")

@@ -104,7 +104,8 @@ def reward(state: np.ndarray, ref: np.ndarray, velocity_weight: float) -> np.nda
     sq = state - ref
     sq *= sq
     err = sq[..., :n].sum(axis=-1) + velocity_weight * sq[..., n:].sum(axis=-1)
-    return np.where(np.isfinite(err), -err, FAILED_REWARD)
+    finite = np.isfinite(err)
+    return -err if finite.all() else np.where(finite, -err, FAILED_REWARD)
 
 
 def clip_observation(obs: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -314,11 +315,14 @@ class TrackingVectorEnv(VectorEnv):
         arms, B = self.arms, self.num_envs
         a = np.asarray(actions, dtype=np.float64).reshape(B, self.n)
         torques(a, self.actions, self._limit, out=arms.u)
-        resetting = self._autoreset.copy()  # NEXT_STEP: these envs reset instead of stepping
+        resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping
+        any_reset = resetting.any()
+        if any_reset:
+            resetting = resetting.copy()
         if arms.step(observe=True):
             self._settle()
         status = arms.status
-        if resetting.any():
+        if any_reset:
             for b in np.flatnonzero(resetting):
                 self._restart(int(b))
             terminated = (status == DIVERGED_STATUS) & ~resetting
@@ -326,7 +330,8 @@ class TrackingVectorEnv(VectorEnv):
         else:
             terminated, truncated = status == DIVERGED_STATUS, status == ENDED_STATUS
         rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
-        rewards[resetting] = 0.0
+        if any_reset:
+            rewards[resetting] = 0.0
         if terminated.any():
             rewards[terminated & ~np.isfinite(arms.u).all(1)] = FAILED_REWARD  # torques not finite
         done = terminated | truncated
@@ -353,9 +358,9 @@ class TrackingVectorEnv(VectorEnv):
         return clip_observation(self.arms.obs, self._high)
 
     def _infos(self) -> dict:
-        B, k = self.num_envs, self.arms.k.copy()
-        ones = np.ones(B, bool)
-        return {"t": k * self.scenario.control.period, "_t": ones, "step": k, "_step": ones.copy()}
+        k = self.arms.k.copy()
+        ones = np.ones(self.num_envs, bool)
+        return {"t": k * self.scenario.control.period, "_t": ones, "step": k, "_step": ones}
 
     def _info(self, b: int) -> dict:
         k = int(self.arms.k[b])
