@@ -39,20 +39,28 @@ def test_equals_sync_vector_env_over_tracking_env(mode, actions):
     assert vec.observation_space == sync.observation_space
     assert vec.action_space == sync.action_space
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == mode
-    vec.action_space.seed(7)
-    ended = {"terminated": 0, "truncated": 0}
-    a, b = vec.reset(seed=11), sync.reset(seed=11)
+    steps = _lockstep(vec, sync, 200, action_seed=7, reset_seed=11)
+    assert all(vec.observation_space.contains(a[0]) for a in steps)
+    ended = {"terminated": sum(int(a[2].sum()) for a in steps),
+             "truncated": sum(int(a[3].sum()) for a in steps)}  # fmt: skip
+    assert ended["terminated"] > 0 and ended["truncated"] > 0, ended
+
+
+def _lockstep(vec, sync, steps: int, action_seed: int, reset_seed: int) -> list:
+    """Both envs reset and stepped with the same random actions, compared bit for bit at every
+    step; the vector env's step results, and both envs closed."""
+    vec.action_space.seed(action_seed)
+    a, b = vec.reset(seed=reset_seed), sync.reset(seed=reset_seed)
     assert data_equivalence(a, b, exact=True)
-    for _ in range(200):
+    results = []
+    for _ in range(steps):
         action = vec.action_space.sample()
         a, b = vec.step(action), sync.step(action)
         assert data_equivalence(a, b, exact=True), (a, b)
-        assert vec.observation_space.contains(a[0])
-        ended["terminated"] += int(a[2].sum())
-        ended["truncated"] += int(a[3].sum())
-    assert ended["terminated"] > 0 and ended["truncated"] > 0, ended
+        results.append(a)
     vec.close()
     sync.close()
+    return results
 
 
 def test_block_boundaries_change_nothing(monkeypatch):
@@ -64,15 +72,8 @@ def test_block_boundaries_change_nothing(monkeypatch):
 
     monkeypatch.setattr(arms, "Arms", functools.partial(arms.Arms, block=5))
     vec, sync = _pair(AutoresetMode.NEXT_STEP, NOISY, actions="torque")
-    vec.action_space.seed(3)
-    a, b = vec.reset(seed=2), sync.reset(seed=2)
-    assert data_equivalence(a, b, exact=True)
-    for _ in range(150):
-        action = vec.action_space.sample()
-        a, b = vec.step(action), sync.step(action)
-        assert data_equivalence(a, b, exact=True), (a, b)
-    vec.close()
-    sync.close()
+    steps = _lockstep(vec, sync, 150, action_seed=3, reset_seed=2)
+    assert sum(int(a[2].sum() + a[3].sum()) for a in steps) > 0  # episodes ended on the way
 
 
 def test_per_env_seeds_and_determinism():
