@@ -6,10 +6,13 @@
  * that each arm's rows equal those of its single run bit for bit (tests/test_lockstep.py).
  * Per arm: its own MjModel and MjData, its step k, its block of inputs and of rows.
  */
+#define _POSIX_C_SOURCE 200112L /* clock_gettime under -std=c99 */
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <time.h>
 
 typedef void (*mj_step_fn)(const void *m, void *d);
 
@@ -154,7 +157,9 @@ static void share(int64_t B, int64_t parts, int64_t index, int64_t *b0, int64_t 
  * for a worker); called and returning with the lock held. */
 static void work(ioc_pool *pool, int from_back) {
     while (pool->front <= pool->back) {
-        int64_t index = from_back ? pool->back-- : pool->front++, parts = pool->shares, b0, b1;
+        int64_t index = from_back ? __atomic_fetch_sub(&pool->back, 1, __ATOMIC_RELEASE)
+                                  : __atomic_fetch_add(&pool->front, 1, __ATOMIC_RELEASE);
+        int64_t parts = pool->shares, b0, b1;
         ioc_lock *L = pool->L;
         pthread_mutex_unlock(&pool->mu);
         share(L->B, parts, index, &b0, &b1);
@@ -166,10 +171,40 @@ static void work(ioc_pool *pool, int from_back) {
     }
 }
 
+/* Wait up to SPIN_NS for the next period's shares before sleeping on the condition: the
+ * caller's Python between two periods takes tens of microseconds, about what a sleeping thread
+ * takes to wake on a virtual machine (measured with 64 arms, alternated: the C step of a
+ * period a median of 219 us with the spin, 274 without; scripts/bench_vector_parts.py). The spin
+ * yields the core to any other runnable thread, so it costs nothing on a busy machine but
+ * the wake-up it saves. The shared indices are written with atomics for this lock-free read;
+ * the claim itself stays under the lock. Called and returning with the lock held. */
+#define SPIN_NS 200000
+static void spin(ioc_pool *pool) {
+    struct timespec t0, t;
+    pthread_mutex_unlock(&pool->mu);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int64_t i = 1;; i++) {
+        int64_t front = __atomic_load_n(&pool->front, __ATOMIC_ACQUIRE);
+        if (front <= __atomic_load_n(&pool->back, __ATOMIC_ACQUIRE) ||
+            __atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE))
+            break;
+#if defined(__x86_64__) || defined(__i386__)
+        __builtin_ia32_pause();
+#endif
+        if (i % 64 == 0) {
+            sched_yield();
+            clock_gettime(CLOCK_MONOTONIC, &t);
+            if ((t.tv_sec - t0.tv_sec) * 1000000000L + (t.tv_nsec - t0.tv_nsec) > SPIN_NS) break;
+        }
+    }
+    pthread_mutex_lock(&pool->mu);
+}
+
 static void *worker(void *p) {
     ioc_pool *pool = (ioc_pool *)p;
     pthread_mutex_lock(&pool->mu);
     for (;;) {
+        if (!pool->quit && pool->front > pool->back) spin(pool);
         while (!pool->quit && pool->front > pool->back) pthread_cond_wait(&pool->go, &pool->mu);
         if (pool->quit) break;
         work(pool, 1);
@@ -200,7 +235,7 @@ ioc_pool *ioc_pool_new(int64_t threads) {
 void ioc_pool_free(ioc_pool *pool) {
     if (!pool) return;
     pthread_mutex_lock(&pool->mu);
-    pool->quit = 1;
+    __atomic_store_n(&pool->quit, 1, __ATOMIC_RELEASE);
     pthread_cond_broadcast(&pool->go);
     pthread_mutex_unlock(&pool->mu);
     for (int64_t t = 1; t < pool->threads; t++) pthread_join(pool->th[t], NULL);
@@ -223,8 +258,9 @@ int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool, int64_t observe) {
     pool->L = L;
     pool->observe = observe;
     pool->shares = parts < L->B ? parts : L->B;
-    pool->front = pool->completed = pool->total = 0;
-    pool->back = pool->shares - 1;
+    pool->completed = pool->total = 0;
+    __atomic_store_n(&pool->front, 0, __ATOMIC_RELEASE);
+    __atomic_store_n(&pool->back, pool->shares - 1, __ATOMIC_RELEASE);
     pthread_cond_broadcast(&pool->go);
     work(pool, 0);
     while (pool->completed < pool->shares) pthread_cond_wait(&pool->done, &pool->mu);
