@@ -3,13 +3,11 @@
     python scripts/robustness_table.py runs/test_set/results.csv [--figure docs/test_set.png]
     python scripts/robustness_table.py --startup runs/test_set/results.csv
     python scripts/robustness_table.py --matrix robust runs/test_set/results.csv
-    python scripts/robustness_table.py --confusion runs/stability/results.csv
 
 Default: one row per case and controller, the RMS error of each joint over [5 s, 20 s] in mrad
 (median over seeds, with the range where seeds differ), the largest |torque| in N m, and how
 many runs diverged; ``--figure`` draws the same errors per case, log scale. ``--startup``: the
 settling time to 1 mrad and the peak torque of the cases whose name starts with "nominal".
-Confusion: the stability diagnosis (``ioc-mujoco check``) against what the runs did.
 """
 
 from __future__ import annotations
@@ -56,27 +54,6 @@ def robustness(rows: list[dict]) -> str:
             bad = sum(r["status"] != "ok" for r in rs)
             div = "no" if not bad else f"**yes, {bad} of {len(rs)}**"
             lines.append(f"| {case} | {ctl} | " + " | ".join(errs) + f" | {u} | {div} |")
-    return "\n".join(lines)
-
-
-def confusion(rows: list[dict]) -> str:
-    rs = [r for r in rows if r.get("predicted_stable") in ("true", "false")]
-    counts = {(p, d): 0 for p in ("true", "false") for d in (True, False)}
-    for r in rs:
-        counts[(r["predicted_stable"], r["status"] != "ok")] += 1
-    alarms = counts[("false", False)]
-    missed = [r["case"] for r in rs if r["predicted_stable"] == "true" and r["status"] != "ok"]
-    lines = [
-        f"Linear error model (spectral radius < 1 on every joint) against the outcome, "
-        f"{len(rs)} runs:",
-        "",
-        "| predicted | diverged | did not diverge |",
-        "|---|---|---|",
-        f"| stable | {counts[('true', True)]} | {counts[('true', False)]} |",
-        f"| unstable | {counts[('false', True)]} | {alarms} (false alarms) |",
-    ]
-    if missed:
-        lines += ["", "Predicted stable but diverged: " + "; ".join(missed)]
     return "\n".join(lines)
 
 
@@ -170,7 +147,6 @@ def main() -> None:
     print("versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
-    ap.add_argument("--confusion", action="store_true")
     ap.add_argument("--startup", action="store_true")
     ap.add_argument("--matrix", metavar="NAME_PART",
                     help="cases x the controllers whose name contains NAME_PART")  # fmt: skip
@@ -178,9 +154,7 @@ def main() -> None:
     args = ap.parse_args()
     with open(args.results, newline="") as f:
         rows = list(csv.DictReader(f))
-    if args.confusion:
-        print(confusion(rows))
-    elif args.startup:
+    if args.startup:
         print(startup(rows))
     elif args.matrix:
         print(matrix(rows, args.matrix))
