@@ -76,6 +76,37 @@ def test_block_boundaries_change_nothing(monkeypatch):
     assert sum(int(a[2].sum() + a[3].sum()) for a in steps) > 0  # episodes ended on the way
 
 
+@pytest.mark.parametrize("model", [None, "seven_joint_arm"])
+def test_rewards_and_observations_in_c_equal_numpy(model):
+    """The C outputs of a period (ioc_lock_outputs) bit for bit against env.reward and
+    env.clip_observation, on states and observations with NaN, infinities and values beyond
+    the bounds, for 2 and 7 joints (numpy sums fewer than 8 terms in index order)."""
+    from ioc_mujoco.env import FAILED_REWARD, clip_observation, reward
+
+    vec = TrackingVectorEnv(num_envs=9, model=model, overrides=["duration=0.01"])
+    vec.reset(seed=0)
+    arms, n, rng = vec.arms, vec.n, np.random.default_rng(4)
+    arms.state[:] = rng.normal(size=arms.state.shape) * 10.0 ** rng.integers(
+        -9, 9, arms.state.shape
+    )
+    arms.obs[:] = rng.normal(size=arms.obs.shape) * 10.0 ** rng.integers(-9, 9, arms.obs.shape)
+    arms.state[1, 0], arms.state[2, n] = np.nan, np.inf
+    arms.obs[3, 2 * n], arms.obs[4, 0], arms.obs[5, 1], arms.obs[6, 3 * n] = (
+        np.nan,
+        np.inf,
+        -np.inf,
+        1e300,
+    )
+    rewards, obs = np.empty(9), np.empty_like(arms.obs)
+    arms.outputs(vec._high, 0.01, FAILED_REWARD, rewards, obs)
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e300 squared, on purpose
+        expected = reward(arms.state, arms.obs[:, 2 * n :], 0.01)
+    np.testing.assert_array_equal(rewards, expected)
+    np.testing.assert_array_equal(obs, clip_observation(arms.obs, vec._high))
+    assert rewards[1] == rewards[2] == FAILED_REWARD and np.isfinite(obs).all()
+    vec.close()
+
+
 def test_per_env_seeds_and_determinism():
     env = TrackingVectorEnv(num_envs=4, overrides=NOISY)
     first, _ = env.reset(seed=[5, 6, 5, 6])

@@ -53,6 +53,9 @@ __all__ = ["ENV_ID", "TrackingEnv", "TrackingVectorEnv", "observation_bounds", "
 
 ACTIONS = ("normalized", "torque")
 FAILED_REWARD = -1e12  # the reward of a state that is not finite
+# numpy sums fewer terms than this one after the other, more in pairwise blocks: the vector
+# env's rewards come from C (the same order) below it, from numpy above
+NUMPY_PAIRWISE_SUM = 8
 
 
 def observation_bounds(s, limit_margin: float = 6.0) -> np.ndarray:
@@ -329,7 +332,12 @@ class TrackingVectorEnv(VectorEnv):
             truncated = (status == ENDED_STATUS) & ~resetting
         else:
             terminated, truncated = status == DIVERGED_STATUS, status == ENDED_STATUS
-        rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
+        if self.n < NUMPY_PAIRWISE_SUM:  # the same sums in C, in the same order
+            rewards, obs = np.empty(B), np.empty_like(arms.obs)
+            arms.outputs(self._high, self.velocity_weight, FAILED_REWARD, rewards, obs)
+        else:
+            rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
+            obs = None
         if any_reset:
             rewards[resetting] = 0.0
         if terminated.any():
@@ -343,9 +351,11 @@ class TrackingVectorEnv(VectorEnv):
                                                "final_info": self._info(b)}, int(b))  # fmt: skip
                 self._restart(int(b))
             infos.update(self._infos())
+            obs = None
         elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = done
-        return self._observations(), rewards, terminated, truncated, infos
+        return (self._observations() if obs is None else obs, rewards, terminated, truncated,
+                infos)  # fmt: skip
 
     def close_extras(self, **kwargs) -> None:
         for b in range(self.num_envs):

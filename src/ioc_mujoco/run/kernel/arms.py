@@ -157,6 +157,13 @@ class Arms:
         ended there are counted too; an arm given its next block is observed by the caller."""
         return self.lib.ioc_lock_step_all(self._ref, self._pool, int(observe))
 
+    def outputs(self, high: np.ndarray, velocity_weight: float, failed: float,
+                reward: np.ndarray, obs: np.ndarray) -> None:  # fmt: skip
+        """Every arm's reward and bounded observation into ``reward`` (B) and ``obs`` (B, 4n),
+        as ``env.reward`` and ``env.clip_observation`` give them (``lockstep.c``)."""
+        self.lib.ioc_lock_outputs(self._ref, _addr(high), velocity_weight, failed,
+                                  _addr(reward), _addr(obs))  # fmt: skip
+
     def close(self) -> None:
         if self._pool:
             self.lib.ioc_pool_free(self._pool)

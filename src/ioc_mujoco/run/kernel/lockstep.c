@@ -268,3 +268,36 @@ int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool, int64_t observe) {
     pthread_mutex_unlock(&pool->mu);
     return changed;
 }
+
+/* The vector env's per-period outputs for every arm, as env.reward and env.clip_observation
+ * compute them in numpy, operation for operation: the reward -(|q - q_ref|^2 + w |dq -
+ * dq_ref|^2) of the true state (``failed`` where that is not finite), the sums taken in index
+ * order (numpy's order for fewer than 8 terms, which the caller checks), and the measured
+ * observation with NaN as 0 and infinities as +-1e300, clipped to +-high. */
+void ioc_lock_outputs(const ioc_lock *L, const double *high, double w, double failed,
+                      double *reward, double *obs_out) {
+    int64_t n = L->n;
+    for (int64_t b = 0; b < L->B; b++) {
+        const double *st = L->state + b * 2 * n, *o = L->obs + b * 4 * n;
+        double s1 = 0.0, s2 = 0.0;
+        for (int64_t j = 0; j < n; j++) {
+            double e = st[j] - o[2 * n + j];
+            s1 += e * e;
+        }
+        for (int64_t j = 0; j < n; j++) {
+            double e = st[n + j] - o[3 * n + j];
+            s2 += e * e;
+        }
+        double err = s1 + w * s2;
+        reward[b] = fabs(err) < INFINITY ? -err : failed;
+        double *out = obs_out + b * 4 * n;
+        for (int64_t j = 0; j < 4 * n; j++) {
+            double v = o[j], h = high[j];
+            if (v != v) v = 0.0;
+            else if (v == INFINITY) v = 1e300;
+            else if (v == -INFINITY) v = -1e300;
+            v = v < -h ? -h : v;
+            out[j] = v > h ? h : v;
+        }
+    }
+}
