@@ -153,8 +153,9 @@ def load() -> ctypes.CDLL | None:
             getattr(lib, name).restype = ctypes.c_int64
             getattr(lib, name).argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
         lib.ioc_lock_outputs.restype = None
-        lib.ioc_lock_outputs.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                                         ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
+        lib.ioc_lock_outputs.argtypes = (
+            [ctypes.c_void_p] * 2 + [ctypes.c_double] * 2 + [ctypes.c_void_p] * 2
+        )
         lib.ioc_lock_step_all.restype = ctypes.c_int64
         lib.ioc_lock_step_all.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64]
         lib.ioc_pool_new.restype = ctypes.c_void_p
