@@ -30,10 +30,10 @@ def main() -> None:
     arms, in_c = vec.arms, [0.0]
     step = arms.step
 
-    def timed(observe=False):
+    def timed():
         t0 = time.perf_counter()
         try:
-            return step(observe)
+            return step()
         finally:
             in_c[0] += time.perf_counter() - t0
 

@@ -320,9 +320,7 @@ class TrackingVectorEnv(VectorEnv):
         torques(a, self.actions, self._limit, out=arms.u)
         resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping
         any_reset = resetting.any()
-        if any_reset:
-            resetting = resetting.copy()
-        if arms.step(observe=True):
+        if arms.step():
             self._settle()
         status = arms.status
         if any_reset:

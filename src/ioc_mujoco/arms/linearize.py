@@ -7,8 +7,8 @@ coupling between joints, in the controlled joints' coordinates [q (n), dq (n)] w
 torque as input (ctrl = torque / gear). ``mjd_transitionFD`` does the same for one step but
 refuses RK4, the plant's integrator. Passive joints start where the file puts them, at rest.
 Every perturbed period of every pose is stepped in one ``mujoco.rollout`` call: the same
-``mj_step`` calls from the same states, without a Python round trip each (19.5 against 3 ms
-for the default scenario's diagnosis).
+``mj_step`` calls from the same states, without a Python round trip each (the default
+scenario's 24 poses: 2.5 against 5.7 ms for a Python loop of ``mj_step``).
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list
                 interrupted = True
                 break
             controller(k, k * period, arms.obs, arms.u, arms.extra)
-            if arms.step(observe=True):  # and the next step observed
+            if arms.step():  # and the next step observed
                 settle()
             k += 1
     except KeyboardInterrupt:

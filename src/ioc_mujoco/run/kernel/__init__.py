@@ -157,7 +157,7 @@ def load() -> ctypes.CDLL | None:
             [ctypes.c_void_p] * 2 + [ctypes.c_double] * 2 + [ctypes.c_void_p] * 2
         )
         lib.ioc_lock_step_all.restype = ctypes.c_int64
-        lib.ioc_lock_step_all.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64]
+        lib.ioc_lock_step_all.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         lib.ioc_pool_new.restype = ctypes.c_void_p
         lib.ioc_pool_new.argtypes = [ctypes.c_int64]
         lib.ioc_pool_free.restype = None

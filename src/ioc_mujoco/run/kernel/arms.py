@@ -3,9 +3,9 @@
 
 ``Arms`` owns each arm's plant, inputs, row buffer and block, and the (B, .) arrays that the C
 functions read and write: ``obs`` (measured q, dq, then q_ref, dq_ref, per arm), ``state`` (the
-true q, dq) and ``u`` (the torques to hold). A period is ``observe()`` (the state at each arm's
-step), the caller's controller filling ``u``, then ``step()`` (clip, log, mj_step substeps on a
-pool of threads).
+true q, dq) and ``u`` (the torques to hold). A run starts with ``observe()`` (the state at
+each arm's step); a period is the caller's controller filling ``u``, then ``step()`` (clip,
+log, mj_step substeps and the next observation, on a pool of threads).
 Each arm keeps its own step count, so arms can restart independently (autoreset).
 """
 
@@ -150,12 +150,12 @@ class Arms:
         how many ended (last step, or divergence)."""
         return self.lib.ioc_lock_observe(self._ref, b0, self.B if b1 is None else b1)
 
-    def step(self, observe: bool = False) -> int:
-        """Hold ``u`` over one period on every running arm; returns how many ended (torques
-        not finite) or used up their block (``NEEDS_BLOCK``). With ``observe``, the arms
-        still running are then observed (``observe()``) on the same threads, and those that
-        ended there are counted too; an arm given its next block is observed by the caller."""
-        return self.lib.ioc_lock_step_all(self._ref, self._pool, int(observe))
+    def step(self) -> int:
+        """Hold ``u`` over one period on every running arm, then observe (``observe()``) the
+        arms still running on the same threads; returns how many ended (torques not finite,
+        last step or divergence) or used up their block (``NEEDS_BLOCK``). An arm given its
+        next block is observed by the caller."""
+        return self.lib.ioc_lock_step_all(self._ref, self._pool)
 
     def outputs(self, high: np.ndarray, velocity_weight: float, failed: float,
                 reward: np.ndarray, obs: np.ndarray) -> None:  # fmt: skip

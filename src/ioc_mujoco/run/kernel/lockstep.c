@@ -144,7 +144,7 @@ typedef struct {
     pthread_t th[MAX_THREADS];
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    int64_t shares, front, back, completed, total, quit, observe; /* unclaimed: front..back */
+    int64_t shares, front, back, completed, total, quit; /* unclaimed: front..back */
     ioc_lock *L;
 } ioc_pool;
 
@@ -164,7 +164,7 @@ static void work(ioc_pool *pool, int from_back) {
         pthread_mutex_unlock(&pool->mu);
         share(L->B, parts, index, &b0, &b1);
         int64_t changed = ioc_lock_step(L, b0, b1);
-        if (pool->observe) changed += ioc_lock_observe(L, b0, b1);
+        changed += ioc_lock_observe(L, b0, b1);
         pthread_mutex_lock(&pool->mu);
         pool->total += changed;
         if (++pool->completed == pool->shares) pthread_cond_signal(&pool->done);
@@ -245,18 +245,17 @@ void ioc_pool_free(ioc_pool *pool) {
     free(pool);
 }
 
-/* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread);
- * with ``observe``, each arm still running is then observed at its new step by the same
- * thread (ioc_lock_observe), so that the observation runs in parallel too. */
-int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool, int64_t observe) {
+/* ioc_lock_step over all arms, shared among the pool's threads (pool NULL: this thread),
+ * each arm still running then observed at its new step by the same thread
+ * (ioc_lock_observe), so that the observation runs in parallel too. */
+int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool) {
     if (!pool || L->B < pool->threads) {
-        int64_t changed = ioc_lock_step(L, 0, L->B);
-        return observe ? changed + ioc_lock_observe(L, 0, L->B) : changed;
+        int64_t changed = ioc_lock_step(L, 0, L->B); /* before the observation, in sequence */
+        return changed + ioc_lock_observe(L, 0, L->B);
     }
     int64_t parts = pool->threads * SHARES_PER_THREAD;
     pthread_mutex_lock(&pool->mu);
     pool->L = L;
-    pool->observe = observe;
     pool->shares = parts < L->B ? parts : L->B;
     pool->completed = pool->total = 0;
     __atomic_store_n(&pool->front, 0, __ATOMIC_RELEASE);
