@@ -28,16 +28,16 @@ def main() -> None:
     vec = TrackingVectorEnv(num_envs=B, scenario=s, actions="torque")
     sync = SyncVectorEnv([lambda: TrackingEnv(s, actions="torque") for _ in range(B)])
     arms, in_c = vec.arms, [0.0]
-    step = arms.step
+    into_c = arms.act  # the env's one call into C a period: torques, physics, observation
 
-    def timed():
+    def timed(*args):
         t0 = time.perf_counter()
         try:
-            return step()
+            return into_c(*args)
         finally:
             in_c[0] += time.perf_counter() - t0
 
-    arms.step = timed
+    arms.act = timed
     sync_steps = s.steps // 10
     for _ in range(args.repeats):
         in_c[0] = 0.0

@@ -77,11 +77,13 @@ def test_block_boundaries_change_nothing(monkeypatch):
 
 
 @pytest.mark.parametrize("model", [None, "seven_joint_arm"])
-def test_rewards_and_observations_in_c_equal_numpy(model):
+def test_rewards_observations_and_flags_in_c_equal_numpy(model):
     """The C outputs of a period (ioc_lock_outputs) bit for bit against env.reward and
     env.clip_observation, on states and observations with NaN, infinities and values beyond
-    the bounds, for 2 and 7 joints (numpy sums fewer than 8 terms in index order)."""
+    the bounds, for 2 and 7 joints (numpy sums fewer than 8 terms in index order); the flags
+    and the rewards of resetting envs and of torques that are not finite."""
     from ioc_mujoco.env import FAILED_REWARD, clip_observation, reward
+    from ioc_mujoco.run.kernel.arms import DIVERGED, ENDED, RUNNING, address
 
     vec = TrackingVectorEnv(num_envs=9, model=model, overrides=["duration=0.01"])
     vec.reset(seed=0)
@@ -97,13 +99,49 @@ def test_rewards_and_observations_in_c_equal_numpy(model):
         -np.inf,
         1e300,
     )
-    rewards, obs = np.empty(9), np.empty_like(arms.obs)
-    arms.outputs(vec._high, 0.01, FAILED_REWARD, rewards, obs)
+    arms.status[:] = [RUNNING, DIVERGED, DIVERGED, ENDED, DIVERGED, ENDED, RUNNING, DIVERGED, 0]
+    arms.u[:] = 1.0
+    arms.u[4, 0], arms.u[7, n - 1] = np.nan, -np.inf  # 4: resetting; 7: failed torques
+    resetting = np.zeros(9, bool)
+    resetting[[4, 5]] = True
     with np.errstate(over="ignore", invalid="ignore"):  # 1e300 squared, on purpose
-        expected = reward(arms.state, arms.obs[:, 2 * n :], 0.01)
-    np.testing.assert_array_equal(rewards, expected)
-    np.testing.assert_array_equal(obs, clip_observation(arms.obs, vec._high))
+        numpy_rewards = reward(arms.state, arms.obs[:, 2 * n :], 0.01)
+    expected = numpy_rewards.copy()
+    expected[[4, 5]], expected[7] = 0.0, FAILED_REWARD
+    for given in (None, numpy_rewards):  # given: numpy's sums (n >= 8)
+        rewards, obs, terminated, truncated, done, n_done = arms.outputs(
+            address(vec._high), 0.01, FAILED_REWARD, address(resetting), given
+        )
+        np.testing.assert_array_equal(rewards, expected)
+        np.testing.assert_array_equal(obs, clip_observation(arms.obs, vec._high))
+        assert np.flatnonzero(terminated).tolist() == [1, 2, 7]
+        assert np.flatnonzero(truncated).tolist() == [3]
+        assert (done == terminated | truncated).all() and n_done == 4
     assert rewards[1] == rewards[2] == FAILED_REWARD and np.isfinite(obs).all()
+    vec.close()
+
+
+@pytest.mark.parametrize("actions", ["normalized", "torque"])
+def test_torques_in_c_equal_numpy(actions):
+    """The C torques of the vector env's actions (ioc_lock_act) bit for bit against
+    env.torques, on NaN, infinities, signed zeros and values beyond the bounds, with finite,
+    zero and infinite limits."""
+    from ioc_mujoco.env import torques
+
+    vec = TrackingVectorEnv(num_envs=64, overrides=["duration=0.01"], actions=actions)
+    vec.reset(seed=0)
+    arms, rng = vec.arms, np.random.default_rng(5)
+    limit = arms._a["limit"]  # the context's own array
+    limit[:] = rng.choice([0.0, 0.5, 15.0, 150.0, np.inf], size=limit.shape)
+    a = rng.normal(size=(64, 2)) * 10.0 ** rng.integers(-3, 4, (64, 2))
+    a.flat[rng.choice(a.size, 40, replace=False)] = rng.choice(
+        [np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 150.0, -150.0], 40
+    )
+    with np.errstate(invalid="ignore"):  # 0 x inf, on purpose
+        expected = torques(a, actions, limit)
+    arms.act(a, actions == "normalized")
+    np.testing.assert_array_equal(arms.u, expected)
+    assert (np.signbit(arms.u) == np.signbit(expected)).all()  # zeros of the same sign
     vec.close()
 
 

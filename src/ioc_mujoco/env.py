@@ -43,9 +43,8 @@ from .control.protocol import N_DIAGNOSTICS
 from .errors import UserError
 from .plants import make_plant, make_plants
 from .run.inputs import StepInputs
-from .run.kernel.arms import DIVERGED as DIVERGED_STATUS
-from .run.kernel.arms import ENDED as ENDED_STATUS
 from .run.kernel.arms import NEEDS_BLOCK as NEEDS_BLOCK_STATUS
+from .run.kernel.arms import address as _address
 from .run.loop import BLOCK, columns, hand_over
 from .scenario import with_changes
 
@@ -279,7 +278,7 @@ class TrackingVectorEnv(VectorEnv):
             s, plants[0].torque_limit, actions)  # fmt: skip
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._high = self.single_observation_space.high
+        self._high = np.ascontiguousarray(self.single_observation_space.high, dtype=np.float64)
         self.actions, self.velocity_weight = actions, float(velocity_weight)
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
@@ -289,6 +288,10 @@ class TrackingVectorEnv(VectorEnv):
         self._sinks: list[list] = [[] for _ in range(num_envs)]
         self._handed = np.zeros(num_envs, bool)  # the episode's last rows handed over
         self._autoreset = np.zeros(num_envs, bool)
+        self._resetting = 0  # how many envs _autoreset holds
+        self._high_address = _address(self._high)
+        self._all = np.ones(num_envs, bool)  # the infos' masks, read-only as they are shared
+        self._all.flags.writeable = False
         self._started = False
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -309,6 +312,7 @@ class TrackingVectorEnv(VectorEnv):
         for b in np.flatnonzero(mask):
             self._restart(int(b), seeds[b])
         self._autoreset[mask] = False
+        self._resetting = int(self._autoreset.sum())
         self._started = True
         return self._observations(), self._infos()
 
@@ -316,44 +320,31 @@ class TrackingVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("TrackingVectorEnv: call reset() before step()")
         arms, B = self.arms, self.num_envs
-        a = np.asarray(actions, dtype=np.float64).reshape(B, self.n)
-        torques(a, self.actions, self._limit, out=arms.u)
+        a = np.ascontiguousarray(actions, dtype=np.float64).reshape(B, self.n)
         resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping
-        any_reset = resetting.any()
-        if arms.step():
+        if arms.act(a, self.actions == "normalized"):  # torques as env.torques gives them
             self._settle()
-        status = arms.status
-        if any_reset:
+        if self._resetting:
             for b in np.flatnonzero(resetting):
                 self._restart(int(b))
-            terminated = (status == DIVERGED_STATUS) & ~resetting
-            truncated = (status == ENDED_STATUS) & ~resetting
-        else:
-            terminated, truncated = status == DIVERGED_STATUS, status == ENDED_STATUS
-        if self.n < NUMPY_PAIRWISE_SUM:  # the same sums in C, in the same order
-            rewards, obs = np.empty(B), np.empty_like(arms.obs)
-            arms.outputs(self._high, self.velocity_weight, FAILED_REWARD, rewards, obs)
-        else:
+        rewards = None  # the same sums in C below NUMPY_PAIRWISE_SUM, in the same order
+        if self.n >= NUMPY_PAIRWISE_SUM:
             rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
-            obs = None
-        if any_reset:
-            rewards[resetting] = 0.0
-        if terminated.any():
-            rewards[terminated & ~np.isfinite(arms.u).all(1)] = FAILED_REWARD  # torques not finite
-        done = terminated | truncated
+        rewards, obs, terminated, truncated, done, n_done = arms.outputs(
+            self._high_address, self.velocity_weight, FAILED_REWARD, _address(resetting), rewards
+        )
         infos = self._infos()
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            final_obs = self._observations()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and n_done:
+            final_obs = obs
             for b in np.flatnonzero(done):
                 infos = self._add_info(infos, {"final_obs": final_obs[b],
                                                "final_info": self._info(b)}, int(b))  # fmt: skip
                 self._restart(int(b))
             infos.update(self._infos())
-            obs = None
+            obs = self._observations()
         elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._autoreset = done
-        return (self._observations() if obs is None else obs, rewards, terminated, truncated,
-                infos)  # fmt: skip
+            self._autoreset, self._resetting = done, n_done
+        return obs, rewards, terminated, truncated, infos
 
     def close_extras(self, **kwargs) -> None:
         for b in range(self.num_envs):
@@ -366,8 +357,7 @@ class TrackingVectorEnv(VectorEnv):
         return clip_observation(self.arms.obs, self._high)
 
     def _infos(self) -> dict:
-        k = self.arms.k.copy()
-        ones = np.ones(self.num_envs, bool)
+        k, ones = self.arms.k.copy(), self._all
         return {"t": k * self.scenario.control.period, "_t": ones, "step": k, "_step": ones}
 
     def _info(self, b: int) -> dict:

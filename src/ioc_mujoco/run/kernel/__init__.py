@@ -152,10 +152,12 @@ def load() -> ctypes.CDLL | None:
         for name in ("ioc_lock_observe", "ioc_lock_step"):
             getattr(lib, name).restype = ctypes.c_int64
             getattr(lib, name).argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
-        lib.ioc_lock_outputs.restype = None
-        lib.ioc_lock_outputs.argtypes = (
-            [ctypes.c_void_p] * 2 + [ctypes.c_double] * 2 + [ctypes.c_void_p] * 2
-        )
+        lib.ioc_lock_outputs.restype = ctypes.c_int64
+        lib.ioc_lock_outputs.argtypes = ([ctypes.c_void_p] * 2 + [ctypes.c_double] * 2
+                                         + [ctypes.c_void_p, ctypes.c_int64]
+                                         + [ctypes.c_void_p] * 5)  # fmt: skip
+        lib.ioc_lock_act.restype = ctypes.c_int64
+        lib.ioc_lock_act.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64]
         lib.ioc_lock_step_all.restype = ctypes.c_int64
         lib.ioc_lock_step_all.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         lib.ioc_pool_new.restype = ctypes.c_void_p

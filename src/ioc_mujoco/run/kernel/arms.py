@@ -43,7 +43,8 @@ class Lock(ctypes.Structure):
     ]  # fmt: skip
 
 
-def _addr(a: np.ndarray) -> int:
+def address(a: np.ndarray) -> int:
+    """Where a's data starts (for the C functions, which take addresses)."""
     return a.ctypes.data
 
 
@@ -70,10 +71,10 @@ class Arms:
         self._a = a = {  # the arrays the context points into (kept alive here)
             "model": np.array([p.model._address for p in plants], np.uintp),
             "data": np.array([p.data._address for p in plants], np.uintp),
-            "qpos": np.array([_addr(p.data.qpos) for p in plants], np.uintp),
-            "qvel": np.array([_addr(p.data.qvel) for p in plants], np.uintp),
-            "ctrl": np.array([_addr(p.data.ctrl) for p in plants], np.uintp),
-            "qfrc_applied": np.array([_addr(p.data.qfrc_applied) for p in plants], np.uintp),
+            "qpos": np.array([address(p.data.qpos) for p in plants], np.uintp),
+            "qvel": np.array([address(p.data.qvel) for p in plants], np.uintp),
+            "ctrl": np.array([address(p.data.ctrl) for p in plants], np.uintp),
+            "qfrc_applied": np.array([address(p.data.qfrc_applied) for p in plants], np.uintp),
             "simple": i64([x.simple for x in lay]),
             "qadr": i64([x.qpos_adr for x in lay]), "dadr": i64([x.dof_adr for x in lay]),
             "act": i64([x.actuators for x in lay]),
@@ -93,7 +94,7 @@ class Arms:
         self.extra = a["extra"]
         self.ctx = Lock(B=B, n=n, cols=cols, substeps=plants[0].n_substeps, n_extra=n_extra,
                         mj_step=lib.mj_step_address,
-                        **{name: _addr(v) for name, v in a.items()})  # fmt: skip
+                        **{name: address(v) for name, v in a.items()})  # fmt: skip
         self._ref = ctypes.addressof(self.ctx)
         self.buf = [np.full((block, cols), math.nan) for _ in range(B)]
         self.inputs = [StepInputs(s) for s in scenarios]
@@ -134,7 +135,7 @@ class Arms:
             keep["dist"] = f64(feed.disturbance)
         a = self._a
         for name in ("rows", "q_ref", "dq_ref", "noise_q", "noise_dq", "dist"):
-            a[name][b] = _addr(keep[name]) if name in keep else 0
+            a[name][b] = address(keep[name]) if name in keep else 0
         a["lo"][b], a["hi"][b] = lo, hi
         self._keep[b], self.feed[b] = keep, feed
         self.status[b] = RUNNING
@@ -157,12 +158,30 @@ class Arms:
         next block is observed by the caller."""
         return self.lib.ioc_lock_step_all(self._ref, self._pool)
 
-    def outputs(self, high: np.ndarray, velocity_weight: float, failed: float,
-                reward: np.ndarray, obs: np.ndarray) -> None:  # fmt: skip
-        """Every arm's reward and bounded observation into ``reward`` (B) and ``obs`` (B, 4n),
-        as ``env.reward`` and ``env.clip_observation`` give them (``lockstep.c``)."""
-        self.lib.ioc_lock_outputs(self._ref, _addr(high), velocity_weight, failed,
-                                  _addr(reward), _addr(obs))  # fmt: skip
+    def act(self, actions: np.ndarray, normalized: bool) -> int:
+        """``u`` from the vector env's actions (B, n), as ``env.torques`` gives it, then
+        ``step()``; returns what ``step()`` returns."""
+        return self.lib.ioc_lock_act(self._ref, self._pool, address(actions), int(normalized))
+
+    def outputs(self, high: int, velocity_weight: float, failed: float, resetting: int,
+                rewards: np.ndarray | None = None) -> tuple:  # fmt: skip
+        """The vector env's outputs of a period (``lockstep.c``), in new arrays: every arm's
+        reward (B) as ``env.reward`` gives it (or ``rewards``), 0 for the arms in
+        ``resetting`` and ``failed`` for torques that are not finite; its bounded observation
+        (B, 4n) as ``env.clip_observation`` gives it; the terminated, truncated and done flags
+        of the arms not resetting, and the number done. ``high`` (4n) and ``resetting`` (B
+        bools) are addresses: the caller keeps those arrays."""
+        B, m = self.B, 4 * self.n
+        buf, flags = np.empty(B * (m + 1)), np.empty(3 * B, bool)  # one allocation each
+        fa, ba = address(buf), address(flags)
+        reward = buf[B * m :]
+        if rewards is not None:
+            reward[:] = rewards
+        n_done = self.lib.ioc_lock_outputs(self._ref, high, velocity_weight, failed, resetting,
+                                           rewards is None, fa + 8 * B * m, fa, ba, ba + B,
+                                           ba + 2 * B)  # fmt: skip
+        obs, (terminated, truncated, done) = buf[: B * m].reshape(B, m), flags.reshape(3, B)
+        return reward, obs, terminated, truncated, done, n_done
 
     def close(self) -> None:
         if self._pool:

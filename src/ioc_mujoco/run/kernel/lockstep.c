@@ -130,87 +130,108 @@ int64_t ioc_lock_step(ioc_lock *L, int64_t b0, int64_t b1) {
     return changed;
 }
 
-/* A pool of worker threads for ioc_lock_step. A period's arms are cut into shares that the
- * caller's thread and the workers claim one at a time: a worker that wakes late (a busy
- * machine) finds the shares taken and goes back to sleep, so the pool is never much slower
- * than the caller's thread alone. The caller claims from the first share on, the workers from
- * the last one back, so that from period to period an arm tends to stay on the same core and
- * in its cache. Which thread steps an arm changes none of its numbers. */
+/* A pool of worker threads for ioc_lock_step. A period's arms are cut into small shares
+ * that the caller's thread and the workers claim one at a time, without a lock: the caller
+ * from the first share on, the workers from the last one back, so that from period to period
+ * an arm tends to stay on the same core and in its cache. The unclaimed shares front..back
+ * are one atomic word (front in the low half, back in the high half), claimed by
+ * compare-and-swap. A worker that wakes late (a busy machine) finds the shares taken and
+ * waits again, so the pool is never much slower than the caller's thread alone. The caller
+ * waits for the last share by spinning, not on a condition: a sleeping thread takes tens of
+ * microseconds to wake on a virtual machine, a tenth of a 64-arm period. Which thread steps
+ * an arm changes none of its numbers. */
 #define MAX_THREADS 64
-#define SHARES_PER_THREAD 4
+#define ARMS_PER_SHARE 2 /* about 10 us of two-link physics: the claims' cost stays small */
 
 typedef struct {
     int64_t threads; /* the caller's thread included */
     pthread_t th[MAX_THREADS];
-    pthread_mutex_t mu;
-    pthread_cond_t go, done;
-    int64_t shares, front, back, completed, total, quit; /* unclaimed: front..back */
+    pthread_mutex_t mu; /* for sleeping workers only */
+    pthread_cond_t go;
+    uint64_t range; /* unclaimed shares: front | back << 32, empty when front > back */
+    int64_t shares, completed, total, quit;
     ioc_lock *L;
 } ioc_pool;
+
+#define FRONT(r) ((int64_t)(int32_t)(uint32_t)(r))
+#define BACK(r) ((int64_t)(int32_t)(uint32_t)((r) >> 32))
+#define RANGE(f, b) ((uint64_t)(uint32_t)(int32_t)(f) | ((uint64_t)(uint32_t)(int32_t)(b) << 32))
+#define EMPTY RANGE(0, -1)
+
+static int has_shares(ioc_pool *pool) {
+    uint64_t r = __atomic_load_n(&pool->range, __ATOMIC_ACQUIRE);
+    return FRONT(r) <= BACK(r);
+}
+
+/* The next share from the front (the caller) or the back (a worker), or -1 if none is left. */
+static int64_t claim(ioc_pool *pool, int from_back) {
+    uint64_t r = __atomic_load_n(&pool->range, __ATOMIC_ACQUIRE);
+    for (;;) {
+        int64_t f = FRONT(r), b = BACK(r);
+        if (f > b) return -1;
+        uint64_t next = from_back ? RANGE(f, b - 1) : RANGE(f + 1, b);
+        if (__atomic_compare_exchange_n(&pool->range, &r, next, 1, __ATOMIC_ACQ_REL,
+                                        __ATOMIC_ACQUIRE))
+            return from_back ? b : f;
+    }
+}
 
 static void share(int64_t B, int64_t parts, int64_t index, int64_t *b0, int64_t *b1) {
     *b0 = B * index / parts;
     *b1 = B * (index + 1) / parts;
 }
 
-/* Claim and step shares until none is left (from the front for the caller, from the back
- * for a worker); called and returning with the lock held. */
+/* Claim and step shares until none is left. The period's context is read after a claim,
+ * which orders it after the caller's publication of that period. */
 static void work(ioc_pool *pool, int from_back) {
-    while (pool->front <= pool->back) {
-        int64_t index = from_back ? __atomic_fetch_sub(&pool->back, 1, __ATOMIC_RELEASE)
-                                  : __atomic_fetch_add(&pool->front, 1, __ATOMIC_RELEASE);
-        int64_t parts = pool->shares, b0, b1;
+    int64_t index;
+    while ((index = claim(pool, from_back)) >= 0) {
         ioc_lock *L = pool->L;
-        pthread_mutex_unlock(&pool->mu);
-        share(L->B, parts, index, &b0, &b1);
+        int64_t b0, b1;
+        share(L->B, pool->shares, index, &b0, &b1);
         int64_t changed = ioc_lock_step(L, b0, b1);
         changed += ioc_lock_observe(L, b0, b1);
-        pthread_mutex_lock(&pool->mu);
-        pool->total += changed;
-        if (++pool->completed == pool->shares) pthread_cond_signal(&pool->done);
+        __atomic_fetch_add(&pool->total, changed, __ATOMIC_RELAXED);
+        __atomic_fetch_add(&pool->completed, 1, __ATOMIC_RELEASE);
     }
 }
 
-/* Wait up to SPIN_NS for the next period's shares before sleeping on the condition: the
- * caller's Python between two periods takes tens of microseconds, about what a sleeping thread
- * takes to wake on a virtual machine (measured with 64 arms, alternated: the C step of a
- * period a median of 219 us with the spin, 274 without; scripts/bench_vector_parts.py). The spin
- * yields the core to any other runnable thread, so it costs nothing on a busy machine but
- * the wake-up it saves. The shared indices are written with atomics for this lock-free read;
- * the claim itself stays under the lock. Called and returning with the lock held. */
-#define SPIN_NS 200000
-static void spin(ioc_pool *pool) {
-    struct timespec t0, t;
-    pthread_mutex_unlock(&pool->mu);
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (int64_t i = 1;; i++) {
-        int64_t front = __atomic_load_n(&pool->front, __ATOMIC_ACQUIRE);
-        if (front <= __atomic_load_n(&pool->back, __ATOMIC_ACQUIRE) ||
-            __atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE))
-            break;
+static void relax(int64_t i) {
 #if defined(__x86_64__) || defined(__i386__)
-        __builtin_ia32_pause();
+    __builtin_ia32_pause();
 #endif
-        if (i % 64 == 0) {
-            sched_yield();
-            clock_gettime(CLOCK_MONOTONIC, &t);
-            if ((t.tv_sec - t0.tv_sec) * 1000000000L + (t.tv_nsec - t0.tv_nsec) > SPIN_NS) break;
-        }
-    }
-    pthread_mutex_lock(&pool->mu);
+    if (i % 64 == 0) sched_yield(); /* the core to any other runnable thread */
 }
 
+static int64_t elapsed_ns(const struct timespec *t0) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (t.tv_sec - t0->tv_sec) * 1000000000L + (t.tv_nsec - t0->tv_nsec);
+}
+
+/* A worker waits up to SPIN_NS for the next period's shares before sleeping on the condition:
+ * the caller's Python between two periods takes tens of microseconds, about what a sleeping
+ * thread takes to wake on a virtual machine. The spin yields the core to any other runnable
+ * thread, so it costs nothing on a busy machine but the wake-up it saves. */
+#define SPIN_NS 200000
 static void *worker(void *p) {
     ioc_pool *pool = (ioc_pool *)p;
-    pthread_mutex_lock(&pool->mu);
     for (;;) {
-        if (!pool->quit && pool->front > pool->back) spin(pool);
-        while (!pool->quit && pool->front > pool->back) pthread_cond_wait(&pool->go, &pool->mu);
-        if (pool->quit) break;
+        struct timespec t0;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (int64_t i = 1; !has_shares(pool) && !__atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE);
+             i++) {
+            relax(i);
+            if (i % 64 == 0 && elapsed_ns(&t0) > SPIN_NS) {
+                pthread_mutex_lock(&pool->mu); /* the caller publishes under this lock */
+                while (!has_shares(pool) && !__atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE))
+                    pthread_cond_wait(&pool->go, &pool->mu);
+                pthread_mutex_unlock(&pool->mu);
+            }
+        }
+        if (__atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE)) return NULL;
         work(pool, 1);
     }
-    pthread_mutex_unlock(&pool->mu);
-    return NULL;
 }
 
 ioc_pool *ioc_pool_new(int64_t threads) {
@@ -218,11 +239,10 @@ ioc_pool *ioc_pool_new(int64_t threads) {
     if (threads > MAX_THREADS) threads = MAX_THREADS;
     ioc_pool *pool = calloc(1, sizeof(ioc_pool));
     if (!pool) return NULL;
-    pool->back = -1; /* no share to claim yet */
+    pool->range = EMPTY;
     pool->threads = threads;
     pthread_mutex_init(&pool->mu, NULL);
     pthread_cond_init(&pool->go, NULL);
-    pthread_cond_init(&pool->done, NULL);
     for (int64_t t = 1; t < threads; t++) {
         if (pthread_create(&pool->th[t], NULL, worker, pool) != 0) {
             pool->threads = t; /* the ones started so far */
@@ -241,7 +261,6 @@ void ioc_pool_free(ioc_pool *pool) {
     for (int64_t t = 1; t < pool->threads; t++) pthread_join(pool->th[t], NULL);
     pthread_mutex_destroy(&pool->mu);
     pthread_cond_destroy(&pool->go);
-    pthread_cond_destroy(&pool->done);
     free(pool);
 }
 
@@ -253,42 +272,83 @@ int64_t ioc_lock_step_all(ioc_lock *L, ioc_pool *pool) {
         int64_t changed = ioc_lock_step(L, 0, L->B); /* before the observation, in sequence */
         return changed + ioc_lock_observe(L, 0, L->B);
     }
-    int64_t parts = pool->threads * SHARES_PER_THREAD;
-    pthread_mutex_lock(&pool->mu);
+    int64_t shares = (L->B + ARMS_PER_SHARE - 1) / ARMS_PER_SHARE;
+    if (shares < pool->threads) shares = pool->threads;
     pool->L = L;
-    pool->shares = parts < L->B ? parts : L->B;
-    pool->completed = pool->total = 0;
-    __atomic_store_n(&pool->front, 0, __ATOMIC_RELEASE);
-    __atomic_store_n(&pool->back, pool->shares - 1, __ATOMIC_RELEASE);
+    pool->shares = shares;
+    __atomic_store_n(&pool->total, 0, __ATOMIC_RELAXED);
+    __atomic_store_n(&pool->completed, 0, __ATOMIC_RELAXED);
+    pthread_mutex_lock(&pool->mu); /* a worker about to sleep sees the shares or the signal */
+    __atomic_store_n(&pool->range, RANGE(0, shares - 1), __ATOMIC_RELEASE);
     pthread_cond_broadcast(&pool->go);
-    work(pool, 0);
-    while (pool->completed < pool->shares) pthread_cond_wait(&pool->done, &pool->mu);
-    int64_t changed = pool->total;
     pthread_mutex_unlock(&pool->mu);
-    return changed;
+    work(pool, 0);
+    for (int64_t i = 1; __atomic_load_n(&pool->completed, __ATOMIC_ACQUIRE) < shares; i++)
+        relax(i);
+    return __atomic_load_n(&pool->total, __ATOMIC_RELAXED);
 }
 
-/* The vector env's per-period outputs for every arm, as env.reward and env.clip_observation
- * compute them in numpy, operation for operation: the reward -(|q - q_ref|^2 + w |dq -
- * dq_ref|^2) of the true state (``failed`` where that is not finite), the sums taken in index
- * order (numpy's order for fewer than 8 terms, which the caller checks), and the measured
- * observation with NaN as 0 and infinities as +-1e300, clipped to +-high. */
-void ioc_lock_outputs(const ioc_lock *L, const double *high, double w, double failed,
-                      double *reward, double *obs_out) {
-    int64_t n = L->n;
+/* np.clip(v, lo, hi) for doubles, comparison for comparison (numpy's _NPY_CLIP: NaN kept,
+ * and a bound returned where v equals it, which decides the sign of a zero). */
+static double np_clip(double v, double lo, double hi) {
+    if (v != v) return v;
+    v = v > lo ? v : lo;
+    return v < hi ? v : hi;
+}
+
+/* The vector env's torques from its actions (B, n), as env.torques computes them in numpy,
+ * then ioc_lock_step_all: ``normalized`` actions are fractions of the limits, clipped to
+ * [-1, 1] and scaled; the others are torques, clipped to the limits. */
+int64_t ioc_lock_act(ioc_lock *L, ioc_pool *pool, const double *a, int64_t normalized) {
+    double *u = (double *)L->u;
+    for (int64_t i = 0; i < L->B * L->n; i++) {
+        double l = L->limit[i];
+        u[i] = normalized ? np_clip(a[i], -1.0, 1.0) * l : np_clip(a[i], -l, l);
+    }
+    return ioc_lock_step_all(L, pool);
+}
+
+/* The vector env's per-period outputs for every arm, as its numpy code would give them
+ * (env.reward, env.clip_observation), operation for operation:
+ * - with ``sum_rewards``, the reward -(|q - q_ref|^2 + w |dq - dq_ref|^2) of the true state
+ *   (``failed`` where that is not finite), the sums taken in index order (numpy's order for
+ *   fewer than 8 terms, which the caller checks); without, ``reward`` holds the rewards;
+ * - the terminated (diverged) and truncated (last step) flags, and their union ``done``, of
+ *   the arms not in ``resetting`` (their reward 0: they reset instead of stepping); an arm
+ *   terminated by torques that are not finite gets ``failed``;
+ * - the measured observation with NaN as 0 and infinities as +-1e300, clipped to +-high.
+ * Returns the number of arms done. */
+int64_t ioc_lock_outputs(const ioc_lock *L, const double *high, double w, double failed,
+                         const uint8_t *resetting, int64_t sum_rewards, double *reward,
+                         double *obs_out, uint8_t *terminated, uint8_t *truncated,
+                         uint8_t *done) {
+    int64_t n = L->n, n_done = 0;
     for (int64_t b = 0; b < L->B; b++) {
-        const double *st = L->state + b * 2 * n, *o = L->obs + b * 4 * n;
-        double s1 = 0.0, s2 = 0.0;
-        for (int64_t j = 0; j < n; j++) {
-            double e = st[j] - o[2 * n + j];
-            s1 += e * e;
+        const double *st = L->state + b * 2 * n, *o = L->obs + b * 4 * n, *u = L->u + b * n;
+        if (sum_rewards) {
+            double s1 = 0.0, s2 = 0.0;
+            for (int64_t j = 0; j < n; j++) {
+                double e = st[j] - o[2 * n + j];
+                s1 += e * e;
+            }
+            for (int64_t j = 0; j < n; j++) {
+                double e = st[n + j] - o[3 * n + j];
+                s2 += e * e;
+            }
+            double err = s1 + w * s2;
+            reward[b] = fabs(err) < INFINITY ? -err : failed;
         }
-        for (int64_t j = 0; j < n; j++) {
-            double e = st[n + j] - o[3 * n + j];
-            s2 += e * e;
+        int reset = resetting[b] != 0, status = (int)L->status[b];
+        terminated[b] = !reset && status == DIVERGED;
+        truncated[b] = !reset && status == ENDED;
+        done[b] = terminated[b] | truncated[b];
+        n_done += done[b];
+        if (reset) reward[b] = 0.0;
+        if (terminated[b]) {
+            int ubad = 0;
+            for (int64_t j = 0; j < n; j++) ubad |= !(fabs(u[j]) < INFINITY);
+            if (ubad) reward[b] = failed;
         }
-        double err = s1 + w * s2;
-        reward[b] = fabs(err) < INFINITY ? -err : failed;
         double *out = obs_out + b * 4 * n;
         for (int64_t j = 0; j < 4 * n; j++) {
             double v = o[j], h = high[j];
@@ -299,4 +359,5 @@ void ioc_lock_outputs(const ioc_lock *L, const double *high, double w, double fa
             out[j] = v > h ? h : v;
         }
     }
+    return n_done;
 }
