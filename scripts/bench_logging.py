@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -59,8 +60,14 @@ def breakdown(repeats: int) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="ioc-logging-"))
     api.simulate(s, keep="none")  # the kernel is built on first use
 
+    folders: list[Path] = []  # each logged run to a new folder, cleared between timed calls
+
     def logged(name, **kw):
-        return lambda: api.simulate(s, out=tmp / name, keep="none", overwrite=True, **kw)
+        def run():
+            folders.append(tmp / f"{name}-{len(folders)}")
+            api.simulate(s, out=folders[-1], keep="none", **kw)
+
+        return run
 
     cases = {
         "(a) mujoco.rollout": lambda: rollout.rollout(m, d, state0[None], ctrl, state=out_state),
@@ -83,6 +90,8 @@ def breakdown(repeats: int) -> None:
             t0 = time.perf_counter()
             fn()
             times[key].append(time.perf_counter() - t0)
+            for folder in folders:
+                shutil.rmtree(folder, ignore_errors=True)
         load.append(os.getloadavg()[0])
     med = {k: statistics.median(v) for k, v in times.items()}
     a, c = med["(a) mujoco.rollout"], med["(c) closed loop, no logs"]

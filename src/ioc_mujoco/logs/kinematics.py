@@ -144,22 +144,20 @@ class ArmKinematics:
         """
         pos, quat, tip = self.poses(q)
         count = len(q)
-        world_pos = np.concatenate([np.zeros((count, 1, 3)), pos], axis=1)
+        # every frame at once, the tip as one more child of its body (numpy's elementwise
+        # operations give each frame the numbers it would get alone)
+        world_pos = np.concatenate([np.zeros((count, 1, 3)), pos, tip[:, None]], axis=1)
         world_quat = np.concatenate([np.tile([1.0, 0, 0, 0], (count, 1, 1)), quat], axis=1)
         names = ["world"] + self.body_names
-        pairs, trans, rots = [], [], []
-        for i, parent in enumerate(self.parents):
-            child = i + 1
-            inv = quat_conj(world_quat[:, parent])
-            pairs.append((names[parent], names[child]))
-            trans.append(quat_rotate(inv, world_pos[:, child] - world_pos[:, parent]))
-            rots.append(quat_mul(inv, world_quat[:, child]))
-        body = self.tip_body
-        inv = quat_conj(world_quat[:, body])
-        pairs.append((names[body], "tip"))
-        trans.append(quat_rotate(inv, tip - world_pos[:, body]))
-        rots.append(np.tile([1.0, 0, 0, 0], (count, 1)))
-        return pairs, np.stack(trans, axis=1), np.stack(rots, axis=1)
+        parents = [*self.parents, self.tip_body]
+        children = list(range(1, len(self.parents) + 1))
+        inv = quat_conj(world_quat[:, parents])
+        trans = quat_rotate(inv, world_pos[:, [*children, len(names)]] - world_pos[:, parents])
+        rots = np.empty((count, len(parents), 4))
+        rots[:, :-1] = quat_mul(inv[:, :-1], world_quat[:, children])
+        rots[:, -1] = [1.0, 0, 0, 0]  # the tip site is drawn in its body's orientation
+        pairs = [(names[p], names[c]) for p, c in zip(self.parents, children, strict=True)]
+        return [*pairs, (names[self.tip_body], "tip")], trans, rots
 
     def geoms(self) -> list[Geom]:
         """Every drawable geom (planes, height fields and the like aside), in its body's frame.

@@ -212,7 +212,9 @@ class McapSink:
         self.w.write_block(channel, records, times, flush=False)
 
     def _template(self, channel: int, layout, count: int) -> np.ndarray:
-        """A fresh block of records with the protobuf constants already in place."""
+        """A block of records with the protobuf constants in place, reused from block to block
+        of a channel: every other byte is rewritten by the caller, and the writer has
+        compressed the last one before it returns."""
         key = (channel, count)
         cached = self._templates.get(key)
         if cached is None:
@@ -220,7 +222,7 @@ class McapSink:
             layout.fill_constants(cached["data"])
             self._templates = {k: v for k, v in self._templates.items() if k[1] == count}
             self._templates[key] = cached
-        return cached.copy()
+        return cached
 
     def _write_tf(self, q: np.ndarray, steps: np.ndarray) -> None:
         keep = steps % self.tf_every == 0
@@ -230,10 +232,11 @@ class McapSink:
         _, trans, rots = self.kin.frame_tree(q[keep])
         records = np.zeros(len(seq), self.tf_dtype)
         per = len(self.tf_layouts)
-        times = None
+        times, stamp = None, None
         for i, layout in enumerate(self.tf_layouts):
             times = fill_headers(records, self.tf_channel, seq, self.period_ns, suffix=f"_{i}")
-            layout.fill(records[f"data_{i}"], times, trans[:, i], wxyz_to_xyzw(rots[:, i]))
+            stamp = stamp or layout.stamp(times)
+            layout.fill(records[f"data_{i}"], stamp, trans[:, i], wxyz_to_xyzw(rots[:, i]))
         self.w.write_block(self.tf_channel, records, np.repeat(times, per), per_item=per,
                            flush=False)  # fmt: skip
 

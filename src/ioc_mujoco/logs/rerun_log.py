@@ -397,8 +397,8 @@ class RerunLogger:
         self.every = every  # > 1: per-bucket min/max envelopes of that many steps
         self.pose_every = self.pose_steps(every, period)
         self.kin = ArmKinematics(model, self.joints)
-        self._tips: list[np.ndarray] = []  # 3D samples of the tip, for the trace
-        self._tip_steps: list[int] = []
+        self._tips = np.empty((0, 3))  # 3D samples of the tip, for the trace
+        self._tip_steps = np.empty(0, np.int64)
         self._touching = False  # the last step drawn had contacts (the next one clears them)
 
     @staticmethod
@@ -462,11 +462,7 @@ class RerunLogger:
             rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]")),
         ]
 
-    def _scalars(self, entity: str, times, values: np.ndarray, keep=None) -> None:
-        if keep is not None:
-            if not keep.any():
-                return
-            values, times = values[keep], self._times(times[keep])
+    def _scalars(self, entity: str, times, values: np.ndarray) -> None:
         self.stream.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=values))
 
     def log_block(self, a: dict[str, np.ndarray], steps: np.ndarray) -> None:
@@ -476,11 +472,13 @@ class RerunLogger:
         controlled = ~np.isnan(a["u"][:, 0])  # no torque nor cost on the final state
         if self.every == 1:
             times = self._times(steps)  # built once, shared by every entity of the block
+            every_step = controlled.all()  # else the control steps' times, built once too
+            control_times = times if every_step else self._times(steps[controlled])
             for entity, _, _, values, control_only in self._series():
-                if control_only:
-                    self._scalars(entity, steps, values(a), keep=controlled)
-                else:
+                if not control_only or every_step:
                     self._scalars(entity, times, values(a))
+                elif controlled.any():
+                    self._scalars(entity, control_times, values(a)[controlled])
         else:
             self._envelopes(a, steps, controlled)
         keep = steps % self.pose_every == 0
@@ -545,19 +543,17 @@ class RerunLogger:
                                          columns=rr.Scalars.columns(scalars=env[ok]))  # fmt: skip
 
     def _trace(self, s3: np.ndarray, tip: np.ndarray) -> None:
-        self._tips.extend(tip)
-        self._tip_steps.extend(s3.tolist())
-        frames = [k for k, s in enumerate(self._tip_steps) if s % TRAIL_EVERY == 0 and s >= s3[0]]
-        if not frames:
-            return
-        strips = [np.array(self._tips[max(0, k - TRAIL_SAMPLES) : k + 1]) for k in frames]
-        self.stream.send_columns(
-            "arm/tip_trace",
-            indexes=self._times(np.array([self._tip_steps[k] for k in frames])),
-            columns=rr.LineStrips3D.columns(strips=strips),
-        )
-        del self._tips[: max(0, len(self._tips) - TRAIL_SAMPLES)]
-        del self._tip_steps[: max(0, len(self._tip_steps) - TRAIL_SAMPLES)]
+        tips = self._tips = np.concatenate([self._tips, tip])
+        steps = self._tip_steps = np.concatenate([self._tip_steps, s3])
+        frames = np.flatnonzero((steps % TRAIL_EVERY == 0) & (steps >= s3[0]))
+        if len(frames):
+            strips = [tips[max(0, k - TRAIL_SAMPLES) : k + 1] for k in frames]  # views
+            self.stream.send_columns(
+                "arm/tip_trace",
+                indexes=self._times(steps[frames]),
+                columns=rr.LineStrips3D.columns(strips=strips),
+            )
+        self._tips, self._tip_steps = tips[-TRAIL_SAMPLES:], steps[-TRAIL_SAMPLES:]
 
 
 class RerunSink:

@@ -213,14 +213,25 @@ class FrameTransformLayout:
         ]
         self.dtype = np.dtype(fields)
 
+    @staticmethod
+    def stamp(time_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The timestamps' encoded seconds and nanoseconds, for ``fill`` (one per block: every
+        frame of a block has the same)."""
+        t = np.asarray(time_ns, np.uint64)
+        return padded_varint(t // np.uint64(1_000_000_000)), padded_varint(
+            t % np.uint64(1_000_000_000)
+        )
+
     def fill(
-        self, arr: np.ndarray, time_ns: np.ndarray, translation: np.ndarray, quat_xyzw: np.ndarray
+        self,
+        arr: np.ndarray,
+        stamp: tuple[np.ndarray, np.ndarray],
+        translation: np.ndarray,
+        quat_xyzw: np.ndarray,
     ) -> None:
         for key, value in self._consts.items():
             arr[key] = value
-        t = np.asarray(time_ns, np.uint64)
-        arr["seconds"] = padded_varint(t // np.uint64(1_000_000_000))
-        arr["nanos"] = padded_varint(t % np.uint64(1_000_000_000))
+        arr["seconds"], arr["nanos"] = stamp
         for i, axis in enumerate("xyz"):
             arr[f"t{axis}"] = translation[:, i]
         for i, axis in enumerate("xyzw"):

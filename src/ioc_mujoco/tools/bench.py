@@ -4,7 +4,8 @@ On the same compiled model and the same number of physics steps:
 (a) ``mujoco.rollout`` open loop with constant controls (MuJoCo's own C loop);
 (b) a Python loop of ``mj_step``;
 (c) the full closed loop (identifier + controller + physics), no logging;
-(d) the same with MCAP + Rerun logging to a temporary folder;
+(d) the same with MCAP + Rerun logging, each repeat to a new temporary folder (as a run into a
+    new ``--out``: clearing an earlier run's files is not part of a run's cost);
 (c) and (d) as ``ioc-mujoco run`` runs them: the summary streamed, no per-step arrays kept;
 plus the Python reference engine and inline (same-thread) sinks for comparison, and a batched
 section: ``simulate_batch`` of B arms against a batched ``mujoco.rollout`` of the same B x steps
@@ -17,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import statistics
 import tempfile
 import time
@@ -98,25 +100,39 @@ def run_bench(
             mujoco.mj_step(m, d, sub)
 
     tmp = Path(tempfile.mkdtemp(prefix="ioc-bench-"))
+    folders: list[Path] = []
+
+    def logged(**kw):
+        def run():
+            folders.append(tmp / f"run-{len(folders)}")
+            api.simulate(s, out=folders[-1], keep="none", **kw)
+
+        return run
+
     cases = {
         "a_rollout": a,
         "b_python_mj_step": b,
         # as `ioc-mujoco run` does them: no per-step arrays kept (the logs hold them)
         "c_closed_loop": lambda: api.simulate(s, keep="none"),
-        "d_closed_loop_logged": lambda: api.simulate(s, out=tmp / "d", keep="none", overwrite=True),
-        "d_inline_sinks": lambda: api.simulate(
-            s, out=tmp / "e", background_sinks=False, keep="none", overwrite=True
-        ),
+        "d_closed_loop_logged": logged(),
+        "d_inline_sinks": logged(background_sinks=False),
         "c_python_engine": lambda: api.simulate(s, engine="python", keep="none"),
     }
     times: dict[str, list[float]] = {k: [] for k in cases}
-    for _ in range(repeats):  # interleaved, so that drifts of the machine hit every case alike
-        for key, fn in cases.items():
-            times[key].append(_timed(fn))
+    sizes = {}
+    try:
+        for _ in range(repeats):  # interleaved, so that drifts of the machine hit every case alike
+            for key, fn in cases.items():
+                times[key].append(_timed(fn))
+                if key == "d_closed_loop_logged":
+                    sizes = {f: (folders[-1] / f).stat().st_size for f in ("run.mcap", "run.rrd")}
+                for folder in folders:  # between the timed calls
+                    shutil.rmtree(folder, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     sim_s = steps * s.control.period
     res = {k: _stats(v, steps, sim_s) for k, v in times.items()}
     med = {k: v["us_per_step"] for k, v in res.items()}
-    sizes = {f: (tmp / "d" / f).stat().st_size for f in ("run.mcap", "run.rrd")}
     ratios = {
         "a/b": med["a_rollout"] / med["b_python_mj_step"],
         "a/c": med["a_rollout"] / med["c_closed_loop"],

@@ -5,7 +5,8 @@
 functions read and write: ``obs`` (measured q, dq, then q_ref, dq_ref, per arm), ``state`` (the
 true q, dq) and ``u`` (the torques to hold). A run starts with ``observe()`` (the state at
 each arm's step); a period is the caller's controller filling ``u``, then ``step()`` (clip,
-log, mj_step substeps and the next observation, on a pool of threads).
+log, mj_step substeps and the next observation, on a pool of threads). The vector env's
+period is ``act()`` (its actions made torques, then ``step()``) and ``outputs()``.
 Each arm keeps its own step count, so arms can restart independently (autoreset).
 """
 
