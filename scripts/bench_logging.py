@@ -1,12 +1,13 @@
 """Where the logged run's time goes: ``ioc-mujoco bench``'s (a), (c) and (d) beside variants of
 (d), side by side in one process, and the MCAP compressors on the run's own chunks.
 
-    python scripts/bench_logging.py [--repeats 5]
+    python scripts/bench_logging.py [--repeats 9]
     python scripts/bench_logging.py --five   # a/d of five `ioc-mujoco bench` invocations
 
 Variants of (d), each the default 20 s run to a temporary folder: MCAP only, Rerun only, no
 /tf (to price it: the real sinks always write it), zstd level 1 instead of -3, the poses
 computed by the Python loop of mj_kinematics instead of kernel/kinematics.c, both of these,
+the Rerun columns sent once per 20,000 steps instead of every 6000 (``rerun_log.FLUSH_STEPS``),
 and the sinks on the loop's thread instead of a writer thread. The
 machine's load average is printed with the figures: on a shared machine, the ratios taken side
 by side are what count.
@@ -31,7 +32,7 @@ import zstandard
 from mujoco import rollout
 
 from ioc_mujoco import api
-from ioc_mujoco.logs import kinematics, mcap_sink, mcap_writer
+from ioc_mujoco.logs import kinematics, mcap_sink, mcap_writer, rerun_log
 from ioc_mujoco.plants.mujoco_arm import MujocoArm
 from ioc_mujoco.tools.bench import WINDOW
 
@@ -81,6 +82,8 @@ def breakdown(repeats: int) -> None:
         "(d) poses in Python": _patched(kinematics, "compiled", lambda: None, logged("p")),
         "(d) both: zstd 1, Python": _patched(mcap_sink, "ZSTD_LEVEL", 1, _patched(
             kinematics, "compiled", lambda: None, logged("b"))),
+        "(d) Rerun sent every 20,000 steps": _patched(rerun_log, "FLUSH_STEPS", 20000,
+                                                      logged("f")),
         "(d) sinks inline": logged("i", background_sinks=False),
     }  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in cases}
@@ -97,9 +100,9 @@ def breakdown(repeats: int) -> None:
     a, c = med["(a) mujoco.rollout"], med["(c) closed loop, no logs"]
     print(f"default scenario, {s.steps} steps; median of {repeats}; load average "
           f"{min(load):.1f}-{max(load):.1f} on {os.cpu_count()} cores")  # fmt: skip
-    print(f"{'case':<28} {'ms':>8} {'a/x':>6} {'x - c, ms':>10}")
+    print(f"{'case':<32} {'ms':>8} {'a/x':>6} {'x - c, ms':>10}")
     for key, t in med.items():
-        print(f"{key:<28} {t * 1e3:8.1f} {a / t:6.2f} {(t - c) * 1e3:10.1f}")
+        print(f"{key:<32} {t * 1e3:8.1f} {a / t:6.2f} {(t - c) * 1e3:10.1f}")
     compressors(s, tmp)
 
 
@@ -152,7 +155,7 @@ def five() -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--five", action="store_true")
     args = parser.parse_args()
     five() if args.five else breakdown(args.repeats)

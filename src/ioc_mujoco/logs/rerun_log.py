@@ -43,6 +43,9 @@ POSE_EVERY = 20  # steps between 3D poses of a full-rate recording (50 Hz)
 TRAIL_EVERY = 100  # steps between frames of the tip's trace (10 Hz)
 TRAIL_SAMPLES = 100  # 3D samples (100 Hz) a trace frame spans: the last 1 s
 GHOST_ALPHA = 0.25
+# Steps gathered per send (6 s at 1 kHz): a 20 s run's columns go in four sends, three while
+# the loop runs, rather than in one after it (docs/vector.md prices one send per 20,000 steps)
+FLUSH_STEPS = 6000
 CONTACTS_ENTITY = "arm/contact_points"  # world positions of the contacts (logs.contacts)
 TRACKING = ("q_ref", "q (plant)", "x̂1 (neural)")  # the columns of tracking/<joint>
 TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
@@ -561,20 +564,22 @@ class RerunSink:
 
     The stream is opened by ``open_stream()`` on first use, so that on a writer thread its setup
     (about 10 ms: the blueprint, the file sink) overlaps the first block of simulation. Blocks
-    are gathered and sent every ``flush_steps`` steps: each ``send_columns`` call costs about
-    0.1 ms however many rows it carries, so fewer, longer columns are cheaper per step. With
+    are gathered and sent every ``flush_steps`` steps (``FLUSH_STEPS``): each ``send_columns``
+    call costs about 0.1 ms however many rows it carries, so long columns are cheap per step,
+    and sends made while the loop runs are not left to its end. With
     envelopes (``every`` > 1) only whole buckets are sent; the rest waits for the next flush.
     """
 
-    def __init__(self, open_stream, model, joint_names, period, every=1, flush_steps=20000,
-                 signals: tuple[str, ...] = (), rrd: Path | None = None):  # fmt: skip
+    def __init__(self, open_stream, model, joint_names, period, every=1,
+                 flush_steps: int | None = None, signals: tuple[str, ...] = (),
+                 rrd: Path | None = None):  # fmt: skip
         self.rrd = rrd  # the file the stream writes, checked and named by close()
         self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
                                          signals)  # fmt: skip
         self.logger: RerunLogger | None = None
         self._failed: LogWriteError | None = None  # an open that failed is not tried again
         self.every = every
-        self.flush_steps = flush_steps
+        self.flush_steps = FLUSH_STEPS if flush_steps is None else flush_steps
         self._blocks: list = []  # (arrays, steps) gathered since the last flush
         self._pending = 0
         self._closed = False
