@@ -100,9 +100,9 @@ def breakdown(repeats: int) -> None:
     a, c = med["(a) mujoco.rollout"], med["(c) closed loop, no logs"]
     print(f"default scenario, {s.steps} steps; median of {repeats}; load average "
           f"{min(load):.1f}-{max(load):.1f} on {os.cpu_count()} cores")  # fmt: skip
-    print(f"{'case':<32} {'ms':>8} {'a/x':>6} {'x - c, ms':>10}")
+    print(f"{'case':<34} {'ms':>8} {'a/x':>6} {'x - c, ms':>10}")
     for key, t in med.items():
-        print(f"{key:<32} {t * 1e3:8.1f} {a / t:6.2f} {(t - c) * 1e3:10.1f}")
+        print(f"{key:<34} {t * 1e3:8.1f} {a / t:6.2f} {(t - c) * 1e3:10.1f}")
     compressors(s, tmp)
 
 

@@ -5,7 +5,7 @@ work proceeds on the other core. One thread serves every sink in turn: on two co
 per sink made them and the loop contend for the GIL and the cores (measured: 11.8 against 8.6 µs
 a step). The queue holds at most ``max_pending`` blocks: the loop waits only when the writer is
 that far behind, so a SIGKILL loses at most that many blocks of the MCAP file plus the one being
-simulated, while the Rerun sink's bursts (a batch every 20 s of simulated time) do not stall the
+simulated, while the Rerun sink's bursts (a batch every 6 s of simulated time) do not stall the
 loop. Each block owns its rows (the loop copies them out of its reusable buffer), so a lagging
 writer never reads rows being rewritten.
 """
