@@ -63,6 +63,28 @@ def _lockstep(vec, sync, steps: int, action_seed: int, reset_seed: int) -> list:
     return results
 
 
+@pytest.mark.parametrize("actions", ["normalized", "torque"])
+def test_actions_that_are_not_finite_end_the_episode_alike(actions):
+    """A NaN action diverges its env in both (not stepped, reward -1e12, as simulate calls
+    it), infinite ones are clipped; bit for bit through the autoresets that follow."""
+    vec, sync = _pair(AutoresetMode.NEXT_STEP, ["duration=0.05"], n=4, actions=actions)
+    a, b = vec.reset(seed=1), sync.reset(seed=1)
+    rng = np.random.default_rng(2)
+    terminated = 0
+    for k in range(80):
+        action = rng.uniform(-1, 1, (4, 2)) * (1.0 if actions == "normalized" else 20.0)
+        if k % 7 == 3:
+            action[k % 4, k % 2] = [np.nan, np.inf, -np.inf][k % 3]
+        a, b = vec.step(action), sync.step(action)
+        assert data_equivalence(a, b, exact=True), (k, a, b)
+        terminated += int(a[2].sum())
+        if a[2].any():
+            assert (a[1][a[2]] == -1e12).all()
+    assert terminated > 0
+    vec.close()
+    sync.close()
+
+
 def test_block_boundaries_change_nothing(monkeypatch):
     """Blocks of 5 steps (each env is observed after its next block is given): still equal to
     SyncVectorEnv, through episodes that end at a block's first step and elsewhere."""

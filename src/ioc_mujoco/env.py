@@ -19,8 +19,9 @@
   scenario's disturbance and events applied as in ``simulate``.
 - Reward: -(sum_i (q_i - q_ref,i)^2 + ``velocity_weight`` sum_i (dq_i - dq_ref,i)^2) on the
   true state after the step.
-- Terminated: the state left the scenario's speed bound or is not finite (diverged);
-  truncated: the scenario's duration is reached.
+- Terminated: the state left the scenario's speed bound or is not finite, or the torques the
+  action asks for are not finite (NaN: the arm is not stepped, the reward is -1e12), all of
+  which ``simulate`` calls diverged; truncated: the scenario's duration is reached.
 
 With ``out=DIR`` an episode writes DIR/run.mcap and DIR/run.rrd as ``simulate`` does (one
 episode per folder: a reset finishes the files, the next episode writes ``DIR/episode-K``);
@@ -169,6 +170,11 @@ class TrackingEnv(gym.Env):
                     self._limit)  # fmt: skip
         q, dq = self.plant.state()
         self._row(k, q + dq + self._pad + u.tolist())
+        if not np.isfinite(u).all():  # diverged, as in simulate: the arm is not stepped
+            self._flush(k + 1)
+            self._ended = True
+            return self._observe(), FAILED_REWARD, True, False, {"t": k * s.control.period,
+                                                                 "step": k}  # fmt: skip
         i = k - self._feed.lo
         if self._feed.disturbance is not None:
             self.plant.external_torque(self._feed.disturbance[i].tolist())
