@@ -169,8 +169,9 @@ class TrackingEnv(gym.Env):
         u = torques(np.asarray(action, dtype=np.float64).reshape(self.n), self.actions,
                     self._limit)  # fmt: skip
         q, dq = self.plant.state()
-        self._row(k, q + dq + self._pad + u.tolist())
-        if not np.isfinite(u).all():  # diverged, as in simulate: the arm is not stepped
+        u = u.tolist()
+        self._row(k, q + dq + self._pad + u)
+        if not all(map(math.isfinite, u)):  # diverged, as in simulate: the arm is not stepped
             self._flush(k + 1)
             self._ended = True
             return self._observe(), FAILED_REWARD, True, False, {"t": k * s.control.period,
@@ -178,7 +179,7 @@ class TrackingEnv(gym.Env):
         i = k - self._feed.lo
         if self._feed.disturbance is not None:
             self.plant.external_torque(self._feed.disturbance[i].tolist())
-        self.plant.step(u.tolist())
+        self.plant.step(u)
         self._k = k = k + 1
         if k in self._events:
             self.plant.apply_event(self._events.pop(k))
