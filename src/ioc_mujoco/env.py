@@ -297,8 +297,7 @@ class TrackingVectorEnv(VectorEnv):
         self._autoreset = np.zeros(num_envs, bool)
         self._resetting = 0  # how many envs _autoreset holds
         self._high_address = _address(self._high)
-        self._all = np.ones(num_envs, bool)  # the infos' masks, read-only as they are shared
-        self._all.flags.writeable = False
+        self._all = np.ones(num_envs, bool)  # the infos' masks: copied (a wrapper may write them)
         self._started = False
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -365,7 +364,8 @@ class TrackingVectorEnv(VectorEnv):
 
     def _infos(self) -> dict:
         k, ones = self.arms.k.copy(), self._all
-        return {"t": k * self.scenario.control.period, "_t": ones, "step": k, "_step": ones}
+        return {"t": k * self.scenario.control.period, "_t": ones.copy(), "step": k,
+                "_step": ones.copy()}  # fmt: skip
 
     def _info(self, b: int) -> dict:
         k = int(self.arms.k[b])
