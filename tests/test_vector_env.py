@@ -167,6 +167,19 @@ def test_torques_in_c_equal_numpy(actions):
     vec.close()
 
 
+def test_info_masks_belong_to_the_caller():
+    """Each step's info masks are its own arrays: a wrapper may write them."""
+    env = TrackingVectorEnv(num_envs=3, overrides=["duration=0.01"])
+    env.reset(seed=0)
+    info = env.step(np.zeros((3, 2)))[4]
+    info["_t"][0] = info["_step"][1] = False
+    nxt = env.step(np.zeros((3, 2)))[4]
+    assert nxt["_t"].all() and nxt["_step"].all()
+    assert info["_t"].tolist() == [False, True, True]
+    assert info["_step"].tolist() == [True, False, True]
+    env.close()
+
+
 def test_per_env_seeds_and_determinism():
     env = TrackingVectorEnv(num_envs=4, overrides=NOISY)
     first, _ = env.reset(seed=[5, 6, 5, 6])
