@@ -92,12 +92,11 @@ def spaces_of(s, torque_limit, actions: str) -> tuple[spaces.Box, spaces.Box, np
     return action_space, spaces.Box(-high, high, dtype=np.float64), limit
 
 
-def torques(actions: np.ndarray, mode: str, limit: np.ndarray,
-            out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
-    """The torques (N m, clipped to the limits) that the actions ask for (into ``out``)."""
+def torques(actions: np.ndarray, mode: str, limit: np.ndarray) -> np.ndarray:
+    """The torques (N m, clipped to the limits) that the actions ask for."""
     if mode == "normalized":
-        return np.multiply(np.clip(actions, -1.0, 1.0), limit, out=out)
-    return np.clip(actions, -limit, limit, out=out)
+        return np.clip(actions, -1.0, 1.0) * limit
+    return np.clip(actions, -limit, limit)
 
 
 def reward(state: np.ndarray, ref: np.ndarray, velocity_weight: float) -> np.ndarray:
@@ -297,7 +296,6 @@ class TrackingVectorEnv(VectorEnv):
         self._autoreset = np.zeros(num_envs, bool)
         self._resetting = 0  # how many envs _autoreset holds
         self._high_address = _address(self._high)
-        self._all = np.ones(num_envs, bool)  # the infos' masks: copied (a wrapper may write them)
         self._started = False
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -363,9 +361,8 @@ class TrackingVectorEnv(VectorEnv):
         return clip_observation(self.arms.obs, self._high)
 
     def _infos(self) -> dict:
-        k, ones = self.arms.k.copy(), self._all
-        return {"t": k * self.scenario.control.period, "_t": ones.copy(), "step": k,
-                "_step": ones.copy()}  # fmt: skip
+        k, ones = self.arms.k.copy(), np.ones(self.num_envs, bool)
+        return {"t": k * self.scenario.control.period, "_t": ones, "step": k, "_step": ones.copy()}
 
     def _info(self, b: int) -> dict:
         k = int(self.arms.k[b])
