@@ -227,6 +227,7 @@ static void *worker(void *p) {
                 while (!has_shares(pool) && !__atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE))
                     pthread_cond_wait(&pool->go, &pool->mu);
                 pthread_mutex_unlock(&pool->mu);
+                clock_gettime(CLOCK_MONOTONIC, &t0); /* woken: a full spin before sleeping again */
             }
         }
         if (__atomic_load_n(&pool->quit, __ATOMIC_ACQUIRE)) return NULL;
