@@ -1,0 +1,350 @@
+"""The numbers a change of the stepping code must not move: digests of runs, env rollouts and a
+study, computed by the public API only, so that the same file runs on an older tree.
+
+    python tests/golden_cases.py write tests/data/golden.json   # on the reference tree
+    python tests/golden_cases.py check tests/data/golden.json   # on this tree
+
+``tests/test_golden.py`` checks every case against ``tests/data/golden.json``, which was
+written on the tree before the one stepping engine (commit 246c674) with the versions it
+records; results are bit-exact only for one MuJoCo version on one architecture, so the test
+skips elsewhere.
+
+A case's digest is one SHA-256 per named array (its float64 bytes) or text: the Result's
+arrays that are not all NaN (a baseline's empty neural columns are not numbers it made), the
+summary's fields but the wall-clock ones, an env's observations, rewards and flags, a study's
+results.csv and report.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ARMS = ROOT / "tests" / "data" / "arms"
+EXAMPLES = ROOT / "examples"
+WALL = ("wall_time_s", "real_time_factor")
+ARRAYS = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights", "ptrace",
+          "V", "dV", "yu", "l", "signals")  # fmt: skip
+SHIPPED = ("default", "paper", "tuned", "tuned_robust", "tuned_pd", "tuned_pd_robust",
+           "tuned_pid", "tuned_pid_robust", "tuned_ct", "tuned_ct_robust", "tuned_sl",
+           "tuned_sl_robust")  # fmt: skip
+KINDS = ("inverse_optimal", "pd", "pid", "computed_torque")
+# the plant and input features, each on the neural and the PD controller
+FEATURES = {
+    "noise": ["sensor.noise_std=[1e-4, 1e-3]"],
+    "disturbance": ['disturbance.kind="step"', "disturbance.torque=[3.0, -1.0]",
+                    "disturbance.t0=0.5", "disturbance.duration=0.7"],
+    "event": ['event=[{kind="payload", t=0.8, mass=0.5}]'],
+    "perturbed": ["plant.payload_mass=0.3", "plant.mass_scale=[1.2, 0.8]",
+                  "plant.damping_scale=0.5", "plant.coulomb_friction=[0.5, 0.1]"],
+    "euler": ['plant.kind="euler"'],
+}  # fmt: skip
+TEST_ARMS = ("vertical", "reacher_gear", "tendon_gripper", "servo", "finger_slide", "included")
+MENAGERIE = ("panda", "xarm7", "wx250s", "ur5e", "iiwa14")
+
+
+def _h(a) -> str:
+    if isinstance(a, str):
+        return hashlib.sha256(a.encode()).hexdigest()[:16]
+    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    return hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()[:16]
+
+
+def result_digest(r) -> dict:
+    out = {}
+    for name in ARRAYS:
+        a = getattr(r, name, None)
+        if a is None:
+            continue
+        a = np.asarray(a, dtype=np.float64)
+        if a.size and np.isnan(a).all():
+            continue
+        out[name] = _h(a)
+    out.update({f"summary.{k}": _h(v) for k, v in summary_fields(r.summary).items()})
+    out["steps"] = str(r.steps)
+    out["diverged_at"] = str(r.diverged_at)
+    return out
+
+
+def summary_fields(summary: dict) -> dict:
+    """The summary's fields as text, one digest each (a mismatch names its field)."""
+    return {k: json.dumps(v, sort_keys=True, default=str) for k, v in summary.items()
+            if k not in WALL}  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- the cases
+
+
+def _sim(scenario="default", **kw):
+    from ioc_mujoco import api
+
+    return api.simulate(scenario, keep="all", **kw)
+
+
+def _shipped(name, engine):
+    def case():
+        return result_digest(_sim(name, engine=engine, duration=None if engine == "c" else 3.0))
+
+    return case
+
+
+def _feature(feature, kind):
+    def case():
+        sets = [*FEATURES[feature], f'control.kind="{kind}"', "duration=2.0"]
+        return result_digest(_sim("tuned" if kind == "inverse_optimal" else "tuned_pd",
+                                  overrides=sets))  # fmt: skip
+
+    return case
+
+
+def _arm(model, kind, duration=2.0):
+    def case():
+        return result_digest(_sim("default", model=str(model), duration=duration,
+                                  overrides=[f'control.kind="{kind}"']))  # fmt: skip
+
+    return case
+
+
+def _user(path, cls, model=None):
+    def case():
+        return result_digest(_sim("default", model=model, duration=2.0,
+                                  overrides=[f'control.kind="{EXAMPLES / path}:{cls}"']))  # fmt: skip
+
+    return case
+
+
+def _batch_builtin():
+    from ioc_mujoco import api
+    from ioc_mujoco.batch import simulate_batch
+
+    ss = [api.resolve("tuned", seed=i, duration=1.0,
+                      overrides=["sensor.noise_std=[1e-4, 1e-3]"]) for i in range(3)]  # fmt: skip
+    ss += [api.resolve("tuned_pid", duration=1.0)]
+    return {f"{i}.{k}": v for i, r in enumerate(simulate_batch(ss, threads=2))
+            for k, v in result_digest(r).items()}  # fmt: skip
+
+
+def _batch_user(model=None):
+    def case():
+        import importlib.util
+
+        from ioc_mujoco import api
+        from ioc_mujoco.batch import simulate_batch
+
+        spec = importlib.util.spec_from_file_location("batched_sliding_mode",
+                                                      EXAMPLES / "batched_sliding_mode.py")  # fmt: skip
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        ss = [api.resolve("default", model=model, seed=i, duration=1.5,
+                          overrides=["sensor.noise_std=[1e-4, 1e-3]"] if i else [])
+              for i in range(4)]  # fmt: skip
+        results = simulate_batch(ss, controller=mod.BatchedSlidingMode(), threads=2)
+        return {f"{i}.{k}": v for i, r in enumerate(results)
+                for k, v in result_digest(r).items()}  # fmt: skip
+
+    return case
+
+
+def _rollout(env, steps, seed, single=False):
+    """Seeded random actions (a single env reset after each episode, a new seed each time);
+    every observation, reward and flag, in one digest each."""
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    rows = {"obs": [obs], "reward": [], "terminated": [], "truncated": []}
+    for _ in range(steps):
+        obs, r, term, trunc, _ = env.step(env.action_space.sample())
+        rows["obs"].append(obs)
+        rows["reward"].append(r)
+        rows["terminated"].append(term)
+        rows["truncated"].append(trunc)
+        if single and (term or trunc):
+            seed += 1
+            obs, _ = env.reset(seed=seed)
+            rows["obs"].append(obs)
+    env.close()
+    return {k: _h(np.asarray(v, dtype=np.float64)) for k, v in rows.items()}
+
+
+ENV_SETS = ["duration=0.06", "sensor.noise_std=[1e-3, 1e-2]", "plant.max_speed=3.0"]
+
+
+def _env(actions):
+    def case():
+        from ioc_mujoco.env import TrackingEnv
+
+        return _rollout(TrackingEnv(overrides=ENV_SETS, actions=actions), 200, 5, single=True)
+
+    return case
+
+
+def _vector(mode, actions, model=None, sets=ENV_SETS):
+    def case():
+        from ioc_mujoco.env import TrackingVectorEnv
+
+        env = TrackingVectorEnv(num_envs=5, overrides=sets, model=model, autoreset_mode=mode,
+                                actions=actions)  # fmt: skip
+        return _rollout(env, 200, 9)
+
+    return case
+
+
+def _study():
+    from ioc_mujoco.tools import study, tuning
+
+    proto = tuning.protocol(model=str(ARMS / "vertical.xml"), sets=("duration=6.0",))
+    with tempfile.TemporaryDirectory() as tmp:
+        report = study.run_study(proto, Path(tmp) / "a", "tiny",
+                                 kinds=["inverse_optimal", "pd", "slotine_li"], progress=False)  # fmt: skip
+        folder = report.parent
+        return {"results.csv": _h((folder / "results.csv").read_text()),
+                "report.md": _h(report.read_text()),
+                **{f"scenarios/{p.name}": _h(p.read_text())
+                   for p in sorted((folder / "scenarios").glob("*.toml"))}}  # fmt: skip
+
+
+def _mcap_log(scenario, sets=()):
+    """A logged run's MCAP read back as arrays (the logs carry the same numbers)."""
+
+    def case():
+        from ioc_mujoco.logs.mcap_read import read_log
+
+        with tempfile.TemporaryDirectory() as tmp:
+            _sim(scenario, duration=2.0, overrides=list(sets), out=Path(tmp) / "r", rrd=False)
+            log = read_log(Path(tmp) / "r" / "run.mcap")
+            arrays = log.arrays if hasattr(log, "arrays") else log
+            return {k: _h(v) for k, v in sorted(arrays.items())
+                    if isinstance(v, np.ndarray) and v.dtype.kind == "f"
+                    and not (v.size and np.isnan(v).all())}  # fmt: skip
+
+    return case
+
+
+def menagerie_arms() -> dict[str, Path]:
+    """The prepared Menagerie copies (``scripts/menagerie_table.py``), or {} without them."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("menagerie_table",
+                                                  ROOT / "scripts" / "menagerie_table.py")  # fmt: skip
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    if table.menagerie_dir() is None:
+        return {}
+    out = Path(tempfile.mkdtemp(prefix="golden-menagerie-"))
+    return table.prepare(out)
+
+
+def pusher() -> Path | None:
+    """Gymnasium's pusher arm (v5 MJCF, shipped in its wheel), if Gymnasium is installed."""
+    try:
+        import gymnasium
+    except ImportError:
+        return None
+    path = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "pusher_v5.xml"
+    return path if path.is_file() else None
+
+
+def cases(menagerie: dict[str, Path] | None = None) -> dict:
+    """name -> a function giving the case's digests."""
+    out = {}
+    for name in SHIPPED:
+        out[f"shipped/{name}/c"] = _shipped(name, "c")
+        out[f"shipped/{name}/python"] = _shipped(name, "python")
+    for feature in FEATURES:
+        for kind in ("inverse_optimal", "pd"):
+            out[f"feature/{feature}/{kind}"] = _feature(feature, kind)
+    for arm in ("seven_joint_arm", *TEST_ARMS):
+        model = arm if arm == "seven_joint_arm" else ARMS / f"{arm}.xml"
+        for kind in KINDS:
+            out[f"arm/{arm}/{kind}"] = _arm(model, kind)
+    out["arm/three_link/inverse_optimal"] = _arm(ROOT / "tests" / "data" / "three_link.xml",
+                                                 "inverse_optimal")  # fmt: skip
+    p = pusher()
+    if p is not None:
+        for kind in KINDS:
+            out[f"arm/pusher/{kind}"] = _arm(p, kind)
+    for label in MENAGERIE:
+        if menagerie and label in menagerie:
+            for kind in KINDS:
+                out[f"menagerie/{label}/{kind}"] = _arm(menagerie[label], kind, 1.0)
+    out["user/sliding_mode"] = _user("sliding_mode.py", "SlidingMode")
+    out["user/sliding_mode/vertical"] = _user("sliding_mode.py", "SlidingMode",
+                                              str(ARMS / "vertical.xml"))  # fmt: skip
+    out["user/my_controller"] = _user("my_controller.py", "MyController")
+    out["user/batched_one_arm"] = _user("batched_sliding_mode.py", "BatchedSlidingMode")
+    out["batch/builtin"] = _batch_builtin
+    out["batch/user"] = _batch_user()
+    out["batch/user/tendon_gripper"] = _batch_user(str(ARMS / "tendon_gripper.xml"))
+    for actions in ("normalized", "torque"):
+        out[f"env/single/{actions}"] = _env(actions)
+        for mode in ("NextStep", "SameStep"):
+            out[f"env/vector/{mode}/{actions}"] = _vector(mode, actions)
+    out["env/vector/tendon_gripper"] = _vector("NextStep", "torque", str(ARMS / "tendon_gripper.xml"),
+                                               ["duration=0.05"])  # fmt: skip
+    out["mcap/default"] = _mcap_log("default")
+    out["mcap/tuned_pd_noise"] = _mcap_log("tuned_pd", ["sensor.noise_std=[1e-4, 1e-3]"])
+    out["study/vertical_tiny"] = _study
+    return out
+
+
+def compute(names=None, menagerie=None) -> dict[str, dict]:
+    all_cases = cases(menagerie)
+    out = {}
+    for name in names or all_cases:
+        out[name] = all_cases[name]()
+    return out
+
+
+def versions() -> dict:
+    import platform
+
+    import mujoco
+
+    return {"mujoco": mujoco.__version__, "machine": platform.machine(),
+            "numpy": np.__version__}  # fmt: skip
+
+
+def main(argv: list[str]) -> int:
+    verb, path = argv[0], Path(argv[1])
+    menagerie = menagerie_arms()
+    all_cases = cases(menagerie)
+    if verb == "write":
+        digests = {}
+        for name, fn in all_cases.items():
+            print(name, flush=True)
+            try:
+                digests[name] = fn()
+            except Exception as exc:  # recorded: a case that fails must keep failing the same
+                digests[name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+                print("  error:", digests[name]["error"], flush=True)
+        path.write_text(json.dumps({"versions": versions(), "cases": digests}, indent=1,
+                                   sort_keys=True) + "\n")  # fmt: skip
+        return 0
+    golden = json.loads(path.read_text())["cases"]
+    bad = 0
+    for name, fn in all_cases.items():
+        if name not in golden:
+            print("new (not in the file):", name)
+            continue
+        try:
+            got = fn()
+        except Exception as exc:
+            got = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+        want = golden[name]
+        diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+        if diff:
+            bad += 1
+            print(f"DIFFERS {name}: {', '.join(diff)}", flush=True)
+        else:
+            print(f"ok {name}", flush=True)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
