@@ -26,8 +26,11 @@ class BatchedSlidingMode(SlidingMode):
 
     def reset(self, arms) -> None:
         limit = np.array([arm.torque_limit for arm in arms], dtype=float)  # (B, n)
-        unit = (np.where(np.isfinite(limit), limit, 1.0) if self.scale == "limit"
-                else np.ones(limit.shape))  # fmt: skip
+        unit = (
+            np.where(np.isfinite(limit), limit, 1.0)
+            if self.scale == "limit"
+            else np.ones(limit.shape)
+        )
         self.k_j, self.kd_j = self.k * unit, self.kd * unit
         self.s = np.zeros(limit.shape)
         self.switching = np.zeros(limit.shape)

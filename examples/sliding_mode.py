@@ -22,8 +22,14 @@ import numpy as np
 
 
 class SlidingMode:
-    def __init__(self, lam: float = 20.0, k: float = 0.2, kd: float = 0.02, width: float = 0.5,
-                 scale: str = "limit"):  # fmt: skip
+    def __init__(
+        self,
+        lam: float = 20.0,
+        k: float = 0.2,
+        kd: float = 0.02,
+        width: float = 0.5,
+        scale: str = "limit",
+    ):
         if scale not in ("limit", "absolute"):
             raise ValueError("scale must be 'limit' or 'absolute'")
         self.lam, self.k, self.kd, self.width, self.scale = lam, k, kd, width, scale

@@ -38,14 +38,23 @@ KINDS = (
 
 def run(model: str, kind: str, base: str, duration: float, bandwidth: float) -> dict:
     try:
-        s = api.resolve(base, duration=duration, overrides=[f'control.kind="{kind}"'], model=model,
-                        bandwidth=bandwidth)  # fmt: skip
+        s = api.resolve(
+            base,
+            duration=duration,
+            overrides=[f'control.kind="{kind}"'],
+            model=model,
+            bandwidth=bandwidth,
+        )
         r = api.simulate(s, keep="none")
     except UserError as exc:
         return {"error": str(exc).split(": ")[-1]}
     rms = np.array([np.nan if v is None else v for v in r.summary["rms_error_rad"]], float)
-    return {"max": float(np.nanmax(rms)) * 1e3, "mean": float(np.nanmean(rms)) * 1e3,
-            "diverged": r.summary["diverged"], "n": s.n_joints}  # fmt: skip
+    return {
+        "max": float(np.nanmax(rms)) * 1e3,
+        "mean": float(np.nanmean(rms)) * 1e3,
+        "diverged": r.summary["diverged"],
+        "n": s.n_joints,
+    }
 
 
 def main() -> None:
@@ -57,8 +66,10 @@ def main() -> None:
     ap.add_argument("--base", default="default", help="the base scenario (--scenario)")
     ap.add_argument("--bandwidth", type=float, default=20.0, help="the design's w, rad/s")
     args = ap.parse_args()
-    print(f"RMS error over [5, {args.duration:g}] s, mrad: largest joint / mean of joints; "
-          f"base scenario {args.base}, design bandwidth {args.bandwidth:g} rad/s")  # fmt: skip
+    print(
+        f"RMS error over [5, {args.duration:g}] s, mrad: largest joint / mean of joints; "
+        f"base scenario {args.base}, design bandwidth {args.bandwidth:g} rad/s"
+    )
     head = "| arm | " + " | ".join(k.rpartition("/")[2] for k in KINDS) + " |"
     print(head)
     print("|---" * (len(KINDS) + 1) + "|")

@@ -76,16 +76,15 @@ def breakdown(repeats: int) -> None:
         "(d) MCAP + Rerun": logged("d"),
         "(d) MCAP only": logged("m", rrd=False),
         "(d) Rerun only": logged("r", mcap=False),
-        "(d) without /tf": _patched(mcap_sink.McapSink, "_write_tf", lambda *a: None,
-                                    logged("t")),
+        "(d) without /tf": _patched(mcap_sink.McapSink, "_write_tf", lambda *a: None, logged("t")),
         "(d) zstd level 1": _patched(mcap_sink, "ZSTD_LEVEL", 1, logged("z")),
         "(d) poses in Python": _patched(kinematics, "compiled", lambda: None, logged("p")),
-        "(d) both: zstd 1, Python": _patched(mcap_sink, "ZSTD_LEVEL", 1, _patched(
-            kinematics, "compiled", lambda: None, logged("b"))),
-        "(d) Rerun sent every 20,000 steps": _patched(rerun_log, "FLUSH_STEPS", 20000,
-                                                      logged("f")),
+        "(d) both: zstd 1, Python": _patched(
+            mcap_sink, "ZSTD_LEVEL", 1, _patched(kinematics, "compiled", lambda: None, logged("b"))
+        ),
+        "(d) Rerun sent every 20,000 steps": _patched(rerun_log, "FLUSH_STEPS", 20000, logged("f")),
         "(d) sinks inline": logged("i", background_sinks=False),
-    }  # fmt: skip
+    }
     times: dict[str, list[float]] = {k: [] for k in cases}
     load = [os.getloadavg()[0]]
     for _ in range(repeats):  # interleaved: drifts of the machine hit every case alike
@@ -98,8 +97,10 @@ def breakdown(repeats: int) -> None:
         load.append(os.getloadavg()[0])
     med = {k: statistics.median(v) for k, v in times.items()}
     a, c = med["(a) mujoco.rollout"], med["(c) closed loop, no logs"]
-    print(f"default scenario, {s.steps} steps; median of {repeats}; load average "
-          f"{min(load):.1f}-{max(load):.1f} on {os.cpu_count()} cores")  # fmt: skip
+    print(
+        f"default scenario, {s.steps} steps; median of {repeats}; load average "
+        f"{min(load):.1f}-{max(load):.1f} on {os.cpu_count()} cores"
+    )
     print(f"{'case':<34} {'ms':>8} {'a/x':>6} {'x - c, ms':>10}")
     for key, t in med.items():
         print(f"{key:<34} {t * 1e3:8.1f} {a / t:6.2f} {(t - c) * 1e3:10.1f}")
@@ -122,12 +123,17 @@ def compressors(s, tmp: Path) -> None:
 
         self._compressor = Recorder()
 
-    _patched(mcap_writer.BlockMcapWriter, "__init__", capture,
-             lambda: api.simulate(s, out=tmp / "c", rrd=False, keep="none"))()  # fmt: skip
+    _patched(
+        mcap_writer.BlockMcapWriter,
+        "__init__",
+        capture,
+        lambda: api.simulate(s, out=tmp / "c", rrd=False, keep="none"),
+    )()
     raw = sum(map(len, chunks))
     print(f"\nMCAP chunks of the run: {len(chunks)}, {raw / 1e6:.2f} MB uncompressed")
-    coders = {f"zstd level {lv}": zstandard.ZstdCompressor(level=lv).compress
-              for lv in (1, -1, -3, -5)}  # fmt: skip
+    coders = {
+        f"zstd level {lv}": zstandard.ZstdCompressor(level=lv).compress for lv in (1, -1, -3, -5)
+    }
     try:
         import lz4.frame
 
@@ -148,8 +154,10 @@ def five() -> None:
         before = os.getloadavg()[0]
         done = subprocess.run(cli, capture_output=True, text=True, check=True)
         ratios.append(json.loads(done.stdout)["ratios"]["a/d"])
-        print(f"invocation {i + 1}: a/d {ratios[-1]:.2f} (load average {before:.1f} "
-              f"-> {os.getloadavg()[0]:.1f})")  # fmt: skip
+        print(
+            f"invocation {i + 1}: a/d {ratios[-1]:.2f} (load average {before:.1f} "
+            f"-> {os.getloadavg()[0]:.1f})"
+        )
     print(f"median a/d {statistics.median(ratios):.2f}")
 
 

@@ -48,9 +48,11 @@ def main() -> None:
         _drive(sync, act, sync_steps)
         ts = time.perf_counter() - t0
         rv, rs = B * s.steps / tv, B * sync_steps / ts
-        print(f"TrackingVectorEnv {rv:,.0f}/s: C step {in_c[0] / s.steps * 1e6:.0f} us a period, "
-              f"the rest {(tv - in_c[0]) / s.steps * 1e6:.0f} us; SyncVectorEnv {rs:,.0f}/s "
-              f"({1e6 / rs:.1f} us an env-step); ratio {rv / rs:.2f}")  # fmt: skip
+        print(
+            f"TrackingVectorEnv {rv:,.0f}/s: C step {in_c[0] / s.steps * 1e6:.0f} us a period, "
+            f"the rest {(tv - in_c[0]) / s.steps * 1e6:.0f} us; SyncVectorEnv {rs:,.0f}/s "
+            f"({1e6 / rs:.1f} us an env-step); ratio {rv / rs:.2f}"
+        )
     vec.close()
     sync.close()
 

@@ -29,9 +29,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _arms(tmp: Path) -> dict[str, str]:
-    arms = {"two_link_planar (default)": "two_link_planar", "seven_joint_arm": "seven_joint_arm",
-            "overlapping_base": str(ROOT / "tests/data/arms/overlapping_base.xml"),
-            "tendon_gripper": str(ROOT / "tests/data/arms/tendon_gripper.xml")}  # fmt: skip
+    arms = {
+        "two_link_planar (default)": "two_link_planar",
+        "seven_joint_arm": "seven_joint_arm",
+        "overlapping_base": str(ROOT / "tests/data/arms/overlapping_base.xml"),
+        "tendon_gripper": str(ROOT / "tests/data/arms/tendon_gripper.xml"),
+    }
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("table", ROOT / "scripts/menagerie_table.py")
@@ -53,13 +56,18 @@ def main() -> None:
         block.contacts = ContactPoints.empty()
 
     real = contacts.ContactScanner.__call__
-    print("| arm | engine | contacts searched | run (µs/step) | search (µs/step) | "
-          "(run + search) / run |")  # fmt: skip
+    print(
+        "| arm | engine | contacts searched | run (µs/step) | search (µs/step) | "
+        "(run + search) / run |"
+    )
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for label, model in _arms(Path(tmp)).items():
-            s = api.resolve("default", model=None if model == "two_link_planar" else model,
-                            duration=args.duration)  # fmt: skip
+            s = api.resolve(
+                "default",
+                model=None if model == "two_link_planar" else model,
+                duration=args.duration,
+            )
             plant = make_plant(s)
             engine = "c" if kernel.applies(plant, api.build_controller(s, plant)) else "python"
             contacts.ContactScanner.__call__ = off

@@ -53,8 +53,10 @@ def main() -> None:
     for label, model in arms.items():
         searched = api.resolve(model=model)
         banded = api.resolve(model=model, bandwidth=20.0)
-        mixed = (api.resolve(searched, overrides=identifier_of(banded)),
-                 api.resolve(banded, overrides=identifier_of(searched)))  # fmt: skip
+        mixed = (
+            api.resolve(searched, overrides=identifier_of(banded)),
+            api.resolve(banded, overrides=identifier_of(searched)),
+        )
         cells = [errors(s) for s in (searched, banded, *mixed)]
         print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
 

@@ -122,8 +122,9 @@ def plot(paths: list[Path], png: Path) -> None:
 
             axes[0].plot(t, col("rms_error_rad") * 1e3, marker=".", label=label)
             axes[1].plot(t, col("max_weight_norm"), marker=".", label=label)
-            axes[2].plot(t, np.maximum(col("max_trace_x1"), col("max_trace_x2")), marker=".",
-                         label=label)  # fmt: skip
+            axes[2].plot(
+                t, np.maximum(col("max_trace_x1"), col("max_trace_x2")), marker=".", label=label
+            )
             axes[3].plot(t, col("resets"), marker=".", label=label)
     axes[0].set_ylabel("RMS error (mrad)")
     axes[1].set_ylabel("max |w| of the joint")
@@ -134,8 +135,9 @@ def plot(paths: list[Path], png: Path) -> None:
     axes[2].axhline(1e8, ls="--", color="grey", lw=0.8)
     axes[2].set_ylim(0, 1.15e8)
     note = "identifier.trace_max: P is reset to P(0) I when its trace passes it"
-    axes[2].text(0.01, 1.02e8, note, fontsize=7, color="grey",
-                 transform=axes[2].get_yaxis_transform())  # fmt: skip
+    axes[2].text(
+        0.01, 1.02e8, note, fontsize=7, color="grey", transform=axes[2].get_yaxis_transform()
+    )
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
     axes[-1].set_xlabel("simulated time (h), per 10-minute window")

@@ -43,10 +43,14 @@ def main() -> None:
     crc = best(lambda: zlib.crc32(mcap))
     check = best(lambda: rrd_problem(rrd))
     print(f"run ({args.duration:g} s simulated, both logs): {run:.3f} s")
-    print(f"CRC-32 of run.mcap ({len(mcap) / 1e6:.1f} MB): {crc * 1e3:.2f} ms "
-          f"({100 * crc / run:.2f} % of the run)")  # fmt: skip
-    print(f"check of run.rrd ({rrd.stat().st_size / 1e6:.1f} MB): {check * 1e3:.2f} ms "
-          f"({100 * check / run:.3f} % of the run)")  # fmt: skip
+    print(
+        f"CRC-32 of run.mcap ({len(mcap) / 1e6:.1f} MB): {crc * 1e3:.2f} ms "
+        f"({100 * crc / run:.2f} % of the run)"
+    )
+    print(
+        f"check of run.rrd ({rrd.stat().st_size / 1e6:.1f} MB): {check * 1e3:.2f} ms "
+        f"({100 * check / run:.3f} % of the run)"
+    )
 
 
 if __name__ == "__main__":

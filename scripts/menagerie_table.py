@@ -28,8 +28,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("inverse_optimal", "pd", "pid")
 # extra rows: (label, arm, overrides)
-EXTRA = [("gen3, base/shoulder excluded", "gen3",
-          ['plant.exclude_contacts=[["base_link", "shoulder_link"]]'])]  # fmt: skip
+EXTRA = [
+    (
+        "gen3, base/shoulder excluded",
+        "gen3",
+        ['plant.exclude_contacts=[["base_link", "shoulder_link"]]'],
+    )
+]
 START, END = "<!-- menagerie tables -->", "<!-- end menagerie tables -->"
 
 
@@ -44,8 +49,9 @@ def prepare(out: Path, source: Path | None = None) -> dict[str, Path]:
     source = source or menagerie_dir()
     if source is None:
         raise SystemExit("menagerie_table: no ../shared/menagerie beside the repository")
-    done = subprocess.run([sys.executable, str(source / "prepare.py"), str(out)],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(source / "prepare.py"), str(out)], capture_output=True, text=True
+    )
     if done.returncode != 0:
         raise SystemExit(f"menagerie_table: prepare.py failed: {done.stdout[-500:]}")
     manifest = json.loads((out / "manifest.json").read_text())
@@ -78,8 +84,11 @@ def run(model: Path, kind: str, duration: float, out: Path, overrides=()) -> dic
         cmd += ["--set", item]
     done = subprocess.run(cmd, capture_output=True, text=True)
     summary = out / "summary.json"
-    return {"code": done.returncode, "stderr": done.stderr,
-            "summary": json.loads(summary.read_text()) if summary.exists() else None}  # fmt: skip
+    return {
+        "code": done.returncode,
+        "stderr": done.stderr,
+        "summary": json.loads(summary.read_text()) if summary.exists() else None,
+    }
 
 
 def _notes(stderr: str, text: str) -> list[str]:
@@ -88,8 +97,10 @@ def _notes(stderr: str, text: str) -> list[str]:
 
 def _arm_row(label: str, res: dict) -> str:
     s = res["summary"]
-    shrunk = [n.split("reference of ", 1)[1].split(", so that")[0]
-              for n in _notes(res["stderr"], "reference of ")]  # fmt: skip
+    shrunk = [
+        n.split("reference of ", 1)[1].split(", so that")[0]
+        for n in _notes(res["stderr"], "reference of ")
+    ]
     start = [f"{c['geoms'][0]} \\| {c['geoms'][1]}" for c in s["contacts"] if c["at_start"]]
     why = s.get("passive_why", {})
     passive = ", ".join(why) or "none"
@@ -110,20 +121,27 @@ def _run_row(label: str, kind: str, res: dict) -> str:
     worst = f"{1e3 * max(rms):.3g}" if rms else "—"
     mean = f"{1e3 * sum(rms) / len(rms):.3g}" if rms else "—"
     steps = s["steps"] + 1
-    contacts = "; ".join(f"{c['geoms'][0]} \\| {c['geoms'][1]}: {c['steps']} "
-                         f"({100 * c['steps'] / steps:.3g} %)"
-                         for c in s["contacts"]) or "none"  # fmt: skip
+    contacts = (
+        "; ".join(
+            f"{c['geoms'][0]} \\| {c['geoms'][1]}: {c['steps']} ({100 * c['steps'] / steps:.3g} %)"
+            for c in s["contacts"]
+        )
+        or "none"
+    )
     return f"| {label} | {kind} | {res['code']} | {worst} | {mean} | {contacts} |"
 
 
 def tables(results: dict, duration: float) -> str:
     """Markdown: one table of what was derived per arm, one of each run's outcome."""
     first = {label: runs[KINDS[0]] for label, runs in results.items()}
-    out = [f"Runs of {duration:g} s; errors are RMS over the evaluation window [5, "
-           f"{duration:g}] s (the default scenario's window, clipped to the run).", "",
-           "| arm | joints driven | joints left to the physics | actuators left (ctrl) | "
-           "reference amplitudes shrunk | in contact at the start pose | torque unlimited |",
-           "|---|---|---|---|---|---|---|"]  # fmt: skip
+    out = [
+        f"Runs of {duration:g} s; errors are RMS over the evaluation window [5, "
+        f"{duration:g}] s (the default scenario's window, clipped to the run).",
+        "",
+        "| arm | joints driven | joints left to the physics | actuators left (ctrl) | "
+        "reference amplitudes shrunk | in contact at the start pose | torque unlimited |",
+        "|---|---|---|---|---|---|---|",
+    ]
     out += [_arm_row(label, res) for label, res in first.items() if res["summary"]]
     out += [
         "",

@@ -38,18 +38,30 @@ def main() -> None:
     args = ap.parse_args()
     first = None
     cli = [sys.executable, "-m", "ioc_mujoco"]
-    print(f"{'duration (s)':>12} {'run RSS (MB)':>13} {'run.mcap (MB)':>14} {'run.rrd (MB)':>13}"
-          f" {'RSS / first':>11} {'replay RSS':>11} {'plot RSS':>9}")  # fmt: skip
+    print(
+        f"{'duration (s)':>12} {'run RSS (MB)':>13} {'run.mcap (MB)':>14} {'run.rrd (MB)':>13}"
+        f" {'RSS / first':>11} {'replay RSS':>11} {'plot RSS':>9}"
+    )
     for d in args.durations:
         out = args.out / f"{d:g}"
-        rss, why = peak(cli + ["run", "--scenario", args.scenario, "--duration", f"{d:g}",
-                               "--out", str(out), "--overwrite"])  # fmt: skip
+        rss, why = peak(
+            cli
+            + [
+                "run",
+                "--scenario",
+                args.scenario,
+                "--duration",
+                f"{d:g}",
+                "--out",
+                str(out),
+                "--overwrite",
+            ]
+        )
         if rss is None:
             print(f"run of {d:g} s failed: {why}")
             continue
         first = first or rss
-        replay, _ = peak(cli + ["replay", str(out / "run.mcap"), "--rrd",
-                                str(out / "replay.rrd")])  # fmt: skip
+        replay, _ = peak(cli + ["replay", str(out / "run.mcap"), "--rrd", str(out / "replay.rrd")])
         plot, _ = peak(cli + ["plot", str(out / "run.mcap"), "-o", str(out / "fig.png")])
 
         def size(name, out=out):
@@ -58,8 +70,10 @@ def main() -> None:
         def mb(x):
             return "failed" if x is None else f"{x:.0f}"
 
-        print(f"{d:>12g} {rss:>13.0f} {size('run.mcap'):>14.1f} {size('run.rrd'):>13.1f}"
-              f" {rss / first:>11.2f} {mb(replay):>11} {mb(plot):>9}")  # fmt: skip
+        print(
+            f"{d:>12g} {rss:>13.0f} {size('run.mcap'):>14.1f} {size('run.rrd'):>13.1f}"
+            f" {rss / first:>11.2f} {mb(replay):>11} {mb(plot):>9}"
+        )
 
 
 if __name__ == "__main__":

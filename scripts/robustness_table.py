@@ -34,10 +34,14 @@ def _cell(vals: list[float], scale: float = 1e3) -> str:
 def robustness(rows: list[dict]) -> str:
     cases = list(dict.fromkeys(r["case"] for r in rows))
     ctls = list(dict.fromkeys(r["controller"] for r in rows))
-    joints = sorted({int(k.rsplit("_", 1)[1]) for r in rows for k in r
-                     if k.startswith("rms_error_rad_")})  # fmt: skip
-    head = (["case", "controller"] + [f"RMS error joint {j} (mrad)" for j in joints]
-            + ["max \\|u\\| (N m)", "diverged"])  # fmt: skip
+    joints = sorted(
+        {int(k.rsplit("_", 1)[1]) for r in rows for k in r if k.startswith("rms_error_rad_")}
+    )
+    head = (
+        ["case", "controller"]
+        + [f"RMS error joint {j} (mrad)" for j in joints]
+        + ["max \\|u\\| (N m)", "diverged"]
+    )
     lines = [
         "RMS errors over [5 s, 20 s]: median over seeds, (min–max) where the seeds differ.",
         "",
@@ -49,8 +53,9 @@ def robustness(rows: list[dict]) -> str:
             rs = [r for r in rows if r["case"] == case and r["controller"] == ctl]
             ok = [r for r in rs if r["status"] == "ok"]
             errs = [_cell([_f(r[f"rms_error_rad_{j}"]) for r in ok]) for j in joints]
-            u = " / ".join(_cell([_f(r[f"max_abs_torque_nm_{j}"]) for r in ok], 1.0)
-                           for j in joints)  # fmt: skip
+            u = " / ".join(
+                _cell([_f(r[f"max_abs_torque_nm_{j}"]) for r in ok], 1.0) for j in joints
+            )
             bad = sum(r["status"] != "ok" for r in rs)
             div = "no" if not bad else f"**yes, {bad} of {len(rs)}**"
             lines.append(f"| {case} | {ctl} | " + " | ".join(errs) + f" | {u} | {div} |")
@@ -65,14 +70,21 @@ def startup(rows: list[dict]) -> str:
     for ctl in ctls:
         cells = []
         for case in cases:
-            rs = [r for r in rows if r["case"] == case and r["controller"] == ctl
-                  and r["status"] == "ok"]  # fmt: skip
+            rs = [
+                r
+                for r in rows
+                if r["case"] == case and r["controller"] == ctl and r["status"] == "ok"
+            ]
             if not rs:
                 cells.append("diverged")
                 continue
             r = rs[0]
-            settle = " / ".join("never" if r[f"settling_time_s_{j}"] in ("", None) else
-                                f"{_f(r[f'settling_time_s_{j}']):.2f}" for j in (1, 2))  # fmt: skip
+            settle = " / ".join(
+                "never"
+                if r[f"settling_time_s_{j}"] in ("", None)
+                else f"{_f(r[f'settling_time_s_{j}']):.2f}"
+                for j in (1, 2)
+            )
             peak = " / ".join(f"{_f(r[f'max_abs_torque_nm_{j}']):.3g}" for j in (1, 2))
             cells.append(f"{settle} s; {peak} N m")
         lines.append(f"| {ctl} | " + " | ".join(cells) + " |")
@@ -92,8 +104,9 @@ def matrix(rows: list[dict], pick: str) -> str:
             if len(ok) < len(rs):
                 cells.append("**D**" if not ok else f"**D {len(rs) - len(ok)}/{len(rs)}**")
                 continue
-            meds = [statistics.median(_f(r[f"rms_error_rad_{j}"]) * 1e3 for r in ok)
-                    for j in (1, 2)]  # fmt: skip
+            meds = [
+                statistics.median(_f(r[f"rms_error_rad_{j}"]) * 1e3 for r in ok) for j in (1, 2)
+            ]
             cells.append(" / ".join(f"{m:.2g}" for m in meds))
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -123,15 +136,18 @@ def figure(rows: list[dict], png: Path) -> Path:
                 else:
                     xf.append(x)
             style = "-" if "robust" in ctl else ":"
-            line = ax.plot(xs, ys, marker=markers[k % len(markers)], linestyle=style, lw=0.8,
-                           ms=5, label=ctl)[0]  # fmt: skip
+            line = ax.plot(
+                xs, ys, marker=markers[k % len(markers)], linestyle=style, lw=0.8, ms=5, label=ctl
+            )[0]
             if xf:
                 ax.plot(xf, [3e3] * len(xf), "x", color=line.get_color(), ms=8)
         ax.set_yscale("log")
         ax.set_ylabel(f"RMS error joint {j} (mrad)")
         ax.grid(alpha=0.3, which="both", axis="y")
-    axes[0].set_title("Test set: RMS error over [5, 20] s (median over seeds); x at the top: "
-                      "diverged", fontsize=10)  # fmt: skip
+    axes[0].set_title(
+        "Test set: RMS error over [5, 20] s (median over seeds); x at the top: diverged",
+        fontsize=10,
+    )
     axes[1].set_xticks(range(len(cases)))
     axes[1].set_xticklabels(cases, rotation=30, ha="right", fontsize=8)
     axes[0].legend(fontsize=7, ncol=3, loc="upper left")
@@ -148,8 +164,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", type=Path)
     ap.add_argument("--startup", action="store_true")
-    ap.add_argument("--matrix", metavar="NAME_PART",
-                    help="cases x the controllers whose name contains NAME_PART")  # fmt: skip
+    ap.add_argument(
+        "--matrix",
+        metavar="NAME_PART",
+        help="cases x the controllers whose name contains NAME_PART",
+    )
     ap.add_argument("--figure", type=Path, help="also draw the errors to this PNG")
     args = ap.parse_args()
     with open(args.results, newline="") as f:

@@ -69,8 +69,11 @@ def looks_rendered(png: Path) -> tuple[bool, str]:
     saturated = ((mx - mn) > 60) & (mx > 90)
     colours = len(np.unique((img[::2, ::2] // 16).reshape(-1, 3), axis=0))
     h, w = saturated.shape
-    cells = [saturated[i * h // 3 : (i + 1) * h // 3, j * w // 4 : (j + 1) * w // 4].mean()
-             for i in range(3) for j in range(4)]  # fmt: skip
+    cells = [
+        saturated[i * h // 3 : (i + 1) * h // 3, j * w // 4 : (j + 1) * w // 4].mean()
+        for i in range(3)
+        for j in range(4)
+    ]
     busy = sum(c > 0.001 for c in cells)
     frac = float(saturated.mean())
     ok = frac > 0.003 and colours > 40 and busy >= 6
@@ -113,10 +116,22 @@ def screenshot(rrd: Path, out: Path, size: str = "1600x900", timeout: float = 18
     web, grpc = _free_port(), _free_port()
     env = dict(os.environ, RERUN_ANALYTICS="0")
     server = subprocess.Popen(
-        [rerun, "--serve-web", str(rrd), "--bind", "127.0.0.1",
-         "--web-viewer-port", str(web), "--port", str(grpc)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True,
-    )  # fmt: skip
+        [
+            rerun,
+            "--serve-web",
+            str(rrd),
+            "--bind",
+            "127.0.0.1",
+            "--web-viewer-port",
+            str(web),
+            "--port",
+            str(grpc),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
     try:
         _wait_port(web, 60)
         _wait_port(grpc, 60)

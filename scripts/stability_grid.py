@@ -42,8 +42,9 @@ def base_scenario(study: dict, arm: str):
 
     a = study["arms"][arm]
     model = str(ROOT / a["model"]) if a.get("model") else None
-    return api.resolve(a["scenario"], duration=study["duration"], model=model,
-                       bandwidth=a.get("bandwidth"))  # fmt: skip
+    return api.resolve(
+        a["scenario"], duration=study["duration"], model=model, bandwidth=a.get("bandwidth")
+    )
 
 
 def start_gains(s) -> np.ndarray:
@@ -79,13 +80,23 @@ def draw(rng: np.random.Generator, d: dict, b: np.ndarray) -> dict:
         eta.append([float(rng.uniform(*d["eta"])), float(rng.uniform(*d["eta"]))])
     law = d["laws"][int(rng.integers(len(d["laws"])))]
     p0 = [_log_uniform(rng, d["P0_log10"]) for _ in range(n)]
-    q = [0.0 if rng.uniform() < d["Q_zero_share"] else _log_uniform(rng, d["Q_log10"])
-         for _ in range(n)]  # fmt: skip
+    q = [
+        0.0 if rng.uniform() < d["Q_zero_share"] else _log_uniform(rng, d["Q_log10"])
+        for _ in range(n)
+    ]
     r = [_log_uniform(rng, d["R_log10"]) for _ in range(n)]
     beta = [_log_uniform(rng, d["beta_log10"]) for _ in range(n)]
-    return {"identifier.w_fixed": w_fixed, "control.P": P, "control.K": K, "control.law": law,
-            "identifier.eta": eta, "identifier.P0": p0, "identifier.Q": q, "identifier.R": r,
-            "identifier.beta": beta}  # fmt: skip
+    return {
+        "identifier.w_fixed": w_fixed,
+        "control.P": P,
+        "control.K": K,
+        "control.law": law,
+        "identifier.eta": eta,
+        "identifier.P0": p0,
+        "identifier.Q": q,
+        "identifier.R": r,
+        "identifier.beta": beta,
+    }
 
 
 def draw_around(rng: np.random.Generator, d: dict, s) -> dict:
@@ -105,11 +116,18 @@ def draw_around(rng: np.random.Generator, d: dict, s) -> dict:
         K.append(k.tolist())
         eta.append([float(rng.uniform(*d["eta"])), float(rng.uniform(*d["eta"]))])
     law = d["laws"][int(rng.integers(len(d["laws"])))]
-    scaled = {f"identifier.{f}": [float(v) * _log_uniform(rng, d[f"{f}_log10"])
-                                  for v in getattr(idf, f)]
-              for f in ("P0", "Q", "R", "beta")}  # fmt: skip
-    return {"identifier.w_fixed": w_fixed, "control.P": P, "control.K": K, "control.law": law,
-            "identifier.eta": eta, **scaled}  # fmt: skip
+    scaled = {
+        f"identifier.{f}": [float(v) * _log_uniform(rng, d[f"{f}_log10"]) for v in getattr(idf, f)]
+        for f in ("P0", "Q", "R", "beta")
+    }
+    return {
+        "identifier.w_fixed": w_fixed,
+        "control.P": P,
+        "control.K": K,
+        "control.law": law,
+        "identifier.eta": eta,
+        **scaled,
+    }
 
 
 def grid(study: dict, arm: str, seed: int) -> tuple[object, list[dict]]:
@@ -117,8 +135,10 @@ def grid(study: dict, arm: str, seed: int) -> tuple[object, list[dict]]:
     s = base_scenario(study, arm)
     a = study["arms"][arm]
     if a.get("draw") == "around":
-        return s, [draw_around(np.random.default_rng([seed, k]), study["around"], s)
-                   for k in range(a["runs"])]  # fmt: skip
+        return s, [
+            draw_around(np.random.default_rng([seed, k]), study["around"], s)
+            for k in range(a["runs"])
+        ]
     b = start_gains(s)
     return s, [draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(a["runs"])]
 
@@ -143,14 +163,22 @@ def run_grid(study: dict, arm: str, seed: int, cache: Path) -> list[dict]:
     scenarios = [api.resolve(base, overrides=c) for c in configs]
     start = time.perf_counter()
     results = simulate_batch(scenarios, keep_arrays=False)
-    print(f"{len(results)} runs of {study['duration']:g} s in {time.perf_counter() - start:.0f} s",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"{len(results)} runs of {study['duration']:g} s in {time.perf_counter() - start:.0f} s",
+        file=sys.stderr,
+    )
     rows = []
     for k, (c, res) in enumerate(zip(configs, results, strict=True)):
         summ = res.summary
-        rows.append({"index": k, "set": c, "outcome": outcome(summ, study["tracked_mrad"]),
-                     "diverged_at_step": summ["diverged_at_step"],
-                     "rms_error_rad": [float(v) for v in summ["rms_error_rad"]]})  # fmt: skip
+        rows.append(
+            {
+                "index": k,
+                "set": c,
+                "outcome": outcome(summ, study["tracked_mrad"]),
+                "diverged_at_step": summ["diverged_at_step"],
+                "rms_error_rad": [float(v) for v in summ["rms_error_rad"]],
+            }
+        )
     cache.parent.mkdir(parents=True, exist_ok=True)
     cache.write_text("".join(json.dumps(r) + "\n" for r in rows))
     return rows
@@ -171,8 +199,14 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
             v = verdict(api.resolve(base, overrides=r["set"]))
             out.append({"verdict": v.verdict, "reason": v.reason})
             if f:
-                figures = {"index": r["index"], "outcome": r["outcome"], "verdict": v.verdict,
-                           "reason": v.reason, "linear": v.linear, "start": v.start}  # fmt: skip
+                figures = {
+                    "index": r["index"],
+                    "outcome": r["outcome"],
+                    "verdict": v.verdict,
+                    "reason": v.reason,
+                    "linear": v.linear,
+                    "start": v.start,
+                }
                 f.write(json.dumps(json_safe(figures)) + "\n")
     finally:
         if f:
@@ -229,18 +263,24 @@ def main(argv: list[str] | None = None) -> int:
     judged = verdicts(study, args.arm, rows, dump)
     took = time.perf_counter() - start
     table = confusion(rows, judged)
-    print(f"{args.arm}, seed {seed}: {len(rows)} runs of {study['duration']:g} s; verdicts in "
-          f"{took:.0f} s ({1e3 * took / len(rows):.0f} ms each)")  # fmt: skip
+    print(
+        f"{args.arm}, seed {seed}: {len(rows)} runs of {study['duration']:g} s; verdicts in "
+        f"{took:.0f} s ({1e3 * took / len(rows):.0f} ms each)"
+    )
     print(markdown(table))
     f = figures(table)
-    print(f"predicted stable and diverged: {f['stable_diverged']}; tracked runs called unstable "
-          f"{100 * f['tracked_unstable']:.0f} %, stable {100 * f['tracked_stable']:.0f} %; "
-          f"unknown {100 * f['unknown']:.0f} % of all")  # fmt: skip
+    print(
+        f"predicted stable and diverged: {f['stable_diverged']}; tracked runs called unstable "
+        f"{100 * f['tracked_unstable']:.0f} %, stable {100 * f['tracked_stable']:.0f} %; "
+        f"unknown {100 * f['unknown']:.0f} % of all"
+    )
     if args.reasons:
         from collections import Counter
 
-        keyed = Counter((j["verdict"], r["outcome"], j["reason"].split(":")[0])
-                        for r, j in zip(rows, judged, strict=True))  # fmt: skip
+        keyed = Counter(
+            (j["verdict"], r["outcome"], j["reason"].split(":")[0])
+            for r, j in zip(rows, judged, strict=True)
+        )
         for (v, o, why), count in sorted(keyed.items()):
             print(f"  {v:8s} {o:8s} {count:5d}  {why}")
     return 0

@@ -52,9 +52,13 @@ def measure(kind: str = "pd", duration: float = 2.0, repeats: int = 9) -> dict:
     for _ in range(repeats):  # interleaved: both see the same load of the machine
         with_look.append(once(flagged))
         without.append(once(bare))
-    return {"kind": kind, "steps": s.steps, "us_with": 1e6 * min(with_look) / s.steps,
-            "us_without": 1e6 * min(without) / s.steps,
-            "ratio": min(with_look) / min(without)}  # fmt: skip
+    return {
+        "kind": kind,
+        "steps": s.steps,
+        "us_with": 1e6 * min(with_look) / s.steps,
+        "us_without": 1e6 * min(without) / s.steps,
+        "ratio": min(with_look) / min(without),
+    }
 
 
 def main() -> None:

@@ -69,8 +69,10 @@ def summary(out: Path, labels: list[str]) -> str:
     sys.path.insert(0, str(ROOT / "src"))
     from ioc_mujoco.tools.study import read_rows, table
 
-    lines = ["| arm | controller | nominal case | median over the test set | diverged cases |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| arm | controller | nominal case | median over the test set | diverged cases |",
+        "|---|---|---|---|---|",
+    ]
     for label in labels:
         path = out / label / "results.csv"
         if not path.exists():
@@ -108,8 +110,9 @@ def main() -> int:
             if not all((p / name).exists() for p in pair):
                 print(f"seven_joint_arm rerun: {name} not there to compare (run it first)")
                 continue
-            same = filecmp.cmp(out / "seven_joint_arm" / name,
-                               out / "seven_joint_arm-rerun" / name, shallow=False)  # fmt: skip
+            same = filecmp.cmp(
+                out / "seven_joint_arm" / name, out / "seven_joint_arm-rerun" / name, shallow=False
+            )
             print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")
     print(summary(out, [x for x in labels if not x.endswith("-rerun")]))
     if args.figures:

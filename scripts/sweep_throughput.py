@@ -22,8 +22,13 @@ import numpy as np
 import ioc_mujoco
 from ioc_mujoco.tools.sweep import sweep
 
-KINDS = {"inverse_optimal": "tuned", "pd": "tuned_pd", "pid": "tuned_pid",
-         "computed_torque": "tuned_ct", "slotine_li": "tuned_sl"}  # fmt: skip
+KINDS = {
+    "inverse_optimal": "tuned",
+    "pd": "tuned_pd",
+    "pid": "tuned_pid",
+    "computed_torque": "tuned_ct",
+    "slotine_li": "tuned_sl",
+}
 
 
 def main() -> None:
@@ -61,11 +66,15 @@ def main() -> None:
         batch = steps / (time.perf_counter() - t0)
         with tempfile.TemporaryDirectory() as tmp:
             spec = Path(tmp) / "spec.toml"
-            cases = "".join(f'[[case]]\nname = "q1 {q:.6f}"\nset = ["{ov[0]}"]\n\n'
-                            for q, ov in zip(q1, sets, strict=True))  # fmt: skip
-            spec.write_text(f'name = "throughput"\nscenario = "{name}"\nduration = '
-                            f'{args.duration}\n[controllers]\n"{kind}" = {{ scenario = '
-                            f'"{name}" }}\n\n{cases}')  # fmt: skip
+            cases = "".join(
+                f'[[case]]\nname = "q1 {q:.6f}"\nset = ["{ov[0]}"]\n\n'
+                for q, ov in zip(q1, sets, strict=True)
+            )
+            spec.write_text(
+                f'name = "throughput"\nscenario = "{name}"\nduration = '
+                f'{args.duration}\n[controllers]\n"{kind}" = {{ scenario = '
+                f'"{name}" }}\n\n{cases}'
+            )
             t0 = time.perf_counter()
             sweep(spec, Path(tmp) / "out", progress=False)
             swept = steps / (time.perf_counter() - t0)

@@ -60,8 +60,13 @@ def main() -> int:
         return 2
     with tempfile.TemporaryDirectory() as tmp:
         # its own session: `rerun` may be a launcher whose child is the server
-        viewer = subprocess.Popen(shlex.split(VIEWER), cwd=tmp, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+        viewer = subprocess.Popen(
+            shlex.split(VIEWER),
+            cwd=tmp,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         try:
             deadline = time.monotonic() + 30
             while not _listening(9877):
@@ -80,8 +85,13 @@ def main() -> int:
         finally:
             _stop(viewer)
         start = time.perf_counter()
-        gone = subprocess.Popen(shlex.split(UNLINKED), cwd=tmp, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True)  # fmt: skip
+        gone = subprocess.Popen(
+            shlex.split(UNLINKED),
+            cwd=tmp,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         warning = next((line for line in gone.stderr if "warning" in line), "").strip()
         said = time.perf_counter() - start
         gone.wait()

@@ -20,8 +20,10 @@ def rerun_checks(out) -> None:
     from pathlib import Path
 
     rerun = str(Path(sys.executable).with_name("rerun"))
-    for check in (["mcap", "check", str(Path(out) / "run.mcap")],
-                  ["rrd", "verify", str(Path(out) / "run.rrd")]):  # fmt: skip
+    for check in (
+        ["mcap", "check", str(Path(out) / "run.mcap")],
+        ["rrd", "verify", str(Path(out) / "run.rrd")],
+    ):
         done = subprocess.run([rerun, *check], capture_output=True, text=True)
         assert done.returncode == 0, done.stdout + done.stderr
 

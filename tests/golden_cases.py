@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import sys
 import tempfile
 from pathlib import Path
@@ -30,22 +29,56 @@ ROOT = Path(__file__).resolve().parents[1]
 ARMS = ROOT / "tests" / "data" / "arms"
 EXAMPLES = ROOT / "examples"
 WALL = ("wall_time_s", "real_time_factor")
-ARRAYS = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights", "ptrace",
-          "V", "dV", "yu", "l", "signals")  # fmt: skip
-SHIPPED = ("default", "paper", "tuned", "tuned_robust", "tuned_pd", "tuned_pd_robust",
-           "tuned_pid", "tuned_pid_robust", "tuned_ct", "tuned_ct_robust", "tuned_sl",
-           "tuned_sl_robust")  # fmt: skip
+ARRAYS = (
+    "t",
+    "q",
+    "dq",
+    "q_ref",
+    "dq_ref",
+    "u",
+    "xhat",
+    "ident_error",
+    "weights",
+    "ptrace",
+    "V",
+    "dV",
+    "yu",
+    "l",
+    "signals",
+)
+SHIPPED = (
+    "default",
+    "paper",
+    "tuned",
+    "tuned_robust",
+    "tuned_pd",
+    "tuned_pd_robust",
+    "tuned_pid",
+    "tuned_pid_robust",
+    "tuned_ct",
+    "tuned_ct_robust",
+    "tuned_sl",
+    "tuned_sl_robust",
+)
 KINDS = ("inverse_optimal", "pd", "pid", "computed_torque")
 # the plant and input features, each on the neural and the PD controller
 FEATURES = {
     "noise": ["sensor.noise_std=[1e-4, 1e-3]"],
-    "disturbance": ['disturbance.kind="step"', "disturbance.torque=[3.0, -1.0]",
-                    "disturbance.t0=0.5", "disturbance.duration=0.7"],
+    "disturbance": [
+        'disturbance.kind="step"',
+        "disturbance.torque=[3.0, -1.0]",
+        "disturbance.t0=0.5",
+        "disturbance.duration=0.7",
+    ],
     "event": ['event=[{kind="payload", t=0.8, mass=0.5}]'],
-    "perturbed": ["plant.payload_mass=0.3", "plant.mass_scale=[1.2, 0.8]",
-                  "plant.damping_scale=0.5", "plant.coulomb_friction=[0.5, 0.1]"],
+    "perturbed": [
+        "plant.payload_mass=0.3",
+        "plant.mass_scale=[1.2, 0.8]",
+        "plant.damping_scale=0.5",
+        "plant.coulomb_friction=[0.5, 0.1]",
+    ],
     "euler": ['plant.kind="euler"'],
-}  # fmt: skip
+}
 TEST_ARMS = ("vertical", "reacher_gear", "tendon_gripper", "servo", "finger_slide", "included")
 MENAGERIE = ("panda", "xarm7", "wx250s", "ur5e", "iiwa14")
 
@@ -75,8 +108,9 @@ def result_digest(r) -> dict:
 
 def summary_fields(summary: dict) -> dict:
     """The summary's fields as text, one digest each (a mismatch names its field)."""
-    return {k: json.dumps(v, sort_keys=True, default=str) for k, v in summary.items()
-            if k not in WALL}  # fmt: skip
+    return {
+        k: json.dumps(v, sort_keys=True, default=str) for k, v in summary.items() if k not in WALL
+    }
 
 
 # ---------------------------------------------------------------------------- the cases
@@ -98,24 +132,34 @@ def _shipped(name, engine):
 def _feature(feature, kind):
     def case():
         sets = [*FEATURES[feature], f'control.kind="{kind}"', "duration=2.0"]
-        return result_digest(_sim("tuned" if kind == "inverse_optimal" else "tuned_pd",
-                                  overrides=sets))  # fmt: skip
+        return result_digest(
+            _sim("tuned" if kind == "inverse_optimal" else "tuned_pd", overrides=sets)
+        )
 
     return case
 
 
 def _arm(model, kind, duration=2.0):
     def case():
-        return result_digest(_sim("default", model=str(model), duration=duration,
-                                  overrides=[f'control.kind="{kind}"']))  # fmt: skip
+        return result_digest(
+            _sim(
+                "default", model=str(model), duration=duration, overrides=[f'control.kind="{kind}"']
+            )
+        )
 
     return case
 
 
 def _user(path, cls, model=None):
     def case():
-        return result_digest(_sim("default", model=model, duration=2.0,
-                                  overrides=[f'control.kind="{EXAMPLES / path}:{cls}"']))  # fmt: skip
+        return result_digest(
+            _sim(
+                "default",
+                model=model,
+                duration=2.0,
+                overrides=[f'control.kind="{EXAMPLES / path}:{cls}"'],
+            )
+        )
 
     return case
 
@@ -124,11 +168,16 @@ def _batch_builtin():
     from ioc_mujoco import api
     from ioc_mujoco.batch import simulate_batch
 
-    ss = [api.resolve("tuned", seed=i, duration=1.0,
-                      overrides=["sensor.noise_std=[1e-4, 1e-3]"]) for i in range(3)]  # fmt: skip
+    ss = [
+        api.resolve("tuned", seed=i, duration=1.0, overrides=["sensor.noise_std=[1e-4, 1e-3]"])
+        for i in range(3)
+    ]
     ss += [api.resolve("tuned_pid", duration=1.0)]
-    return {f"{i}.{k}": v for i, r in enumerate(simulate_batch(ss, threads=2))
-            for k, v in result_digest(r).items()}  # fmt: skip
+    return {
+        f"{i}.{k}": v
+        for i, r in enumerate(simulate_batch(ss, threads=2))
+        for k, v in result_digest(r).items()
+    }
 
 
 def _batch_user(model=None):
@@ -138,16 +187,23 @@ def _batch_user(model=None):
         from ioc_mujoco import api
         from ioc_mujoco.batch import simulate_batch
 
-        spec = importlib.util.spec_from_file_location("batched_sliding_mode",
-                                                      EXAMPLES / "batched_sliding_mode.py")  # fmt: skip
+        spec = importlib.util.spec_from_file_location(
+            "batched_sliding_mode", EXAMPLES / "batched_sliding_mode.py"
+        )
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
-        ss = [api.resolve("default", model=model, seed=i, duration=1.5,
-                          overrides=["sensor.noise_std=[1e-4, 1e-3]"] if i else [])
-              for i in range(4)]  # fmt: skip
+        ss = [
+            api.resolve(
+                "default",
+                model=model,
+                seed=i,
+                duration=1.5,
+                overrides=["sensor.noise_std=[1e-4, 1e-3]"] if i else [],
+            )
+            for i in range(4)
+        ]
         results = simulate_batch(ss, controller=mod.BatchedSlidingMode(), threads=2)
-        return {f"{i}.{k}": v for i, r in enumerate(results)
-                for k, v in result_digest(r).items()}  # fmt: skip
+        return {f"{i}.{k}": v for i, r in enumerate(results) for k, v in result_digest(r).items()}
 
     return case
 
@@ -188,8 +244,9 @@ def _vector(mode, actions, model=None, sets=ENV_SETS):
     def case():
         from ioc_mujoco.env import TrackingVectorEnv
 
-        env = TrackingVectorEnv(num_envs=5, overrides=sets, model=model, autoreset_mode=mode,
-                                actions=actions)  # fmt: skip
+        env = TrackingVectorEnv(
+            num_envs=5, overrides=sets, model=model, autoreset_mode=mode, actions=actions
+        )
         return _rollout(env, 200, 9)
 
     return case
@@ -200,13 +257,22 @@ def _study():
 
     proto = tuning.protocol(model=str(ARMS / "vertical.xml"), sets=("duration=6.0",))
     with tempfile.TemporaryDirectory() as tmp:
-        report = study.run_study(proto, Path(tmp) / "a", "tiny",
-                                 kinds=["inverse_optimal", "pd", "slotine_li"], progress=False)  # fmt: skip
+        report = study.run_study(
+            proto,
+            Path(tmp) / "a",
+            "tiny",
+            kinds=["inverse_optimal", "pd", "slotine_li"],
+            progress=False,
+        )
         folder = report.parent
-        return {"results.csv": _h((folder / "results.csv").read_text()),
-                "report.md": _h(report.read_text()),
-                **{f"scenarios/{p.name}": _h(p.read_text())
-                   for p in sorted((folder / "scenarios").glob("*.toml"))}}  # fmt: skip
+        return {
+            "results.csv": _h((folder / "results.csv").read_text()),
+            "report.md": _h(report.read_text()),
+            **{
+                f"scenarios/{p.name}": _h(p.read_text())
+                for p in sorted((folder / "scenarios").glob("*.toml"))
+            },
+        }
 
 
 def _mcap_log(scenario, sets=()):
@@ -219,9 +285,13 @@ def _mcap_log(scenario, sets=()):
             _sim(scenario, duration=2.0, overrides=list(sets), out=Path(tmp) / "r", rrd=False)
             log = read_log(Path(tmp) / "r" / "run.mcap")
             arrays = log.arrays if hasattr(log, "arrays") else log
-            return {k: _h(v) for k, v in sorted(arrays.items())
-                    if isinstance(v, np.ndarray) and v.dtype.kind == "f"
-                    and not (v.size and np.isnan(v).all())}  # fmt: skip
+            return {
+                k: _h(v)
+                for k, v in sorted(arrays.items())
+                if isinstance(v, np.ndarray)
+                and v.dtype.kind == "f"
+                and not (v.size and np.isnan(v).all())
+            }
 
     return case
 
@@ -230,8 +300,9 @@ def menagerie_arms() -> dict[str, Path]:
     """The prepared Menagerie copies (``scripts/menagerie_table.py``), or {} without them."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("menagerie_table",
-                                                  ROOT / "scripts" / "menagerie_table.py")  # fmt: skip
+    spec = importlib.util.spec_from_file_location(
+        "menagerie_table", ROOT / "scripts" / "menagerie_table.py"
+    )
     table = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(table)
     if table.menagerie_dir() is None:
@@ -263,8 +334,9 @@ def cases(menagerie: dict[str, Path] | None = None) -> dict:
         model = arm if arm == "seven_joint_arm" else ARMS / f"{arm}.xml"
         for kind in KINDS:
             out[f"arm/{arm}/{kind}"] = _arm(model, kind)
-    out["arm/three_link/inverse_optimal"] = _arm(ROOT / "tests" / "data" / "three_link.xml",
-                                                 "inverse_optimal")  # fmt: skip
+    out["arm/three_link/inverse_optimal"] = _arm(
+        ROOT / "tests" / "data" / "three_link.xml", "inverse_optimal"
+    )
     p = pusher()
     if p is not None:
         for kind in KINDS:
@@ -274,8 +346,9 @@ def cases(menagerie: dict[str, Path] | None = None) -> dict:
             for kind in KINDS:
                 out[f"menagerie/{label}/{kind}"] = _arm(menagerie[label], kind, 1.0)
     out["user/sliding_mode"] = _user("sliding_mode.py", "SlidingMode")
-    out["user/sliding_mode/vertical"] = _user("sliding_mode.py", "SlidingMode",
-                                              str(ARMS / "vertical.xml"))  # fmt: skip
+    out["user/sliding_mode/vertical"] = _user(
+        "sliding_mode.py", "SlidingMode", str(ARMS / "vertical.xml")
+    )
     out["user/my_controller"] = _user("my_controller.py", "MyController")
     out["user/batched_one_arm"] = _user("batched_sliding_mode.py", "BatchedSlidingMode")
     out["batch/builtin"] = _batch_builtin
@@ -285,8 +358,9 @@ def cases(menagerie: dict[str, Path] | None = None) -> dict:
         out[f"env/single/{actions}"] = _env(actions)
         for mode in ("NextStep", "SameStep"):
             out[f"env/vector/{mode}/{actions}"] = _vector(mode, actions)
-    out["env/vector/tendon_gripper"] = _vector("NextStep", "torque", str(ARMS / "tendon_gripper.xml"),
-                                               ["duration=0.05"])  # fmt: skip
+    out["env/vector/tendon_gripper"] = _vector(
+        "NextStep", "torque", str(ARMS / "tendon_gripper.xml"), ["duration=0.05"]
+    )
     out["mcap/default"] = _mcap_log("default")
     out["mcap/tuned_pd_noise"] = _mcap_log("tuned_pd", ["sensor.noise_std=[1e-4, 1e-3]"])
     out["study/vertical_tiny"] = _study
@@ -306,8 +380,7 @@ def versions() -> dict:
 
     import mujoco
 
-    return {"mujoco": mujoco.__version__, "machine": platform.machine(),
-            "numpy": np.__version__}  # fmt: skip
+    return {"mujoco": mujoco.__version__, "machine": platform.machine(), "numpy": np.__version__}
 
 
 def main(argv: list[str]) -> int:
@@ -323,8 +396,9 @@ def main(argv: list[str]) -> int:
             except Exception as exc:  # recorded: a case that fails must keep failing the same
                 digests[name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
                 print("  error:", digests[name]["error"], flush=True)
-        path.write_text(json.dumps({"versions": versions(), "cases": digests}, indent=1,
-                                   sort_keys=True) + "\n")  # fmt: skip
+        path.write_text(
+            json.dumps({"versions": versions(), "cases": digests}, indent=1, sort_keys=True) + "\n"
+        )
         return 0
     golden = json.loads(path.read_text())["cases"]
     bad = 0

@@ -43,8 +43,17 @@ def _model(xml: str, tmp_path: Path) -> str:
 @pytest.mark.parametrize("kind", ["pd", "inverse_optimal"])
 def test_every_arm_runs_from_the_cli_with_logs_that_check(name, kind, tmp_path):
     out = tmp_path / "run"
-    cmd = CLI + ["run", "--model", str(ARMS[name]), "--duration", "2", "--out", str(out),
-                 "--set", f"control.kind={kind}"]  # fmt: skip
+    cmd = CLI + [
+        "run",
+        "--model",
+        str(ARMS[name]),
+        "--duration",
+        "2",
+        "--out",
+        str(out),
+        "--set",
+        f"control.kind={kind}",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -52,8 +61,10 @@ def test_every_arm_runs_from_the_cli_with_logs_that_check(name, kind, tmp_path):
     assert all(math.isfinite(v) for v in summary["rms_error_rad"])
     rerun_checks(out)
     log = read_log(out / "run.mcap")
-    assert len(log.joint_names) == {"gear": 2, "include": 3, "gravity": 2, "seven": 7,
-                                    "servo": 5}[name]  # fmt: skip
+    assert (
+        len(log.joint_names)
+        == {"gear": 2, "include": 3, "gravity": 2, "seven": 7, "servo": 5}[name]
+    )
     compile_model(log)  # the attached MJCF (and its meshes) compile from the log alone
 
 
@@ -123,28 +134,42 @@ def test_position_servos_become_torque_motors():
 
 
 BAD = {
-    "floating base": ("""<mujoco><worldbody><body><freejoint/><geom size=".1"/>
+    "floating base": (
+        """<mujoco><worldbody><body><freejoint/><geom size=".1"/>
         <body><joint name="h"/><geom size=".1"/></body></body></worldbody>
-        <actuator><motor joint="h"/></actuator></mujoco>""", "free joint"),
-    "tendon actuator": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/>
+        <actuator><motor joint="h"/></actuator></mujoco>""",
+        "free joint",
+    ),
+    "tendon actuator": (
+        """<mujoco><worldbody><body><joint name="h"/><geom size=".1"/>
         <site name="a"/></body><site name="b" pos="1 0 0"/></worldbody>
         <tendon><spatial name="t"><site site="a"/><site site="b"/></spatial></tendon>
         <actuator><motor name="pull" tendon="t"/></actuator></mujoco>""",
-                        "no controllable joint remains (joint 'h': no actuator; actuator 'pull' "
-                        "acts on a tendon)"),
-    "no actuator": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
-        </worldbody></mujoco>""", "no controllable joint remains (joint 'h': no actuator)"),
-    "two motors": ("""<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
+        "no controllable joint remains (joint 'h': no actuator; actuator 'pull' acts on a tendon)",
+    ),
+    "no actuator": (
+        """<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
+        </worldbody></mujoco>""",
+        "no controllable joint remains (joint 'h': no actuator)",
+    ),
+    "two motors": (
+        """<mujoco><worldbody><body><joint name="h"/><geom size=".1"/></body>
         </worldbody><actuator><motor name="a" joint="h"/><motor name="b" joint="h"/>
-        </actuator></mujoco>""", "has two motors"),
-}  # fmt: skip
+        </actuator></mujoco>""",
+        "has two motors",
+    ),
+}
 
 
 @pytest.mark.parametrize("case", list(BAD))
 def test_unsupported_models_get_one_line_naming_the_element(case, tmp_path):
     xml, expected = BAD[case]
-    proc = subprocess.run(CLI + ["run", "--model", _model(xml, tmp_path), "--duration", "1"],
-                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.run(
+        CLI + ["run", "--model", _model(xml, tmp_path), "--duration", "1"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert expected in proc.stderr
@@ -160,9 +185,24 @@ def test_servo_models_in_a_scenario_must_ask_for_torque_actuation(tmp_path):
 
 
 def test_the_timestep_note_and_composition_with_a_scenario(tmp_path):
-    proc = subprocess.run(CLI + ["run", "--model", str(DATA / "reacher_gear.xml"), "--scenario",
-                                 "tuned", "--duration", "1", "--no-rrd", "--out", "o"],
-                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.run(
+        CLI
+        + [
+            "run",
+            "--model",
+            str(DATA / "reacher_gear.xml"),
+            "--scenario",
+            "tuned",
+            "--duration",
+            "1",
+            "--no-rrd",
+            "--out",
+            "o",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "timestep 0.01 s replaced by the scenario's 0.001 s" in proc.stderr
     log = read_log(tmp_path / "o" / "run.mcap")
@@ -230,8 +270,11 @@ def test_under_gravity_the_neural_law_is_the_pd_times_one_minus_2wt(bandwidth):
     times 1 - phi (0.96 at 20 rad/s, 0.88 at 60)."""
     rms = {}
     for kind in ("inverse_optimal", "pd"):
-        s = api.resolve(model=str(DATA / "vertical.xml"), bandwidth=bandwidth,
-                        overrides=[f"control.kind={kind}"])  # fmt: skip
+        s = api.resolve(
+            model=str(DATA / "vertical.xml"),
+            bandwidth=bandwidth,
+            overrides=[f"control.kind={kind}"],
+        )
         rms[kind] = max(api.simulate(s, keep="none").summary["rms_error_rad"])
     phi = 2.0 * bandwidth * 0.001
     assert rms["inverse_optimal"] / rms["pd"] == pytest.approx(1.0 - phi, abs=0.01)

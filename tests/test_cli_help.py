@@ -79,16 +79,22 @@ def test_debug_is_taken_before_or_after_the_command(tmp_path, where):
 
 
 def _summary(**changes) -> dict:
-    base = {"rms_error_window_s": [5.0, 20.0], "rms_error_rad": [0.001, 0.002],
-            "diverged": False, "interrupted": False, "duration_s": 20.0}  # fmt: skip
+    base = {
+        "rms_error_window_s": [5.0, 20.0],
+        "rms_error_rad": [0.001, 0.002],
+        "diverged": False,
+        "interrupted": False,
+        "duration_s": 20.0,
+    }
     return {**base, **changes}
 
 
 def test_the_window_line_of_runs_that_did_not_reach_it():
     assert cli.window_line(_summary()) == ("RMS error [5, 20] s (rad)", "0.001  0.002")
     # diverged at 0.234 s, before a window from 5 s: the summary holds [5, 0.234]
-    before = _summary(rms_error_window_s=[5.0, 0.234], rms_error_rad=[None, None],
-                      diverged=True, duration_s=0.234)  # fmt: skip
+    before = _summary(
+        rms_error_window_s=[5.0, 0.234], rms_error_rad=[None, None], diverged=True, duration_s=0.234
+    )
     assert cli.window_line(before) == (
         "RMS error from 5 s (rad)",
         "none: the run diverged at t = 0.234 s, before the window",
@@ -104,8 +110,12 @@ def test_the_window_line_of_runs_that_did_not_reach_it():
 
 def test_a_diverged_runs_summary_says_where_it_diverged(tmp_path):
     """The paper's own gains diverge at step 234 (tests/test_kernel.py)."""
-    done = subprocess.run(CLI + ["run", "--scenario", "paper", "--out", "o", "--no-rrd"],
-                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["run", "--scenario", "paper", "--out", "o", "--no-rrd"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert done.returncode == 3, done.stderr
     assert "RMS error from 5 s (rad)" in done.stdout
     assert "none: the run diverged at t = 0.234 s, before the window" in done.stdout

@@ -10,8 +10,22 @@ import pytest
 import ioc_mujoco
 from ioc_mujoco.paper.rhonn import sigmoid
 
-ARRAYS = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights", "ptrace",
-          "V", "dV", "yu", "l")  # fmt: skip
+ARRAYS = (
+    "t",
+    "q",
+    "dq",
+    "q_ref",
+    "dq_ref",
+    "u",
+    "xhat",
+    "ident_error",
+    "weights",
+    "ptrace",
+    "V",
+    "dV",
+    "yu",
+    "l",
+)
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +102,9 @@ def test_paper_joint1_condition_explains_divergence():
 
 
 def test_three_link_arm(data_dir):
-    r = ioc_mujoco.simulate(f"{data_dir}/three_link.toml",
-                            overrides={"plant.model": f"{data_dir}/three_link.xml"})  # fmt: skip
+    r = ioc_mujoco.simulate(
+        f"{data_dir}/three_link.toml", overrides={"plant.model": f"{data_dir}/three_link.xml"}
+    )
     assert r.q.shape == (10001, 3) and r.weights.shape == (10001, 3, 2, 2)
     assert not r.summary["diverged"]
     assert max(r.summary["rms_error_rad"]) < 0.02
@@ -102,18 +117,31 @@ def test_substeps_zero_order_hold():
 
 
 def cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "ioc_mujoco", *args], capture_output=True,
-                          text=True, cwd=cwd)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "ioc_mujoco", *args], capture_output=True, text=True, cwd=cwd
+    )
 
 
 def test_cli_run_writes_summary(tmp_path):
     p = cli("run", "--duration", "6", "--out", str(tmp_path / "r"))
     assert p.returncode == 0, p.stderr
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
-    for key in ("scenario", "plant", "steps", "duration_s", "rms_error_rad", "rms_error_window_s",
-                "max_abs_error_rad", "max_abs_torque_nm", "rms_identification_error",
-                "passivity_violations", "diverged", "diverged_at_step", "wall_time_s",
-                "real_time_factor"):  # fmt: skip
+    for key in (
+        "scenario",
+        "plant",
+        "steps",
+        "duration_s",
+        "rms_error_rad",
+        "rms_error_window_s",
+        "max_abs_error_rad",
+        "max_abs_torque_nm",
+        "rms_identification_error",
+        "passivity_violations",
+        "diverged",
+        "diverged_at_step",
+        "wall_time_s",
+        "real_time_factor",
+    ):
         assert key in s
     assert s["steps"] == 6000 and "RMS error" in p.stdout
 
@@ -148,7 +176,8 @@ def test_unwritable_output_is_one_line_exit_2(tmp_path):
     blocker.write_text("not a folder")
     done = subprocess.run(
         [sys.executable, "-m", "ioc_mujoco", "run", "--duration", "6", "--out", str(blocker / "x")],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1

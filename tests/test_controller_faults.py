@@ -50,9 +50,19 @@ class Ctl:
 
 def _run(tmp_path, params: str, duration="1", extra=()):
     (tmp_path / "faults.py").write_text(FAULTS)
-    cmd = CLI + ["run", "--duration", duration, "--out", "o", "--no-rrd",
-                 "--set", 'control.kind="faults.py:Ctl"', "--set", f"control.params={params}",
-                 *extra]  # fmt: skip
+    cmd = CLI + [
+        "run",
+        "--duration",
+        duration,
+        "--out",
+        "o",
+        "--no-rrd",
+        "--set",
+        'control.kind="faults.py:Ctl"',
+        "--set",
+        f"control.params={params}",
+        *extra,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=120)
 
 
@@ -100,8 +110,11 @@ def test_a_forgotten_return_is_said_as_such():
         def __call__(self, t, q, dq, q_ref, dq_ref):
             self.u = -q
 
-    with pytest.raises(ControllerError, match=r"^controller NoReturn: returned None at step 0, "
-                                              r"not 2 torques$"):  # fmt: skip
+    with pytest.raises(
+        ControllerError,
+        match=r"^controller NoReturn: returned None at step 0, "
+        r"not 2 torques$",
+    ):
         api.simulate("default", duration=0.05, controller=NoReturn())
 
 
@@ -110,8 +123,11 @@ def test_signals_that_change_their_sizes_are_refused_at_that_step():
         def signals(self):
             return {"v": self.last[: 1 + int(self.last[0] >= 0.005)]}  # 2 floats from step 5
 
-    with pytest.raises(ControllerError, match=r"^controller Growing: signals\(\) changed its names "
-                                              r"or sizes at step 5$"):  # fmt: skip
+    with pytest.raises(
+        ControllerError,
+        match=r"^controller Growing: signals\(\) changed its names "
+        r"or sizes at step 5$",
+    ):
         api.simulate("default", duration=0.05, controller=Growing(3))
 
 
@@ -167,9 +183,13 @@ def test_the_readme_controller_runs_as_written():
 
 def test_the_example_file_runs_from_the_command_line(tmp_path):
     kind = f'control.kind="{ROOT / "examples" / "my_controller.py"}:MyController"'
-    proc = subprocess.run(CLI + ["run", "--duration", "0.5", "--out", "o", "--no-rrd",
-                                 "--set", kind], capture_output=True, text=True,
-                          cwd=tmp_path, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        CLI + ["run", "--duration", "0.5", "--out", "o", "--no-rrd", "--set", kind],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     log = read_log(tmp_path / "o" / "run.mcap")
     assert log.signal_names == ("s[0]", "s[1]") and len(log.steps) == 501
@@ -178,11 +198,21 @@ def test_the_example_file_runs_from_the_command_line(tmp_path):
 def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
     """50 ms a call: the 1000-step block would take 50 s; the stop comes at the next step."""
     (tmp_path / "faults.py").write_text(FAULTS)
-    cmd = CLI + ["run", "--duration", "20", "--out", "o", "--no-rrd",
-                 "--set", 'control.kind="faults.py:Ctl"',
-                 "--set", 'control.params={fail = "sleep"}']  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    cmd = CLI + [
+        "run",
+        "--duration",
+        "20",
+        "--out",
+        "o",
+        "--no-rrd",
+        "--set",
+        'control.kind="faults.py:Ctl"',
+        "--set",
+        'control.params={fail = "sleep"}',
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         deadline = time.monotonic() + 60  # start-up (imports, a loaded machine): the log opens
         # (under a temporary name while it is written)

@@ -19,12 +19,19 @@ PAYLOAD_EVENT = 'event=[{kind = "payload", t = 3.0, mass = 2.0}]'
 
 KINDS = {
     "pd": ["control.kind=pd", "control.kp=[8000, 800]", "control.kd=[60, 20]"],
-    "pid": ["control.kind=pid", "control.kp=[8000, 800]", "control.kd=[60, 20]",
-            "control.ki=[2e4, 2e3]"],
+    "pid": [
+        "control.kind=pid",
+        "control.kp=[8000, 800]",
+        "control.kd=[60, 20]",
+        "control.ki=[2e4, 2e3]",
+    ],
     "computed_torque": ["control.kind=computed_torque"],
-    "slotine_li": ["control.kind=slotine_li", "control.sl_gain=[0.5, 0.1, 0.05, 1, 0.1, 5, 1]",
-                   "control.sl_kd=[300, 20]"],
-}  # fmt: skip
+    "slotine_li": [
+        "control.kind=slotine_li",
+        "control.sl_gain=[0.5, 0.1, 0.05, 1, 0.1, 5, 1]",
+        "control.sl_kd=[300, 20]",
+    ],
+}
 
 
 @needs_kernel
@@ -39,16 +46,26 @@ KINDS = {
 )
 def test_every_kind_in_c_equals_the_python_loop(kind, extra):
     ov = KINDS[kind] + extra + ["duration=6.0"]
-    _same(ioc_mujoco.simulate("default", overrides=ov, engine="python"),
-          ioc_mujoco.simulate("default", overrides=ov, engine="c"))  # fmt: skip
+    _same(
+        ioc_mujoco.simulate("default", overrides=ov, engine="python"),
+        ioc_mujoco.simulate("default", overrides=ov, engine="c"),
+    )
 
 
 @needs_kernel
 def test_neural_per_joint_ekf_and_beta_in_c_equal_python():
-    ov = ["identifier.beta=[0.5, 2.0]", "identifier.P0=[10.0, 1e4]", "identifier.Q=[0.0, 5e3]",
-          "identifier.R=[1e3, 1e4]", PAYLOAD_EVENT, "duration=6.0"]  # fmt: skip
-    _same(ioc_mujoco.simulate("default", overrides=ov, engine="python"),
-          ioc_mujoco.simulate("default", overrides=ov, engine="c"))  # fmt: skip
+    ov = [
+        "identifier.beta=[0.5, 2.0]",
+        "identifier.P0=[10.0, 1e4]",
+        "identifier.Q=[0.0, 5e3]",
+        "identifier.R=[1e3, 1e4]",
+        PAYLOAD_EVENT,
+        "duration=6.0",
+    ]
+    _same(
+        ioc_mujoco.simulate("default", overrides=ov, engine="python"),
+        ioc_mujoco.simulate("default", overrides=ov, engine="c"),
+    )
 
 
 def test_slotine_li_regressor_is_the_inverse_dynamics():
@@ -78,8 +95,11 @@ def test_slotine_li_learns_the_coulomb_friction_it_was_not_told():
     from ioc_mujoco.run import loop
     from ioc_mujoco.run.inputs import StepInputs
 
-    friction = ["plant.coulomb_friction=[7.17, 1.734]", "control.kind=slotine_li",
-                "control.sl_kd=[300, 20]"]  # fmt: skip
+    friction = [
+        "plant.coulomb_friction=[7.17, 1.734]",
+        "control.kind=slotine_li",
+        "control.sl_kd=[300, 20]",
+    ]
     s = ioc_mujoco.load("default", friction + ["control.sl_gain=[0, 0, 0, 0, 0, 5000, 1000]"])
     plant = make_plant(s)
     ctl = api.build_controller(s, plant)
@@ -92,8 +112,9 @@ def test_slotine_li_learns_the_coulomb_friction_it_was_not_told():
 
 
 def test_pid_integral_stops_while_saturated():
-    s = ioc_mujoco.load("default", ["control.kind=pid", "control.kp=1.0", "control.kd=0.0",
-                                    "control.ki=1.0"])  # fmt: skip
+    s = ioc_mujoco.load(
+        "default", ["control.kind=pid", "control.kp=1.0", "control.kd=0.0", "control.ki=1.0"]
+    )
     ctl = PID(s, (1.0, 1.0))
     ctl.reset()
     for _ in range(100):  # error 10 rad: raw torque 10 > limit 1, so the integral must not grow
@@ -105,9 +126,13 @@ def test_pid_integral_stops_while_saturated():
 
 
 def test_pid_removes_a_constant_disturbance_that_pd_cannot():
-    hold = ['reference=[{kind = "constant", value = 0.2}, {kind = "constant", value = -0.2}]',
-            "disturbance.kind=step", "disturbance.torque=[20.0, 2.0]", "disturbance.t0=0.0",
-            "evaluation.window=[10.0, inf]"]  # fmt: skip
+    hold = [
+        'reference=[{kind = "constant", value = 0.2}, {kind = "constant", value = -0.2}]',
+        "disturbance.kind=step",
+        "disturbance.torque=[20.0, 2.0]",
+        "disturbance.t0=0.0",
+        "evaluation.window=[10.0, inf]",
+    ]
     pd = ioc_mujoco.simulate("default", overrides=KINDS["pd"] + hold)
     pid = ioc_mujoco.simulate("default", overrides=KINDS["pid"] + hold)
     # PD settles at the offset e = 20 N m / kp; the integral removes it
@@ -140,8 +165,9 @@ def test_payload_event_changes_the_running_model_to_the_loaded_one():
 
 def test_payload_event_shows_in_the_run_at_its_time():
     still = ioc_mujoco.simulate("default", overrides=["duration=6.0", "control.kind=pd"])
-    ev = ioc_mujoco.simulate("default", overrides=["duration=6.0", "control.kind=pd",
-                                                   PAYLOAD_EVENT])  # fmt: skip
+    ev = ioc_mujoco.simulate(
+        "default", overrides=["duration=6.0", "control.kind=pd", PAYLOAD_EVENT]
+    )
     np.testing.assert_array_equal(still.q[:3001], ev.q[:3001])  # the same until t = 3 s
     assert np.abs(still.q[3002:] - ev.q[3002:]).max() > 1e-6
 
@@ -169,8 +195,7 @@ def test_blended_reference_starts_at_rest_and_joins_the_sine():
     T = s.control.period
     np.testing.assert_allclose((q[2:] - q[:-2]) / (2 * T), dq[1:-1], atol=1e-5)
     smooth = np.abs(t[1:-1] - 2.0) > 1.5 * T  # the quintic is C2: its jerk jumps at the join
-    np.testing.assert_allclose(((dq[2:] - dq[:-2]) / (2 * T))[smooth], ddq[1:-1][smooth],
-                               atol=1e-4)  # fmt: skip
+    np.testing.assert_allclose(((dq[2:] - dq[:-2]) / (2 * T))[smooth], ddq[1:-1][smooth], atol=1e-4)
 
 
 def test_a_logged_event_run_reruns_from_its_log(tmp_path):

@@ -26,8 +26,9 @@ def test_gymnasium_check_env_passes():
 
 
 def test_check_env_on_any_arm_with_noise():
-    env = TrackingEnv(model="seven_joint_arm",
-                      overrides=["duration=0.5", "sensor.noise_std=[1e-4, 1e-3]"])  # fmt: skip
+    env = TrackingEnv(
+        model="seven_joint_arm", overrides=["duration=0.5", "sensor.noise_std=[1e-4, 1e-3]"]
+    )
     check_env(env, skip_render_check=True)
     assert env.observation_space.shape == (28,) and env.action_space.shape == (7,)
 
@@ -57,8 +58,10 @@ def test_a_pd_policy_reproduces_simulate_and_its_logs(tmp_path):
     e = ref.q[1:] - ref.q_ref[1:]
     de = ref.dq[1:] - ref.dq_ref[1:]
     np.testing.assert_allclose(rewards, -(e**2).sum(1) - 0.01 * (de**2).sum(1), rtol=1e-12)
-    for check in (["mcap", "check", str(tmp_path / "env" / "run.mcap")],
-                  ["rrd", "verify", str(tmp_path / "env" / "run.rrd")]):  # fmt: skip
+    for check in (
+        ["mcap", "check", str(tmp_path / "env" / "run.mcap")],
+        ["rrd", "verify", str(tmp_path / "env" / "run.rrd")],
+    ):
         assert subprocess.run([RERUN, *check], capture_output=True).returncode == 0
 
 

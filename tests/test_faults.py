@@ -38,8 +38,9 @@ MAGIC = b"\x89MCAP0\r\n"
 
 
 def cli(*args, timeout=300):
-    return subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        CLI + [str(a) for a in args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def one_line(done) -> str:
@@ -107,8 +108,9 @@ def test_two_runs_into_one_folder_the_second_is_refused_the_first_intact(tmp_pat
     from ioc_mujoco.cli import main
 
     out = tmp_path / "o"
-    first = subprocess.Popen([sys.executable, "-c", SLOW_RUN, str(out)], stderr=subprocess.PIPE,
-                             text=True)  # fmt: skip
+    first = subprocess.Popen(
+        [sys.executable, "-c", SLOW_RUN, str(out)], stderr=subprocess.PIPE, text=True
+    )
     deadline = time.monotonic() + 60
     while not outdir.partial(out / "run.mcap").exists():  # the first run is writing
         assert time.monotonic() < deadline and first.poll() is None
@@ -196,8 +198,9 @@ def tmpfs(path: Path, size: str, options: str = ""):
         pytest.skip("mounting a tmpfs needs root")
     path.mkdir(parents=True, exist_ok=True)
     opts = f"size={size}" + (f",{options}" if options else "")
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)],
-                             capture_output=True, text=True)  # fmt: skip
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], capture_output=True, text=True
+    )
     if mounted.returncode:
         pytest.skip(f"cannot mount a tmpfs: {mounted.stderr.strip()}")
     try:
@@ -219,8 +222,9 @@ def test_a_disk_that_fills_mid_run_ends_it_with_one_line_and_a_readable_mcap(tmp
         out = disk / "o"
         args = ["run", "--duration", "60", "--out", str(out)]
         args += ["--no-mcap"] if which == "rrd only" else []
-        proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)  # fmt: skip
+        proc = subprocess.Popen(
+            CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         watched = outdir.partial(out / ("run.rrd" if which == "rrd only" else "run.mcap"))
         deadline = time.monotonic() + 60
         while not watched.exists() or watched.stat().st_size < 200_000:
@@ -239,15 +243,17 @@ def test_a_disk_that_fills_mid_run_ends_it_with_one_line_and_a_readable_mcap(tmp
         (disk / "filler").unlink()  # room again for the replay below
         if which == "rrd only":
             assert "truncated" in line
-            verify = subprocess.run([RERUN, "rrd", "verify", str(out / "run.rrd")],
-                                    capture_output=True)  # fmt: skip
+            verify = subprocess.run(
+                [RERUN, "rrd", "verify", str(out / "run.rrd")], capture_output=True
+            )
             assert verify.returncode != 0  # what was found is what Rerun's own check finds
             return
         log = read_log(out / "run.mcap")  # readable up to the point where the disk filled
         assert 1000 <= len(log.steps) < 60_001
         assert np.array_equal(log.steps, np.arange(len(log.steps)))
-        ref = ioc_mujoco.simulate("default", duration=len(log.steps) / 1000,
-                                  overrides=["evaluation.window=[0.0, inf]"])  # fmt: skip
+        ref = ioc_mujoco.simulate(
+            "default", duration=len(log.steps) / 1000, overrides=["evaluation.window=[0.0, inf]"]
+        )
         np.testing.assert_array_equal(log.arrays["q"], ref.q[: len(log.steps)])
         assert cli("replay", out / "run.mcap", "--rrd", tmp_path / "r.rrd").returncode == 0
 
@@ -343,12 +349,16 @@ def _flip_digit(data: bytes, after: bytes) -> bytes:
     return data[:k] + bytes([ord("0") + (data[k] - ord("0") + 1) % 10]) + data[k + 1 :]
 
 
-@pytest.mark.parametrize("where, needle, expected", [
-    ("scenario", b"amplitude = ", "metadata 'scenario' fails its CRC"),
-    ("model", b'<joint name="joint1"', "attachment 'model.xml' fails its CRC"),
-])  # fmt: skip
-def test_a_changed_digit_is_found_by_replay_plot_and_rerun(clean, tmp_path, where, needle,
-                                                          expected):  # fmt: skip
+@pytest.mark.parametrize(
+    "where, needle, expected",
+    [
+        ("scenario", b"amplitude = ", "metadata 'scenario' fails its CRC"),
+        ("model", b'<joint name="joint1"', "attachment 'model.xml' fails its CRC"),
+    ],
+)
+def test_a_changed_digit_is_found_by_replay_plot_and_rerun(
+    clean, tmp_path, where, needle, expected
+):
     path, _ = clean
     bad = tmp_path / "bad.mcap"
     data = path.read_bytes()
@@ -356,8 +366,11 @@ def test_a_changed_digit_is_found_by_replay_plot_and_rerun(clean, tmp_path, wher
     bad.write_bytes(_flip_digit(data, needle))
     with pytest.raises(LogError, match=expected):
         read_log(bad)
-    for args in (["replay", bad, "--rrd", tmp_path / "x.rrd"], ["plot", bad],
-                 ["run", "--scenario", bad, "--out", tmp_path / "again"]):  # fmt: skip
+    for args in (
+        ["replay", bad, "--rrd", tmp_path / "x.rrd"],
+        ["plot", bad],
+        ["run", "--scenario", bad, "--out", tmp_path / "again"],
+    ):
         done = cli(*args)
         assert done.returncode == 2, (args, done.stderr)
         line = one_line(done)
@@ -452,8 +465,9 @@ def test_every_crc_of_the_format_is_filled_and_holds(clean):
             crc = int.from_bytes(content[24:28], "little")
             n = int.from_bytes(content[28:32], "little")
             assert content[32 : 32 + n] == b"zstd"
-            records = zstandard.ZstdDecompressor().decompress(content[40 + n :],
-                                                              max_output_size=size)  # fmt: skip
+            records = zstandard.ZstdDecompressor().decompress(
+                content[40 + n :], max_output_size=size
+            )
             assert crc != 0 and crc == zlib.crc32(records)
         elif opcode == 0x09:  # Attachment: CRC of every field before it
             crc = int.from_bytes(content[-4:], "little")
@@ -511,7 +525,8 @@ def test_a_recording_that_cannot_open_on_a_full_disk_is_a_write_error(tmp_path):
     sink = RerunSink(full, None, ("j1",), 0.001, rrd=rrd)
     with pytest.raises(LogWriteError, match=f"cannot write {rrd}: Failed to encode"):
         sink(None)
-    other = RerunSink(lambda: (_ for _ in ()).throw(RuntimeError("bad blueprint")), None,
-                      ("j1",), 0.001, rrd=rrd)  # fmt: skip
+    other = RerunSink(
+        lambda: (_ for _ in ()).throw(RuntimeError("bad blueprint")), None, ("j1",), 0.001, rrd=rrd
+    )
     with pytest.raises(RuntimeError, match="bad blueprint"):  # not a write: left as it is
         other(None)

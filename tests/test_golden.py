@@ -18,7 +18,9 @@ import golden_cases  # noqa: E402
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "golden.json").read_text())
 SAME_BUILD = (GOLDEN["versions"]["mujoco"], GOLDEN["versions"]["machine"]) == (
-    mujoco.__version__, platform.machine())  # fmt: skip
+    mujoco.__version__,
+    platform.machine(),
+)
 pytestmark = pytest.mark.skipif(
     not SAME_BUILD,
     reason=f"digests recorded on MuJoCo {GOLDEN['versions']['mujoco']} / "
@@ -47,7 +49,17 @@ def test_digests_equal_the_tree_before_the_engine(all_cases, name):
 
 def test_the_file_covers_every_stepping_path():
     names = set(GOLDEN["cases"])
-    for prefix in ("shipped/", "feature/", "arm/pusher/", "menagerie/panda/", "user/",
-                   "batch/user", "env/single/", "env/vector/", "mcap/", "study/"):  # fmt: skip
+    for prefix in (
+        "shipped/",
+        "feature/",
+        "arm/pusher/",
+        "menagerie/panda/",
+        "user/",
+        "batch/user",
+        "env/single/",
+        "env/vector/",
+        "mcap/",
+        "study/",
+    ):
         assert any(n.startswith(prefix) for n in names), prefix
     assert np.all([not v.get("error") for v in GOLDEN["cases"].values()])

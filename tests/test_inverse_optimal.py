@@ -23,8 +23,9 @@ def random_case(rng, g2_scale=1.0):
 
 def H_of(c, u, r_weight):
     B = c["B"]
-    return hamiltonian(u, *c["chi"], *c["rk"], *c["f"], *c["rn"], c["g2"],
-                       B[0, 0], B[0, 1], B[1, 1], r_weight)  # fmt: skip
+    return hamiltonian(
+        u, *c["chi"], *c["rk"], *c["f"], *c["rn"], c["g2"], B[0, 0], B[0, 1], B[1, 1], r_weight
+    )
 
 
 def u_of(c, gain):
@@ -86,8 +87,9 @@ def test_condition_10_implies_passivity_8():
         h = g @ B @ (c["f"] - c["rn"])
         y = h + 0.5 * (g @ B @ g) * u
         cond10 = (c["f"] - c["rn"]) @ B @ (c["f"] - c["rn"]) - 2 * Vk <= 0
-        _, dv, yu, ell = cost_terms(*c["chi"], *c["rk"], *c["f"], *c["rn"], c["g2"],
-                                    B[0, 0], B[0, 1], B[1, 1], u)  # fmt: skip
+        _, dv, yu, ell = cost_terms(
+            *c["chi"], *c["rk"], *c["f"], *c["rn"], c["g2"], B[0, 0], B[0, 1], B[1, 1], u
+        )
         assert dv == pytest.approx(Vn - Vk, rel=1e-9, abs=1e-12)
         assert yu == pytest.approx(y * u, rel=1e-9, abs=1e-12)
         assert (ell >= 0) == cond10

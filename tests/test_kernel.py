@@ -43,8 +43,10 @@ def test_kernel_equals_python_loop(scenario, overrides):
 
 def test_kernel_three_link_arm(data_dir):
     path, model = f"{data_dir}/three_link.toml", {"plant.model": f"{data_dir}/three_link.xml"}
-    _same(ioc_mujoco.simulate(path, overrides=model, engine="python"),
-          ioc_mujoco.simulate(path, overrides=model, engine="c"))  # fmt: skip
+    _same(
+        ioc_mujoco.simulate(path, overrides=model, engine="python"),
+        ioc_mujoco.simulate(path, overrides=model, engine="c"),
+    )
 
 
 def test_batch_equals_single_runs():
@@ -111,14 +113,17 @@ def test_a_truncated_cached_kernel_is_rebuilt_not_a_sigbus(tmp_path):
     import subprocess
     import sys
 
-    code = ("import ioc_mujoco; from ioc_mujoco.run import kernel; "
-            "r = ioc_mujoco.simulate('default', duration=0.3, engine='c'); "
-            "print(kernel.load() is not None, r.q[-1].tolist())")  # fmt: skip
+    code = (
+        "import ioc_mujoco; from ioc_mujoco.run import kernel; "
+        "r = ioc_mujoco.simulate('default', duration=0.3, engine='c'); "
+        "print(kernel.load() is not None, r.q[-1].tolist())"
+    )
     env = {**os.environ, "IOC_MUJOCO_CACHE": str(tmp_path)}
 
     def run():
-        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                              text=True, timeout=300)  # fmt: skip
+        return subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+        )
 
     first = run()
     assert first.returncode == 0, first.stderr

@@ -16,17 +16,25 @@ ROOT = Path(ioc_mujoco.__file__).parent
 
 # Rank of each layer; a module may import its own layer or lower ones, never a higher one.
 LAYERS = {
-    "errors": 0, "resources": 0,
-    "paper": 1, "scenario": 1,
+    "errors": 0,
+    "resources": 0,
+    "paper": 1,
+    "scenario": 1,
     "arms": 2,
-    "plants": 3, "control": 3,
+    "plants": 3,
+    "control": 3,
     "run": 4,
     "logs": 5,
-    "scenario_files": 6, "derive": 6, "api": 6, "batch": 6, "env": 6,
+    "scenario_files": 6,
+    "derive": 6,
+    "api": 6,
+    "batch": 6,
+    "env": 6,
     "verdict": 6,
     "tools": 7,
-    "cli": 8, "__main__": 8,
-}  # fmt: skip
+    "cli": 8,
+    "__main__": 8,
+}
 PURE = ("paper", "scenario")  # the paper's math and the schema: numpy and the standard library
 
 

@@ -67,14 +67,25 @@ def _scenarios():
     base = ["control.kind=pd", "evaluation.window=[0.0, inf]"]
     return [
         api.resolve("default", duration=0.8, seed=1, overrides=base),
-        api.resolve("default", duration=1.2, seed=2,
-                    overrides=[*base, "sensor.noise_std=[1e-4, 1e-3]"]),
-        api.resolve("default", duration=1.0, seed=3,
-                    overrides=[*base, "disturbance.kind=step", "disturbance.t0=0.3",
-                               "disturbance.duration=0.2", "disturbance.torque=[5.0, 0.5]"]),
-        api.resolve("default", duration=0.5, seed=4,
-                    overrides=[*base, "sensor.noise_std=[1e-3, 1e-2]"]),
-    ]  # fmt: skip
+        api.resolve(
+            "default", duration=1.2, seed=2, overrides=[*base, "sensor.noise_std=[1e-4, 1e-3]"]
+        ),
+        api.resolve(
+            "default",
+            duration=1.0,
+            seed=3,
+            overrides=[
+                *base,
+                "disturbance.kind=step",
+                "disturbance.t0=0.3",
+                "disturbance.duration=0.2",
+                "disturbance.torque=[5.0, 0.5]",
+            ],
+        ),
+        api.resolve(
+            "default", duration=0.5, seed=4, overrides=[*base, "sensor.noise_std=[1e-3, 1e-2]"]
+        ),
+    ]
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -109,13 +120,18 @@ def test_block_boundaries_change_nothing(monkeypatch):
             if getattr(one, name) is not None:
                 np.testing.assert_array_equal(getattr(r, name), getattr(one, name), name)
         # the summary's sums run block by block: other blocks, other rounding
-        np.testing.assert_allclose(r.summary["rms_error_rad"], one.summary["rms_error_rad"],
-                                   rtol=1e-13)  # fmt: skip
+        np.testing.assert_allclose(
+            r.summary["rms_error_rad"], one.summary["rms_error_rad"], rtol=1e-13
+        )
 
 
 def test_signals_per_arm_and_a_model_arm():
-    ss = [api.resolve("default", model="seven_joint_arm", duration=0.3, seed=i,
-                      overrides=["control.kind=pd"]) for i in range(3)]  # fmt: skip
+    ss = [
+        api.resolve(
+            "default", model="seven_joint_arm", duration=0.3, seed=i, overrides=["control.kind=pd"]
+        )
+        for i in range(3)
+    ]
     pd = BatchPD(ss[0].control.kp, ss[0].control.kd, with_signals=True)
     batch = ioc_mujoco.simulate_batch(ss, controller=pd, threads=2)
     assert batch[0].signal_names == ("calls", *(f"e[{j}]" for j in range(7)))
@@ -172,8 +188,7 @@ SINGLE = f"{EXAMPLES / 'sliding_mode.py'}:SlidingMode"
 
 def test_the_batched_example_equals_the_single_one_row_by_row():
     kind = lambda k: [f'control.kind="{k}"', "sensor.noise_std=[1e-4, 1e-3]"]  # noqa: E731
-    ss = [api.resolve("default", duration=0.5, seed=i, overrides=kind(BATCHED))
-          for i in range(3)]  # fmt: skip
+    ss = [api.resolve("default", duration=0.5, seed=i, overrides=kind(BATCHED)) for i in range(3)]
     from ioc_mujoco.scenario_files import load_class
 
     batch = ioc_mujoco.simulate_batch(ss, controller=load_class(BATCHED)())
@@ -206,8 +221,10 @@ set = ['control.kind="{BATCHED}"', "control.params={{lam = 40.0}}"]
     assert sorted(calls) == [3, 3]  # one lockstep batch per controller's params
     for row in rows:
         over = [o for o in row["overrides"].split("; ") if o]
-        single = api.simulate(api.resolve("default", duration=1.0, seed=int(row["seed"]),
-                                          overrides=[*over]), keep="none")  # fmt: skip
+        single = api.simulate(
+            api.resolve("default", duration=1.0, seed=int(row["seed"]), overrides=[*over]),
+            keep="none",
+        )
         assert float(row["rms_error_rad_1"]) == single.summary["rms_error_rad"][0], row
 
     pytest.importorskip("optuna")

@@ -51,8 +51,13 @@ def test_counts_spacing_and_sequence(logged, decoded):
     result, _ = logged
     states = decoded["/arm/joint_state"]
     assert len(states) == 20001  # 20,000 control steps and the final state
-    for topic in ("/arm/reference", "/identifier/prediction", "/identifier/error",
-                  "/identifier/weights", "/identifier/covariance"):  # fmt: skip
+    for topic in (
+        "/arm/reference",
+        "/identifier/prediction",
+        "/identifier/error",
+        "/identifier/weights",
+        "/identifier/covariance",
+    ):
         assert len(decoded[topic]) == 20001, topic
     assert len(decoded["/controller/cost"]) == 20000  # no control on the final state
     assert len(decoded["/tf"]) == 3 * 2001  # world->link1->link2->tip at 100 Hz
@@ -149,19 +154,22 @@ def test_resimulate_from_attachment_and_logged_torques(logged, decoded):
         data.qpos[:], data.qvel[:], data.ctrl[:] = d.position, d.velocity, d.effort
         mujoco.mj_step(model, data, substeps)
         _, nxt = st[k + 1]
-        worst = max(worst, np.abs(data.qpos - nxt.position).max(),
-                    np.abs(data.qvel - nxt.velocity).max())  # fmt: skip
+        worst = max(
+            worst, np.abs(data.qpos - nxt.position).max(), np.abs(data.qvel - nxt.velocity).max()
+        )
     assert worst <= 1e-9
 
 
 def test_cli_checks_pass_on_both_files(logged):
     _, out = logged
     env = dict(os.environ, RERUN_ANALYTICS="0")
-    check = subprocess.run([RERUN, "mcap", "check", str(out / "run.mcap")],
-                           capture_output=True, text=True, env=env)  # fmt: skip
+    check = subprocess.run(
+        [RERUN, "mcap", "check", str(out / "run.mcap")], capture_output=True, text=True, env=env
+    )
     assert check.returncode == 0, check.stdout + check.stderr
-    verify = subprocess.run([RERUN, "rrd", "verify", str(out / "run.rrd")],
-                            capture_output=True, text=True, env=env)  # fmt: skip
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True, env=env
+    )
     assert verify.returncode == 0, verify.stdout + verify.stderr
 
 
@@ -191,8 +199,16 @@ def test_rrd_holds_the_positions_exactly(logged):
         _, xhat = _rrd_series(out / "run.rrd", f"/tracking/{joint}", column=2)
         np.testing.assert_array_equal(xhat, r.xhat[:, i, 0])
     entities = _entities(out / "run.rrd")
-    expected = {"/arm/link1", "/arm/link2", "/arm/ghost/link1", "/arm/link1/geom",
-                "/arm/tip_trace", "/torque", "/controller/l", "/identifier/weights"}  # fmt: skip
+    expected = {
+        "/arm/link1",
+        "/arm/link2",
+        "/arm/ghost/link1",
+        "/arm/link1/geom",
+        "/arm/tip_trace",
+        "/torque",
+        "/controller/l",
+        "/identifier/weights",
+    }
     assert expected <= entities
 
 
@@ -230,8 +246,9 @@ def test_plot_writes_the_figure(logged, tmp_path):
 
     _, out = logged
     png = tmp_path / "fig.png"
-    done = subprocess.run(CLI + ["plot", str(out / "run.mcap"), "-o", str(png)],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["plot", str(out / "run.mcap"), "-o", str(png)], capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr
     w, h = Image.open(png).size
     assert w > 800 and h > 500
@@ -249,8 +266,12 @@ def test_rerun_from_the_log_alone(logged, tmp_path):
 
 def _start_run(tmp_path, duration=300):
     out = tmp_path / "run"
-    proc = subprocess.Popen(CLI + ["run", "--duration", str(duration), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        CLI + ["run", "--duration", str(duration), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     mcap = out / "run.mcap.partial"  # its name while it is written
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait for a few blocks on disk
@@ -294,12 +315,16 @@ def test_sigkill_is_recovered(tmp_path):
     assert log.recovered and len(log.steps) >= 1000
     assert np.array_equal(log.steps, np.arange(len(log.steps)))  # whole blocks, no gaps
     rrd = tmp_path / "recovered.rrd"
-    done = subprocess.run(CLI + ["replay", str(out / "run.mcap.partial"), "--rrd", str(rrd)],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["replay", str(out / "run.mcap.partial"), "--rrd", str(rrd)],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0 and "warning" in done.stderr and "truncated" in done.stderr
     # The recovered states are those of an uninterrupted run.
-    ref = ioc_mujoco.simulate("default", duration=len(log.steps) / 1000,
-                              overrides=["evaluation.window=[0.0, inf]"])  # fmt: skip
+    ref = ioc_mujoco.simulate(
+        "default", duration=len(log.steps) / 1000, overrides=["evaluation.window=[0.0, inf]"]
+    )
     np.testing.assert_array_equal(log.arrays["q"], ref.q[: len(log.steps)])
 
 
@@ -334,8 +359,13 @@ def test_bad_files_exit_2_with_one_line(tmp_path, kind, command):
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr
-    expected = {"missing": "no such file", "empty": "empty", "garbage": "not an MCAP",
-                "non_ioc": "not an ioc-mujoco log", "folder": "folder"}[kind]  # fmt: skip
+    expected = {
+        "missing": "no such file",
+        "empty": "empty",
+        "garbage": "not an MCAP",
+        "non_ioc": "not an ioc-mujoco log",
+        "folder": "folder",
+    }[kind]
     assert expected in lines[0]
 
 
@@ -363,8 +393,9 @@ def _clean_run(tmp_path):
 
 
 def test_a_diverging_run_leaves_readable_logs(tmp_path):
-    done = subprocess.run(CLI + ["run", "--scenario", "paper", "--out", str(tmp_path)],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["run", "--scenario", "paper", "--out", str(tmp_path)], capture_output=True, text=True
+    )
     assert done.returncode == 3 and "diverged at step 234" in done.stderr
     log = read_log(tmp_path / "run.mcap")
     assert not log.recovered and len(log.steps) == 235 and log.summary["diverged_at_step"] == 234
@@ -382,10 +413,22 @@ def test_an_unreachable_viewer_is_a_warning_and_the_files_are_complete(tmp_path)
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     done = subprocess.run(
-        CLI + ["run", "--duration", "6", "--set", "evaluation.window=[0.0, inf]", "--out",
-               str(tmp_path), "--connect", f"rerun+http://127.0.0.1:{port}/proxy"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        CLI
+        + [
+            "run",
+            "--duration",
+            "6",
+            "--set",
+            "evaluation.window=[0.0, inf]",
+            "--out",
+            str(tmp_path),
+            "--connect",
+            f"rerun+http://127.0.0.1:{port}/proxy",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0 and "Traceback" not in done.stderr
     assert "warning: --connect: no Rerun viewer at" in done.stderr
     assert (tmp_path / "summary.json").exists() and not read_log(tmp_path / "run.mcap").recovered
@@ -399,13 +442,19 @@ FOXGLOVE = os.path.join(os.path.dirname(__file__), "foxglove")
 
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="needs Node.js")
-@pytest.mark.skipif(not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")),
-                    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)")  # fmt: skip
+@pytest.mark.skipif(
+    not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")),
+    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)",
+)
 def test_foxglove_reader_stack_reads_the_log(logged):
     """Foxglove's own libraries (@mcap/core, protobufjs from the file's descriptors) read it."""
     r, out = logged
-    done = subprocess.run(["node", os.path.join(FOXGLOVE, "read_mcap.js"), str(out / "run.mcap")],
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    done = subprocess.run(
+        ["node", os.path.join(FOXGLOVE, "read_mcap.js"), str(out / "run.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout)
     assert got["counts"]["/arm/joint_state"] == 20001 and got["counts"]["/tf"] == 6003

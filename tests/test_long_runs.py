@@ -27,8 +27,15 @@ def _rows(s, block: int) -> np.ndarray:
     plant = make_plant(s)
     ctl = build_controller(s, plant)
     parts = []
-    loop.run(plant, ctl, StepInputs(s), s.steps, s.plant.max_speed,
-             observers=(lambda b: parts.append(b.rows),), block=block)  # fmt: skip
+    loop.run(
+        plant,
+        ctl,
+        StepInputs(s),
+        s.steps,
+        s.plant.max_speed,
+        observers=(lambda b: parts.append(b.rows),),
+        block=block,
+    )
     return np.concatenate(parts)
 
 
@@ -38,8 +45,14 @@ def test_any_block_partition_gives_the_same_run(engine, monkeypatch):
 
     if engine == "c" and kernel.load() is None:
         pytest.skip(kernel.why_not())
-    s = ioc_mujoco.load("default", ["duration=3.0", "sensor.noise_std=[1e-4, 1e-2]",
-                                    'event=[{kind = "payload", t = 1.5, mass = 2.0}]'])  # fmt: skip
+    s = ioc_mujoco.load(
+        "default",
+        [
+            "duration=3.0",
+            "sensor.noise_std=[1e-4, 1e-2]",
+            'event=[{kind = "payload", t = 1.5, mass = 2.0}]',
+        ],
+    )
     if engine == "c":
         monkeypatch.setattr(loop, "run", kernel.run)
     a, b = _rows(s, 1000), _rows(s, 337)
@@ -49,13 +62,17 @@ def test_any_block_partition_gives_the_same_run(engine, monkeypatch):
 
 def test_streamed_summary_equals_the_arrays():
     """The running summary against the same figures computed from the whole arrays."""
-    r = ioc_mujoco.simulate("default", duration=8.0, overrides=["control.kind=pid",
-                            "control.kp=[8000, 800]", "control.kd=[60, 20]"])  # fmt: skip
+    r = ioc_mujoco.simulate(
+        "default",
+        duration=8.0,
+        overrides=["control.kind=pid", "control.kp=[8000, 800]", "control.kd=[60, 20]"],
+    )
     s, summ = r.scenario, r.summary
     win = r.t >= 5.0 - 1e-12
     err = r.q - r.q_ref
-    np.testing.assert_allclose(summ["rms_error_rad"], np.sqrt(np.mean(err[win] ** 2, 0)),
-                               rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        summ["rms_error_rad"], np.sqrt(np.mean(err[win] ** 2, 0)), rtol=1e-12
+    )
     np.testing.assert_allclose(summ["max_abs_error_rad"], np.abs(err[win]).max(0), rtol=0)
     ctl = ~np.isnan(r.u[:, 0])
     np.testing.assert_allclose(summ["max_abs_torque_nm"], np.abs(r.u[ctl]).max(0), rtol=0)
@@ -74,8 +91,10 @@ def test_keep_every_k_and_none():
     np.testing.assert_array_equal(tenth.step_index, steps)
     np.testing.assert_array_equal(tenth.q, full.q[steps])
     none = ioc_mujoco.simulate("default", duration=3.0, keep="none")
-    assert none.q is None and none.summary == {**full.summary, **{
-        k: none.summary[k] for k in ("wall_time_s", "real_time_factor")}}  # fmt: skip
+    assert none.q is None and none.summary == {
+        **full.summary,
+        **{k: none.summary[k] for k in ("wall_time_s", "real_time_factor")},
+    }
     with pytest.raises(UserError, match="keep must be"):
         ioc_mujoco.simulate("default", duration=1.0, keep=0)
 
@@ -104,8 +123,9 @@ def test_mcap_rate_decimates_and_says_so(tmp_path):
     log = read_log(tmp_path / "run.mcap")
     np.testing.assert_array_equal(log.steps, np.arange(0, 3001, 10))
     assert log.metadata["mcap_every"] == "10"
-    check = subprocess.run([RERUN, "mcap", "check", str(tmp_path / "run.mcap")],
-                           capture_output=True)  # fmt: skip
+    check = subprocess.run(
+        [RERUN, "mcap", "check", str(tmp_path / "run.mcap")], capture_output=True
+    )
     assert check.returncode == 0
 
 
@@ -130,10 +150,17 @@ def test_envelopes_hold_each_buckets_min_and_max(monkeypatch):
     steps = np.arange(0, 1000)
     rng = np.random.default_rng(0)
     q = rng.standard_normal((1000, 2))
-    a = {"q": q, "q_ref": np.zeros((1000, 2)), "xhat": np.zeros((1000, 2, 2)),
-         "u": np.ones((1000, 2)), "ident_error": np.zeros((1000, 2, 2)),
-         "weights": np.zeros((1000, 2, 2, 2)), "V": np.zeros((1000, 2)),
-         "l": np.zeros((1000, 2)), "dq": np.zeros((1000, 2))}  # fmt: skip
+    a = {
+        "q": q,
+        "q_ref": np.zeros((1000, 2)),
+        "xhat": np.zeros((1000, 2, 2)),
+        "u": np.ones((1000, 2)),
+        "ident_error": np.zeros((1000, 2, 2)),
+        "weights": np.zeros((1000, 2, 2, 2)),
+        "V": np.zeros((1000, 2)),
+        "l": np.zeros((1000, 2)),
+        "dq": np.zeros((1000, 2)),
+    }
     logger.log_block(a, steps)
     ((idx, cols),) = sent["tracking_error"]
     values = cols  # per bucket: e1 min, e1 max, e2 min, e2 max
@@ -148,19 +175,28 @@ def test_envelopes_hold_each_buckets_min_and_max(monkeypatch):
 
 def test_cli_durations_that_cannot_run_are_one_line_errors(tmp_path):
     for duration, says in (("1e12", "more than the"), ("1e300", "control periods a run can")):
-        done = subprocess.run(CLI + ["run", "--duration", duration, "--out", str(tmp_path)],
-                              capture_output=True, text=True)  # fmt: skip
+        done = subprocess.run(
+            CLI + ["run", "--duration", duration, "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+        )
         assert done.returncode == 2 and says in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
-    bad = subprocess.run(CLI + ["run", "--duration", "1", "--mcap-rate", "-5", "--out",
-                                str(tmp_path / "bad")], capture_output=True, text=True)  # fmt: skip
+    bad = subprocess.run(
+        CLI + ["run", "--duration", "1", "--mcap-rate", "-5", "--out", str(tmp_path / "bad")],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and bad.stderr.strip() == (
         "ioc-mujoco: mcap_rate: must be a positive number of Hz, not -5"
     )
     with pytest.raises(UserError, match="rrd_rate: must be a positive"):
         ioc_mujoco.simulate("default", duration=1.0, rrd_rate=0.0, out=tmp_path / "api")
-    done = subprocess.run(CLI + ["run", "--duration", "1", "--out", str(tmp_path / "short")],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["run", "--duration", "1", "--out", str(tmp_path / "short")],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     assert "errors are taken over [0, 1] s" in done.stderr
     summary = (tmp_path / "short" / "summary.json").read_text()
@@ -174,20 +210,26 @@ def test_a_one_hour_recording_is_small_and_renders(tmp_path):
     rrd = tmp_path / "run.rrd"
     assert rrd.stat().st_size < 80e6  # at every step it would be about 1.3 GB
     png = tmp_path / "shot.png"
-    done = subprocess.run([sys.executable, str(SCRIPT), str(rrd), "-o", str(png)],
-                          capture_output=True, text=True, timeout=400)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(rrd), "-o", str(png)],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
 
 
 def test_a_long_decimated_log_replays_as_envelopes(tmp_path):
     from ioc_mujoco.tools.replay import replay
 
-    ioc_mujoco.simulate("default", duration=700.0, out=tmp_path, rrd=False, mcap_rate=50.0,
-                        keep="none")  # fmt: skip
+    ioc_mujoco.simulate(
+        "default", duration=700.0, out=tmp_path, rrd=False, mcap_rate=50.0, keep="none"
+    )
     done, _ = replay(tmp_path / "run.mcap", rrd=tmp_path / "replay.rrd")
     assert done.last_step == 700_000 and done.states == 35_001
-    verify = subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "replay.rrd")],
-                            capture_output=True)  # fmt: skip
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(tmp_path / "replay.rrd")], capture_output=True
+    )
     assert verify.returncode == 0
     assert (tmp_path / "replay.rrd").stat().st_size < 20e6
 
@@ -199,8 +241,15 @@ def test_a_log_read_piece_by_piece_equals_the_whole(tmp_path):
 
     from ioc_mujoco.logs.mcap_read import iter_log
 
-    ioc_mujoco.simulate("default", duration=3.0, out=tmp_path, rrd=False, controller=Recorder(),
-                        overrides=["sensor.noise_std=[1e-4, 1e-3]"], keep="none")  # fmt: skip
+    ioc_mujoco.simulate(
+        "default",
+        duration=3.0,
+        out=tmp_path,
+        rrd=False,
+        controller=Recorder(),
+        overrides=["sensor.noise_std=[1e-4, 1e-3]"],
+        keep="none",
+    )
     path = tmp_path / "run.mcap"
     torn = tmp_path / "torn.mcap"
     torn.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])

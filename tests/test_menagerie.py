@@ -16,13 +16,15 @@ from ioc_mujoco import api
 from ioc_mujoco.plants import make_plant
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("menagerie_table",
-                                               ROOT / "scripts" / "menagerie_table.py")  # fmt: skip
+_spec = importlib.util.spec_from_file_location(
+    "menagerie_table", ROOT / "scripts" / "menagerie_table.py"
+)
 table = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(table)
 
-pytestmark = pytest.mark.skipif(table.menagerie_dir() is None,
-                                reason="no ../shared/menagerie beside the repository")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    table.menagerie_dir() is None, reason="no ../shared/menagerie beside the repository"
+)
 DURATION = 1.5
 
 
@@ -89,9 +91,24 @@ def test_derived_references_are_free_of_self_collision(arms, label):
 
 def test_gen3s_overlapping_base_is_reported_and_excluded_when_asked(arms, tmp_path):
     out = tmp_path / "gen3"
-    proc = subprocess.run([sys.executable, "-m", "ioc_mujoco", "run", "--model",
-                           str(arms["gen3"]), "--duration", "1", "--out", str(out), "--no-rrd"],
-                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ioc_mujoco",
+            "run",
+            "--model",
+            str(arms["gen3"]),
+            "--duration",
+            "1",
+            "--out",
+            str(out),
+            "--no-rrd",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "already in contact at the start pose" in proc.stderr
     assert "the arm touched itself or the world: base_link/shoulder_link" in proc.stderr

@@ -9,8 +9,16 @@ from ioc_mujoco.plants import make_plant
 
 # Pelican parameters (docs/paper_reading.md), typed in again here rather than read from the model.
 M1, M2, L1, LC1, LC2, I1, I2, MU1, MU2 = (
-    6.5225, 2.0458, 0.26, 0.0983, 0.0229, 0.1213, 0.0116, 2.288, 0.175
-)  # fmt: skip
+    6.5225,
+    2.0458,
+    0.26,
+    0.0983,
+    0.0229,
+    0.1213,
+    0.0116,
+    2.288,
+    0.175,
+)
 
 
 def D(q):

@@ -75,8 +75,10 @@ def test_simulate_takes_a_controller_object(tmp_path):
     np.testing.assert_array_equal(r.signals[:-1, 1:], e)
     with open(tmp_path / "run.mcap", "rb") as f:  # decoded by the schema the file carries
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        msgs = [(m.log_time, d) for _, _, m, d in reader.iter_decoded_messages(
-            topics=["/controller/signals"])]  # fmt: skip
+        msgs = [
+            (m.log_time, d)
+            for _, _, m, d in reader.iter_decoded_messages(topics=["/controller/signals"])
+        ]
     assert len(msgs) == 500
     assert list(msgs[10][1].calls) == [11.0]
     np.testing.assert_array_equal(list(msgs[10][1].error), e[10])
@@ -86,13 +88,24 @@ def test_simulate_takes_a_controller_object(tmp_path):
 
 
 def test_a_file_controller_runs_through_the_cli(tmp_path):
-    proc = subprocess.run(CLI + ["run", "--duration", "1", "--out", "o", "--set", KIND],
-                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.run(
+        CLI + ["run", "--duration", "1", "--out", "o", "--set", KIND],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     log = read_log(tmp_path / "o" / "run.mcap")
     assert log.counts["/controller/signals"] == 1000
-    done = subprocess.run([str(Path(sys.executable).with_name("rerun")), "mcap", "check",
-                           str(tmp_path / "o" / "run.mcap")], capture_output=True)  # fmt: skip
+    done = subprocess.run(
+        [
+            str(Path(sys.executable).with_name("rerun")),
+            "mcap",
+            "check",
+            str(tmp_path / "o" / "run.mcap"),
+        ],
+        capture_output=True,
+    )
     assert done.returncode == 0
 
 
@@ -140,11 +153,22 @@ class Bad:
     assert "Traceback" not in proc.stderr
     log = read_log(tmp_path / "o" / "run.mcap")  # readable up to that step
     assert log.recovered is False and log.steps[-1] == 1499
-    rrd = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify",
-                          str(tmp_path / "o" / "run.rrd")], capture_output=True)  # fmt: skip
+    rrd = subprocess.run(
+        [
+            str(Path(sys.executable).with_name("rerun")),
+            "rrd",
+            "verify",
+            str(tmp_path / "o" / "run.rrd"),
+        ],
+        capture_output=True,
+    )
     assert rrd.returncode == 0
-    debug = subprocess.run(CLI[:3] + ["--debug"] + cmd[3:] + ["--overwrite"],
-                           capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    debug = subprocess.run(
+        CLI[:3] + ["--debug"] + cmd[3:] + ["--overwrite"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert debug.returncode != 0 and "Traceback" in debug.stderr and "my law" in debug.stderr
 
 
@@ -159,8 +183,9 @@ class Bad:
 def test_bad_controller_classes_are_refused_in_one_line(kind, params, expected, monkeypatch):
     monkeypatch.chdir(ROOT)
     with pytest.raises(UserError, match=expected):
-        api.simulate("default", duration=0.1, overrides={"control.kind": kind,
-                                                         "control.params": params})  # fmt: skip
+        api.simulate(
+            "default", duration=0.1, overrides={"control.kind": kind, "control.params": params}
+        )
 
 
 def test_wrong_torque_count_is_an_error_at_its_step():

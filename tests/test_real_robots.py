@@ -62,8 +62,10 @@ def test_a_tendon_gripper_is_left_to_the_physics_at_its_keyframe_ctrl(tmp_path):
     for _ in range(500):
         plant.step([0.0, 0.0, 0.0])
     d = plant.data
-    fl, fr = (d.qpos[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_JOINT, j)]
-              for j in ("finger_left", "finger_right"))  # fmt: skip
+    fl, fr = (
+        d.qpos[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_JOINT, j)]
+        for j in ("finger_left", "finger_right")
+    )
     assert abs(fl - fr) < 1e-3
     assert d.ctrl[3] == 200.0 and d.actuator_force[3] != 0.0  # the servo works on the tendon
 
@@ -86,8 +88,10 @@ def test_a_finger_slide_stays_a_servo_while_the_arm_joints_become_motors():
 
 def test_coupled_joints_are_found_by_equality_tendon_and_closed_loop():
     m = mujoco.MjModel.from_xml_path(GRIPPER)
-    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j): why
-             for j, why in coupled_joints(m).items()}  # fmt: skip
+    names = {
+        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j): why
+        for j, why in coupled_joints(m).items()
+    }
     assert set(names) == {"finger_left", "finger_right"}
     loop = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
         <body name="a"><joint name="h1"/><geom size=".1"/>
@@ -95,7 +99,7 @@ def test_coupled_joints_are_found_by_equality_tendon_and_closed_loop():
         <body name="c" pos="2 0 0"><joint name="h3"/><geom size=".1"/></body></worldbody>
         <equality><connect body1="b" body2="c" anchor="1 0 0"/></equality>
         <actuator><motor joint="h1"/><motor joint="h2"/><motor joint="h3"/></actuator>
-        </mujoco>""")  # fmt: skip
+        </mujoco>""")
     assert set(coupled_joints(loop)) == {0, 1, 2}  # a, b and c close one loop
     with pytest.raises(ScenarioError, match="joint 'h1': in a closed loop"):
         layout(loop)
@@ -103,8 +107,7 @@ def test_coupled_joints_are_found_by_equality_tendon_and_closed_loop():
 
 
 def test_plant_joints_chooses_by_name_glob_or_regex(tmp_path):
-    s = api.resolve(model=FINGER, duration=1.0,
-                    overrides=['plant.joints=["waist", "re:elb.*"]'])  # fmt: skip
+    s = api.resolve(model=FINGER, duration=1.0, overrides=['plant.joints=["waist", "re:elb.*"]'])
     plant = make_plant(s)
     assert plant.layout.joint_names == ("waist", "elbow")
     assert dict(plant.layout.left_out)["shoulder"] == "not in plant.joints"
@@ -121,15 +124,28 @@ def test_plant_joints_chooses_by_name_glob_or_regex(tmp_path):
     assert not r.summary["diverged"]
 
 
-@pytest.mark.parametrize("value,message", [
-    ('["nope"]', "plant.joints[0]: 'nope' matches no joint"),
-    ('["waist", 3]', "plant.joints[1]: must be a non-empty string, got 3"),
-    ('"waist"', "plant.joints: must be an array"),
-    ('["re:("]', "plant.joints[0]: bad regular expression"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ('["nope"]', "plant.joints[0]: 'nope' matches no joint"),
+        ('["waist", 3]', "plant.joints[1]: must be a non-empty string, got 3"),
+        ('"waist"', "plant.joints: must be an array"),
+        ('["re:("]', "plant.joints[0]: bad regular expression"),
+    ],
+)
 def test_bad_joint_choices_get_one_line_with_the_field_path(value, message, tmp_path):
-    proc = _cli("run", "--model", FINGER, "--duration", "0.1", "--set", f"plant.joints={value}",
-                "--out", str(tmp_path / "r"), cwd=tmp_path)  # fmt: skip
+    proc = _cli(
+        "run",
+        "--model",
+        FINGER,
+        "--duration",
+        "0.1",
+        "--set",
+        f"plant.joints={value}",
+        "--out",
+        str(tmp_path / "r"),
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert message in proc.stderr
@@ -140,7 +156,7 @@ def test_refused_only_when_no_controllable_joint_remains(tmp_path):
     xml.write_text("""<mujoco><worldbody><body><joint name="f1" type="slide"/><geom size=".1"/>
         </body><body pos="1 0 0"><joint name="f2" type="slide"/><geom size=".1"/></body>
         </worldbody><equality><joint joint1="f1" joint2="f2"/></equality>
-        <actuator><motor joint="f1"/></actuator></mujoco>""")  # fmt: skip
+        <actuator><motor joint="f1"/></actuator></mujoco>""")
     proc = _cli("run", "--model", str(xml), "--duration", "0.1", cwd=tmp_path)
     assert proc.returncode == 2
     assert "no controllable joint remains (joint 'f1': coupled to 'f2'" in proc.stderr
@@ -176,10 +192,13 @@ def _plant_contacts(s, r) -> tuple[dict[tuple[str, str], int], int]:
     return counts, sum(touching)
 
 
-@pytest.mark.parametrize("model,overrides", [
-    (BASE, []),
-    (COLLIDING, ["reference.1.amplitude=0.72"]),  # the elbow's reference before the check
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "model,overrides",
+    [
+        (BASE, []),
+        (COLLIDING, ["reference.1.amplitude=0.72"]),  # the elbow's reference before the check
+    ],
+)
 def test_contacts_per_pair_match_the_running_plants_own(model, overrides):
     s = api.resolve(model=model, duration=3.0, overrides=["control.kind=pd", *overrides])
     r = api.simulate(s)
@@ -192,15 +211,17 @@ def test_contacts_per_pair_match_the_running_plants_own(model, overrides):
 def test_start_contacts_are_reported_and_excluded_only_when_asked(tmp_path):
     notes: list[str] = []
     s = api.resolve(model=BASE, duration=0.5, notes=notes)
-    assert any("already in contact at the start pose: base_box | shoulder_capsule" in n
-               for n in notes)  # fmt: skip
+    assert any(
+        "already in contact at the start pose: base_box | shoulder_capsule" in n for n in notes
+    )
     r = api.simulate(s)
     (pair,) = r.summary["contacts"]
     assert pair["geoms"] == ["base_box", "shoulder_capsule"]
     assert pair["bodies"] == ["base", "shoulder"] and pair["kind"] == "world"
     assert pair["at_start"] and pair["first_step"] == 0 and pair["steps"] == r.steps + 1
-    asked = api.resolve(model=BASE, duration=0.5,
-                        overrides=['plant.exclude_contacts=[["base", "shoulder"]]'])  # fmt: skip
+    asked = api.resolve(
+        model=BASE, duration=0.5, overrides=['plant.exclude_contacts=[["base", "shoulder"]]']
+    )
     plant = make_plant(asked)
     assert plant.model.nexclude == 1
     assert api.simulate(asked).summary["contacts"] == []
@@ -209,8 +230,10 @@ def test_start_contacts_are_reported_and_excluded_only_when_asked(tmp_path):
 
 
 def _rrd_points(path, entity):
-    return {step: np.array(pts or [], dtype=float).reshape(-1, 3)
-            for step, pts in rrd_rows(path, entity, "Points3D:positions")}  # fmt: skip
+    return {
+        step: np.array(pts or [], dtype=float).reshape(-1, 3)
+        for step, pts in rrd_rows(path, entity, "Points3D:positions")
+    }
 
 
 def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
@@ -218,8 +241,20 @@ def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
     from mcap_protobuf.decoder import DecoderFactory
 
     out = tmp_path / "run"
-    proc = _cli("run", "--model", COLLIDING, "--duration", "3", "--out", str(out), "--set",
-                "reference.1.amplitude=0.72", "--set", "control.kind=pd", cwd=tmp_path)  # fmt: skip
+    proc = _cli(
+        "run",
+        "--model",
+        COLLIDING,
+        "--duration",
+        "3",
+        "--out",
+        str(out),
+        "--set",
+        "reference.1.amplitude=0.72",
+        "--set",
+        "control.kind=pd",
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     (pair,) = summary["contacts"]
@@ -234,15 +269,19 @@ def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
     log = read_log(out / "run.mcap")
     names = json.loads(log.metadata["contact_geoms"])
     with open(out / "run.mcap", "rb") as f:
-        msgs = [(m.sequence, p) for _, _, m, p in make_reader(
-            f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
-                topics=["/arm/contacts"])]  # fmt: skip
+        msgs = [
+            (m.sequence, p)
+            for _, _, m, p in make_reader(
+                f, decoder_factories=[DecoderFactory()]
+            ).iter_decoded_messages(topics=["/arm/contacts"])
+        ]
     assert len(msgs) == summary["contact_steps"] > 0
     pairs = {(names[a], names[b]) for _, p in msgs for a, b in zip(p.geom1, p.geom2, strict=True)}
     assert pairs == {tuple(c["geoms"]) for c in summary["contacts"]}
     # the points are those MuJoCo finds at the logged positions, on the plant's model
-    s = api.resolve(model=COLLIDING, duration=3.0,
-                    overrides=["reference.1.amplitude=0.72", "control.kind=pd"])  # fmt: skip
+    s = api.resolve(
+        model=COLLIDING, duration=3.0, overrides=["reference.1.amplitude=0.72", "control.kind=pd"]
+    )
     probe = ContactProbe(make_plant(s).model, log.joint_names)
     steps = np.array([k for k, _ in msgs])
     rows = np.searchsorted(log.steps, steps)
@@ -262,8 +301,9 @@ def test_contacts_reach_the_mcap_topic_the_rerun_points_and_a_note(tmp_path):
 
 
 def test_contacts_are_the_same_in_both_engines_and_logs_change_no_number(tmp_path):
-    s = api.resolve(model=COLLIDING, duration=3.0,
-                    overrides=["reference.1.amplitude=0.72", "control.kind=pd"])  # fmt: skip
+    s = api.resolve(
+        model=COLLIDING, duration=3.0, overrides=["reference.1.amplitude=0.72", "control.kind=pd"]
+    )
     plant = make_plant(s)
     assert plant.layout.simple  # the C kernel's case
     c = api.simulate(s, engine="c", out=tmp_path / "c")
@@ -307,8 +347,17 @@ def test_no_force_limits_one_note_and_the_summary_says_unlimited(tmp_path):
     m = mujoco.MjModel.from_xml_path(UNLIMITED)
     assert not m.actuator_ctrllimited.any() and not m.actuator_forcelimited.any()
     out = tmp_path / "r"
-    proc = _cli("run", "--model", UNLIMITED, "--duration", "0.5", "--out", str(out), "--no-rrd",
-                cwd=tmp_path)  # fmt: skip
+    proc = _cli(
+        "run",
+        "--model",
+        UNLIMITED,
+        "--duration",
+        "0.5",
+        "--out",
+        str(out),
+        "--no-rrd",
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("the torque there is unlimited") == 1
     assert "no force limit on a1, a2" in proc.stderr
@@ -349,13 +398,19 @@ def test_can_collide_agrees_with_mujoco(path):
 FOXGLOVE = Path(__file__).parent / "foxglove"
 
 
-@pytest.mark.skipif(not (FOXGLOVE / "node_modules").is_dir() or shutil.which("node") is None,
-                    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)")  # fmt: skip
+@pytest.mark.skipif(
+    not (FOXGLOVE / "node_modules").is_dir() or shutil.which("node") is None,
+    reason="run `npm ci --prefix tests/foxglove` (.ci/run does)",
+)
 def test_foxglove_reads_the_contacts_topic(tmp_path):
     s = api.resolve(model=BASE, duration=0.5)
     api.simulate(s, out=tmp_path, rrd=False)
-    done = subprocess.run(["node", str(FOXGLOVE / "read_mcap.js"), str(tmp_path / "run.mcap")],
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    done = subprocess.run(
+        ["node", str(FOXGLOVE / "read_mcap.js"), str(tmp_path / "run.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout)
     assert got["counts"]["/arm/contacts"] == 501 and got["ordered"]

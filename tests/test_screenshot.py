@@ -41,7 +41,9 @@ def test_viewer_renders_the_recording(tmp_path):
     png = tmp_path / "shot.png"
     done = subprocess.run(
         [sys.executable, str(SCRIPT), str(tmp_path / "run.rrd"), "-o", str(png)],
-        capture_output=True, text=True, timeout=400,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "rendered" in done.stdout and png.stat().st_size > 50_000

@@ -31,8 +31,20 @@ ONE = np.ones(1)
 
 def _joint(b, w2, x, gain, lam, slope, b12=0.0):
     A, B = euler_joint(1e-3, b, 0.0)
-    return neural_loop(A, B, 1e-3, 1e-3 * ONE, w2 * ONE, b12 * ONE, x / w2**2 * ONE, gain,
-                       lam * ONE, lam * ONE, slope * ONE, slope * ONE)  # fmt: skip
+    return neural_loop(
+        A,
+        B,
+        1e-3,
+        1e-3 * ONE,
+        w2 * ONE,
+        b12 * ONE,
+        x / w2**2 * ONE,
+        gain,
+        lam * ONE,
+        lam * ONE,
+        slope * ONE,
+        slope * ONE,
+    )
 
 
 @pytest.mark.parametrize("gain", [1.0, 0.5])
@@ -48,8 +60,12 @@ def test_matched_input_weight():
     """w'2 = b. Before the sigmoid slope is learned (s = 0) eq. (9) needs x < 2 and the
     minimizer is stable at any x; once learned (s = 1) the model is exact and both are."""
     for x in (0.5, 1.5, 3.0, 80.0):
-        for gain, slope, stable in ((1.0, 0.0, x < 2), (0.5, 0.0, True), (1.0, 1.0, True),
-                                    (0.5, 1.0, True)):  # fmt: skip
+        for gain, slope, stable in (
+            (1.0, 0.0, x < 2),
+            (0.5, 0.0, True),
+            (1.0, 1.0, True),
+            (0.5, 1.0, True),
+        ):
             r = spectral_radius(_joint(0.05, 0.05, x, gain, 1.0, slope))
             assert (r < 1.0 + 1e-9) == stable, (x, gain, slope, r)
 
@@ -130,11 +146,19 @@ def test_pd_loop_is_the_linear_arm_under_pd():
 
 @pytest.mark.parametrize(
     "scenario, overrides, want, diverges",
-    [("paper", [], "unstable", True), ("default", [], "stable", False),
-     ("paper", ["control.law=hamiltonian_min"], "stable", False),
-     ("tuned_pd", ["control.kd=[59.0, 25.0]", "plant.torque_limit=[inf, inf]"], "unstable", True),
-     ("tuned_pd_robust", [], "stable", False)],
-)  # fmt: skip
+    [
+        ("paper", [], "unstable", True),
+        ("default", [], "stable", False),
+        ("paper", ["control.law=hamiltonian_min"], "stable", False),
+        (
+            "tuned_pd",
+            ["control.kd=[59.0, 25.0]", "plant.torque_limit=[inf, inf]"],
+            "unstable",
+            True,
+        ),
+        ("tuned_pd_robust", [], "stable", False),
+    ],
+)
 def test_verdicts_match_the_runs(scenario, overrides, want, diverges):
     s = api.resolve(scenario, overrides=overrides, duration=10.0)
     assert verdict(s).verdict == want

@@ -34,8 +34,9 @@ def test_payload_shows_in_total_mass_and_in_the_attached_model(tmp_path):
     M0 = np.zeros((2, 2))
     mujoco.mj_fullM(NOMINAL, d0, M0)
     assert M[1, 1] - M0[1, 1] == pytest.approx(0.5 * 0.26**2, rel=1e-6)
-    ioc_mujoco.simulate("default", overrides=["plant.payload_mass=0.5"], duration=6.0,
-                        out=tmp_path, rrd=False)  # fmt: skip
+    ioc_mujoco.simulate(
+        "default", overrides=["plant.payload_mass=0.5"], duration=6.0, out=tmp_path, rrd=False
+    )
     from ioc_mujoco.logs.mcap_read import read_log
 
     logged = mujoco.MjModel.from_xml_string(read_log(tmp_path / "run.mcap").model_xml)
@@ -43,8 +44,12 @@ def test_payload_shows_in_total_mass_and_in_the_attached_model(tmp_path):
 
 
 def test_mass_inertia_damping_friction_reach_the_model():
-    m = _arm("plant.mass_scale=[1.3, 0.7]", "plant.inertia_scale=2.0",
-             "plant.damping_scale=0.5", "plant.coulomb_friction=[7.17, 1.734]")  # fmt: skip
+    m = _arm(
+        "plant.mass_scale=[1.3, 0.7]",
+        "plant.inertia_scale=2.0",
+        "plant.damping_scale=0.5",
+        "plant.coulomb_friction=[7.17, 1.734]",
+    )
     np.testing.assert_allclose(m.body_mass[1:], NOMINAL.body_mass[1:] * [1.3, 0.7])
     np.testing.assert_allclose(m.body_inertia[1:], NOMINAL.body_inertia[1:] * 2.0)
     np.testing.assert_allclose(m.dof_damping, NOMINAL.dof_damping * 0.5)
@@ -69,8 +74,13 @@ def test_sensor_noise_is_seeded_and_only_in_the_measurement():
 
 
 def test_disturbance_is_a_joint_torque_over_its_window():
-    ov = ["controller.kind=pd", "disturbance.kind=step", "disturbance.torque=[30.0, 0.0]",
-          "disturbance.t0=8.0", "disturbance.duration=1.0"]  # fmt: skip
+    ov = [
+        "controller.kind=pd",
+        "disturbance.kind=step",
+        "disturbance.torque=[30.0, 0.0]",
+        "disturbance.t0=8.0",
+        "disturbance.duration=1.0",
+    ]
     r = ioc_mujoco.simulate("default", overrides=ov, duration=12.0)
     base = ioc_mujoco.simulate("default", overrides=ov[:1], duration=12.0)
     k0 = 8000
@@ -88,13 +98,15 @@ def test_computed_torque_with_the_exact_model_tracks_to_1e_5():
 
 
 def test_computed_torque_suffers_from_a_payload_pd_with_known_steady_state():
-    ct = ioc_mujoco.simulate("default", overrides=["controller.kind=computed_torque",
-                                                   "plant.payload_mass=2.0"])  # fmt: skip
+    ct = ioc_mujoco.simulate(
+        "default", overrides=["controller.kind=computed_torque", "plant.payload_mass=2.0"]
+    )
     assert max(ct.summary["rms_error_rad"]) > 1e-3  # its nominal model is now wrong
     # PD on a constant reference, no gravity: it settles exactly on the reference
     hold = "reference=[{kind='constant', value=0.3}, {kind='constant', value=-0.2}]"
-    pd = ioc_mujoco.simulate("default", overrides=["controller.kind=pd", hold,
-                                                   "evaluation.window=[15.0, inf]"])  # fmt: skip
+    pd = ioc_mujoco.simulate(
+        "default", overrides=["controller.kind=pd", hold, "evaluation.window=[15.0, inf]"]
+    )
     np.testing.assert_allclose(pd.q[-1], [0.3, -0.2], atol=1e-9)
 
 
@@ -191,8 +203,9 @@ def test_sweep_on_a_local_dask_cluster_gives_the_same_results(tmp_path):
 def test_sweep_cli_bad_spec_is_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("nonsense = 1\n")
-    done = subprocess.run(CLI + ["sweep", str(bad), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        CLI + ["sweep", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True
+    )
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
 
 

@@ -68,7 +68,8 @@ def test_arm_start_is_the_derived_design(kind, per_joint):
     over = proto.space(kind, trial)
     assert len(trial.distributions) == proto.dimensions(kind)
     assert proto.dimensions(kind) == spaces.SHARED_DIMENSIONS[kind] + (
-        spaces.PER_JOINT_DIMENSIONS[kind] * 7 if per_joint else 0)  # fmt: skip
+        spaces.PER_JOINT_DIMENSIONS[kind] * 7 if per_joint else 0
+    )
     assert all(o.split("=")[0].split(".")[0] in ("control", "identifier") for o in over)
     s = api.resolve(proto.base, overrides=over)
     base = proto.base
@@ -167,9 +168,15 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
     kinds = ["inverse_optimal", "pd", "slotine_li"]
     a = study.run_study(proto, tmp_path / "a", "tiny", kinds=kinds, progress=False)
     b = study.run_study(proto, tmp_path / "b", "tiny", kinds=kinds, progress=False)
-    names = ["report.md", "results.csv", "test_set.png", "scenarios/tuned.toml",
-             "scenarios/tuned_robust.toml", "scenarios/tuned_pd.toml",
-             "scenarios/tuned_pd_robust.toml"]  # fmt: skip
+    names = [
+        "report.md",
+        "results.csv",
+        "test_set.png",
+        "scenarios/tuned.toml",
+        "scenarios/tuned_robust.toml",
+        "scenarios/tuned_pd.toml",
+        "scenarios/tuned_pd_robust.toml",
+    ]
     for name in names:
         assert (a.parent / name).read_bytes() == (b.parent / name).read_bytes(), name
     assert json.loads((a.parent / "timings.json").read_text())["total"] > 0

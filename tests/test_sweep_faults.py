@@ -18,8 +18,12 @@ MINE = f'control.kind="{ROOT / "examples" / "my_controller.py"}:MyController"'
 def _sweep(tmp_path, text: str, *extra: str, timeout=120):
     spec = tmp_path / "spec.toml"
     spec.write_text(text)
-    return subprocess.run(CLI + ["sweep", str(spec), "--out", str(tmp_path / "out"), *extra],
-                          capture_output=True, text=True, timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        CLI + ["sweep", str(spec), "--out", str(tmp_path / "out"), *extra],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.mark.parametrize(
@@ -68,7 +72,7 @@ def _sweep(tmp_path, text: str, *extra: str, timeout=120):
         "scenario_field",
         "controller_import",
         "controller_params",
-    ],  # fmt: skip
+    ],
 )
 def test_a_bad_field_is_one_line_before_any_run(tmp_path, text, says):
     done = _sweep(tmp_path, text)
@@ -112,9 +116,20 @@ def test_a_sigkilled_sweeps_workers_are_gone(tmp_path, executor):
         pytest.importorskip("distributed")
     spec = tmp_path / "spec.toml"
     spec.write_text(f"duration = 600.0\nseeds = [0, 1]\n[controllers.mine]\nset = ['{MINE}']\n")
-    proc = subprocess.Popen(CLI + ["sweep", str(spec), "--out", str(tmp_path / "out"),
-                                   "--workers", "2", "--executor", executor],
-                            stderr=subprocess.PIPE)  # fmt: skip
+    proc = subprocess.Popen(
+        CLI
+        + [
+            "sweep",
+            str(spec),
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "2",
+            "--executor",
+            executor,
+        ],
+        stderr=subprocess.PIPE,
+    )
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 60

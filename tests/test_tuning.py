@@ -16,8 +16,9 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("sampler", ["cmaes", "tpe"])
 def test_a_rerun_with_the_same_seed_repeats_exactly(sampler):
     a = tuning.tune("pd", robust=False, trials=8, batch=4, sampler=sampler, progress=False)
-    b = tuning.tune("pd", robust=False, trials=8, batch=4, sampler=sampler, progress=False,
-                    threads=1)  # fmt: skip
+    b = tuning.tune(
+        "pd", robust=False, trials=8, batch=4, sampler=sampler, progress=False, threads=1
+    )
     assert [t.params for t in a.trials] == [t.params for t in b.trials]
     assert [t.value for t in a.trials] == [t.value for t in b.trials]
     assert a.trials[0].params == tuning.START["pd"]  # every search starts from the shipped gains

@@ -25,8 +25,9 @@ NOISY = ["duration=0.06", "sensor.noise_std=[1e-3, 1e-2]", "plant.max_speed=3.0"
 
 def _pair(mode, overrides, n=3, **kw):
     vec = TrackingVectorEnv(num_envs=n, overrides=overrides, autoreset_mode=mode, **kw)
-    sync = SyncVectorEnv([lambda: TrackingEnv(overrides=overrides, **kw) for _ in range(n)],
-                         autoreset_mode=mode)  # fmt: skip
+    sync = SyncVectorEnv(
+        [lambda: TrackingEnv(overrides=overrides, **kw) for _ in range(n)], autoreset_mode=mode
+    )
     return vec, sync
 
 
@@ -41,8 +42,10 @@ def test_equals_sync_vector_env_over_tracking_env(mode, actions):
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == mode
     steps = _lockstep(vec, sync, 200, action_seed=7, reset_seed=11)
     assert all(vec.observation_space.contains(a[0]) for a in steps)
-    ended = {"terminated": sum(int(a[2].sum()) for a in steps),
-             "truncated": sum(int(a[3].sum()) for a in steps)}  # fmt: skip
+    ended = {
+        "terminated": sum(int(a[2].sum()) for a in steps),
+        "truncated": sum(int(a[3].sum()) for a in steps),
+    }
     assert ended["terminated"] > 0 and ended["truncated"] > 0, ended
 
 
@@ -210,16 +213,23 @@ def test_disabled_autoreset_resets_by_mask():
 def test_make_vec_on_any_arm_with_logs(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
-                            model="seven_joint_arm", overrides=["duration=0.02"],
-                            out=tmp_path)  # fmt: skip
+        envs = gym.make_vec(
+            ENV_ID,
+            num_envs=2,
+            vectorization_mode="vector_entry_point",
+            model="seven_joint_arm",
+            overrides=["duration=0.02"],
+            out=tmp_path,
+        )
     assert isinstance(envs, TrackingVectorEnv) and envs.single_action_space.shape == (7,)
     envs.reset(seed=0)
     for _ in range(25):  # 20 steps, an autoreset, 4 steps of a second episode
         envs.step(envs.action_space.sample())
     envs.close()
-    first, second = read_log(tmp_path / "env-1" / "run.mcap"), read_log(
-        tmp_path / "env-1" / "episode-1" / "run.mcap")  # fmt: skip
+    first, second = (
+        read_log(tmp_path / "env-1" / "run.mcap"),
+        read_log(tmp_path / "env-1" / "episode-1" / "run.mcap"),
+    )
     assert list(first.steps) == list(range(21)) and list(second.steps) == list(range(4))
 
 
@@ -234,13 +244,16 @@ def test_check_env_prints_no_warning():
 
 @pytest.mark.parametrize("order", ["ioc_mujoco, gymnasium", "gymnasium, ioc_mujoco"])
 def test_import_registers_the_id_in_either_order(order):
-    code = (f"import sys, {order}\n"
-            f"env = gymnasium.make({ENV_ID!r}, overrides=['duration=0.01'])\n"
-            "env.reset(seed=0)\n"
-            f"vec = gymnasium.make_vec({ENV_ID!r}, num_envs=2, overrides=['duration=0.01'])\n"
-            "print(type(env.unwrapped).__name__, type(vec).__name__)\n")  # fmt: skip
-    done = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
-                          text=True)  # fmt: skip
+    code = (
+        f"import sys, {order}\n"
+        f"env = gymnasium.make({ENV_ID!r}, overrides=['duration=0.01'])\n"
+        "env.reset(seed=0)\n"
+        f"vec = gymnasium.make_vec({ENV_ID!r}, num_envs=2, overrides=['duration=0.01'])\n"
+        "print(type(env.unwrapped).__name__, type(vec).__name__)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-W", "error", "-c", code], capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["TrackingEnv", "TrackingVectorEnv"]
 
@@ -255,8 +268,11 @@ def test_bench_vector_runs_and_refuses_bad_input():
     import json
 
     cli = [sys.executable, "-m", "ioc_mujoco", "bench", "--vector"]
-    done = subprocess.run([*cli, "--arms", "4", "--duration", "0.05", "--repeats", "1", "--json"],
-                          capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        [*cli, "--arms", "4", "--duration", "0.05", "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["arms"] == 4 and report["steps_per_arm"] == 50

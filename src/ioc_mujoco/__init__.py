@@ -49,8 +49,11 @@ def register_gymnasium() -> None:
     from gymnasium.envs.registration import register, registry
 
     if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point="ioc_mujoco.env:TrackingEnv",
-                 vector_entry_point="ioc_mujoco.env:TrackingVectorEnv")  # fmt: skip
+        register(
+            id=ENV_ID,
+            entry_point="ioc_mujoco.env:TrackingEnv",
+            vector_entry_point="ioc_mujoco.env:TrackingVectorEnv",
+        )
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):

@@ -132,9 +132,26 @@ def simulate(
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
         signals = controller.learn_signals(*start_inputs(s, plant))
     out = Path(out) if out is not None else None
-    run = functools.partial(_run, s, plant, controller, given, signals, every, out, observers,
-                            mcap, rrd, spawn, connect, stop, engine, background_sinks,
-                            mcap_rate, rrd_rate)  # fmt: skip
+    run = functools.partial(
+        _run,
+        s,
+        plant,
+        controller,
+        given,
+        signals,
+        every,
+        out,
+        observers,
+        mcap,
+        rrd,
+        spawn,
+        connect,
+        stop,
+        engine,
+        background_sinks,
+        mcap_rate,
+        rrd_rate,
+    )
     if out is None:
         return run()
     # one writer at a time, and an old run's files never left beside (or under) the new ones
@@ -142,8 +159,25 @@ def simulate(
         return run()
 
 
-def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd, spawn,
-         connect, stop, engine, background_sinks, mcap_rate, rrd_rate) -> Result:  # fmt: skip
+def _run(
+    s,
+    plant,
+    controller,
+    given,
+    signals,
+    every,
+    out,
+    observers,
+    mcap,
+    rrd,
+    spawn,
+    connect,
+    stop,
+    engine,
+    background_sinks,
+    mcap_rate,
+    rrd_rate,
+) -> Result:
     """The run of ``simulate`` once its folder is claimed: sinks, loop, summary."""
     if out is not None:
         check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
@@ -175,9 +209,15 @@ def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd,
     summary, failure = None, None
     try:
         rec = _engine(engine, plant, controller)(
-            plant, controller, StepInputs(s), s.steps, s.plant.max_speed,
-            (*observers, *feeds), stop=stop, events=tuple(s.event_steps()),
-        )  # fmt: skip
+            plant,
+            controller,
+            StepInputs(s),
+            s.steps,
+            s.plant.max_speed,
+            (*observers, *feeds),
+            stop=stop,
+            events=tuple(s.event_steps()),
+        )
         for worker in workers:  # the Rerun file is finished on the writer thread, meanwhile
             for sink in worker.sinks:
                 if isinstance(sink, rerun_log.RerunSink):
@@ -186,10 +226,18 @@ def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd,
             worker.drain()
         if aside is not None:
             aside.join()
-        result = finish_run(s, plant, rec, running, keeper, every, controller.resets,
-                            diagnosis or diagnose(s, plant),
-                            user_class(controller.inner) if given else None,
-                            contacts)  # fmt: skip
+        result = finish_run(
+            s,
+            plant,
+            rec,
+            running,
+            keeper,
+            every,
+            controller.resets,
+            diagnosis or diagnose(s, plant),
+            user_class(controller.inner) if given else None,
+            contacts,
+        )
         summary = result.summary
     except BaseException as exc:
         failure = exc
@@ -214,9 +262,18 @@ def _run(s, plant, controller, given, signals, every, out, observers, mcap, rrd,
     return result
 
 
-def finish_run(s: scn.Scenario, plant, rec: loop.Record, running: RunningSummary,
-               keeper: Keeper, every: int, resets, diagnosis: list, user: type | None = None,
-               contacts: ContactScanner | None = None) -> Result:  # fmt: skip
+def finish_run(
+    s: scn.Scenario,
+    plant,
+    rec: loop.Record,
+    running: RunningSummary,
+    keeper: Keeper,
+    every: int,
+    resets,
+    diagnosis: list,
+    user: type | None = None,
+    contacts: ContactScanner | None = None,
+) -> Result:
     """The Result of a run from what its observers folded; ``user``: the class of the user's
     controller object that ran (the summary names it, whatever ``control.kind`` says);
     ``contacts``: the run's contact scanner, if it had one."""
@@ -250,8 +307,7 @@ def log_sizes(s: scn.Scenario, mcap: bool, rrd: bool, mcap_rate=None, rrd_rate=N
     every = rerun_log.envelope_every(s, rrd_rate)
     pose = rerun_log.RerunLogger.pose_steps(every, s.control.period)
     mcap_every = steps_per_sample(mcap_rate, s.control.period, "mcap_rate")
-    return estimate(s.steps, s.n_joints, mcap_every if mcap else None, every if rrd else None,
-                    pose)  # fmt: skip
+    return estimate(s.steps, s.n_joints, mcap_every if mcap else None, every if rrd else None, pose)
 
 
 def check_disk(s: scn.Scenario, out: Path, mcap: bool, rrd: bool, mcap_rate, rrd_rate) -> None:
@@ -278,10 +334,20 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
         arrays["t"] = step_index * s.control.period
     kept = {0: "none", 1: "all"}.get(every, f"every {every}")
     signal_names = tuple(rec.columns[17 * n :])
-    return Result(scenario=s, joint_names=joint_names, **arrays, diverged_at=rec.diverged_at,
-                  interrupted=rec.interrupted, wall_time_s=rec.wall_time_s, ekf_resets=resets,
-                  summary=summary, steps=max(rec.steps_done - 1, 0), kept=kept,
-                  step_index=step_index, signal_names=signal_names)  # fmt: skip
+    return Result(
+        scenario=s,
+        joint_names=joint_names,
+        **arrays,
+        diverged_at=rec.diverged_at,
+        interrupted=rec.interrupted,
+        wall_time_s=rec.wall_time_s,
+        ekf_resets=resets,
+        summary=summary,
+        steps=max(rec.steps_done - 1, 0),
+        kept=kept,
+        step_index=step_index,
+        signal_names=signal_names,
+    )
 
 
 def diagnose(s: scn.Scenario, plant) -> list[dict]:
@@ -291,12 +357,22 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
     from .control.stability import linear_call, linear_part
 
     if s.control.kind != "inverse_optimal":
-        return [{"joint": i, "x": None, "ratio": [None, None], "radius": None,
-                 "peak_speed": None, "holds": None} for i in range(s.n_joints)]  # fmt: skip
+        return [
+            {
+                "joint": i,
+                "x": None,
+                "ratio": [None, None],
+                "radius": None,
+                "peak_speed": None,
+                "holds": None,
+            }
+            for i in range(s.n_joints)
+        ]
     lin = linear_part(s, plant.model, plant.layout, kernel.ekf_gain_path)
     holds = linear_call(lin)[0]
-    return [{**d, "radius": lin["radius"], "peak_speed": None, "holds": holds}
-            for d in lin["joints"]]  # fmt: skip
+    return [
+        {**d, "radius": lin["radius"], "peak_speed": None, "holds": holds} for d in lin["joints"]
+    ]
 
 
 def build_controller(s: scn.Scenario, plant, controller=None):
@@ -327,11 +403,20 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
     try:
         if out is not None and mcap:
             sinks.append(
-                McapSink(out / "run.mcap", s, plant.joint_names, plant.model, plant.xml,
-                         measured=s.sensor.noise_std != (0.0, 0.0), recording_id=recording_id,
-                         rate=mcap_rate, assets=plant.assets, passive=passive_parts(plant),
-                         signals=signals)
-            )  # fmt: skip
+                McapSink(
+                    out / "run.mcap",
+                    s,
+                    plant.joint_names,
+                    plant.model,
+                    plant.xml,
+                    measured=s.sensor.noise_std != (0.0, 0.0),
+                    recording_id=recording_id,
+                    rate=mcap_rate,
+                    assets=plant.assets,
+                    passive=passive_parts(plant),
+                    signals=signals,
+                )
+            )
         rrd_path = out / "run.rrd" if out is not None and rrd else None
         viewers, problems = rerun_log.viewer_sinks(spawn, connect)
         if problems:
@@ -340,15 +425,26 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
         if rrd_path is not None or viewers:
 
             def stream():
-                return rerun_log.open_stream(recording_id, plant.joint_names, rrd=rrd_path,
-                                             viewers=viewers, signals=bool(signals),
-                                             model=plant.model)  # fmt: skip
+                return rerun_log.open_stream(
+                    recording_id,
+                    plant.joint_names,
+                    rrd=rrd_path,
+                    viewers=viewers,
+                    signals=bool(signals),
+                    model=plant.model,
+                )
 
             sinks.append(
-                rerun_log.RerunSink(stream, plant.model, plant.joint_names, s.control.period,
-                                    rerun_log.envelope_every(s, rrd_rate),
-                                    signals=tuple(signal_columns(signals)), rrd=rrd_path)
-            )  # fmt: skip
+                rerun_log.RerunSink(
+                    stream,
+                    plant.model,
+                    plant.joint_names,
+                    s.control.period,
+                    rerun_log.envelope_every(s, rrd_rate),
+                    signals=tuple(signal_columns(signals)),
+                    rrd=rrd_path,
+                )
+            )
     except BaseException:
         for sink in sinks:
             sink.close()
@@ -360,9 +456,12 @@ def passive_parts(plant) -> dict:
     """The joints and actuators of the plant's model that no controller drives: names, why
     each joint is left out, and the ctrl each actuator holds."""
     lay = plant.layout
-    return {"joints": list(lay.passive_joints), "actuators": list(lay.passive_actuators),
-            "why": dict(lay.left_out),
-            "ctrl": dict(zip(lay.passive_actuators, lay.passive_ctrl, strict=True))}  # fmt: skip
+    return {
+        "joints": list(lay.passive_joints),
+        "actuators": list(lay.passive_actuators),
+        "why": dict(lay.left_out),
+        "ctrl": dict(zip(lay.passive_actuators, lay.passive_ctrl, strict=True)),
+    }
 
 
 def write_summary(result: Result, out: Path) -> Path:

@@ -70,19 +70,24 @@ def simulate_batch(
 
 def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[Result]:
     if not is_batched(controller):
-        raise UserError(f"simulate_batch: controller {type(controller).__name__} is not batched "
-                        "(set batched = True and take (B, n) arrays); run a single one with "
-                        "simulate(scenario, controller=obj)")  # fmt: skip
+        raise UserError(
+            f"simulate_batch: controller {type(controller).__name__} is not batched "
+            "(set batched = True and take (B, n) arrays); run a single one with "
+            "simulate(scenario, controller=obj)"
+        )
     if not items:
         return []
     if kernel.load() is None:
-        raise UserError(f"simulate_batch: a batched controller needs the compiled kernel: "
-                        f"{kernel.why_not()}")  # fmt: skip
+        raise UserError(
+            f"simulate_batch: a batched controller needs the compiled kernel: {kernel.why_not()}"
+        )
     ss = [api.resolve(x) for x in items]
     for s in ss:
         if s.plant.kind != "mujoco":
-            raise UserError(f"simulate_batch: scenario {s.name}: a batched controller runs the "
-                            "MuJoCo plant only")  # fmt: skip
+            raise UserError(
+                f"simulate_batch: scenario {s.name}: a batched controller runs the "
+                "MuJoCo plant only"
+            )
         if (s.n_joints, s.control.period) != (ss[0].n_joints, ss[0].control.period):
             raise UserError(
                 f"simulate_batch: scenario {s.name} has {s.n_joints} joints at "
@@ -106,8 +111,18 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
         if diagnosis is None:
             diagnosis = api.diagnose(s, plant)
             diagnoses.append((key, diagnosis))
-        result = api.finish_run(s, plant, rec, running[i], keepers[i], every[i],
-                                [0] * (2 * s.n_joints), diagnosis, cls, contacts[i])  # fmt: skip
+        result = api.finish_run(
+            s,
+            plant,
+            rec,
+            running[i],
+            keepers[i],
+            every[i],
+            [0] * (2 * s.n_joints),
+            diagnosis,
+            cls,
+            contacts[i],
+        )
         if on_result is not None:
             on_result(i, result)
         out.append(result)
@@ -124,8 +139,9 @@ def batched_class(s) -> type | None:
     return cls if is_batched(cls) else None
 
 
-def simulate_many(items: list, threads: int | None = None,
-                  keep_arrays: bool = False) -> list[Result | Exception]:  # fmt: skip
+def simulate_many(
+    items: list, threads: int | None = None, keep_arrays: bool = False
+) -> list[Result | Exception]:
     """Like ``simulate_batch``, each run's failure given back in its place, not raised. Runs
     whose scenarios name the same batched class with the same ``control.params`` (and share the
     joint count and period) run in lockstep under one object of it (sweeps, ``tune``)."""
@@ -142,14 +158,19 @@ def simulate_many(items: list, threads: int | None = None,
         if cls is None:
             single.append((i, s))
             continue
-        key = (s.control.kind, json.dumps(s.control.params, sort_keys=True, default=str),
-               s.n_joints, s.control.period)  # fmt: skip
+        key = (
+            s.control.kind,
+            json.dumps(s.control.params, sort_keys=True, default=str),
+            s.n_joints,
+            s.control.period,
+        )
         groups.setdefault(key, []).append((i, s))
     for members in groups.values():
         ss = [s for _, s in members]
         try:
-            results = _lockstep(ss, instantiate(batched_class(ss[0]), ss[0]), threads,
-                                keep_arrays, None)  # fmt: skip
+            results = _lockstep(
+                ss, instantiate(batched_class(ss[0]), ss[0]), threads, keep_arrays, None
+            )
         except Exception as exc:  # the group's object failed: every run of it did
             results = [exc] * len(members)
         for (i, _), r in zip(members, results, strict=True):

@@ -152,8 +152,10 @@ def window_line(s: dict) -> tuple[str, str]:
         return f"RMS error [{w0:g}, {w1:g}] s (rad)", _fmt(s["rms_error_rad"])
     end = s["duration_s"]
     if end <= w0:
-        return (f"RMS error from {w0:g} s (rad)",
-                f"none: the run {why} at t = {end:g} s, before the window")  # fmt: skip
+        return (
+            f"RMS error from {w0:g} s (rad)",
+            f"none: the run {why} at t = {end:g} s, before the window",
+        )
     cut = f"(window cut: the run {why} at t = {end:g} s)"
     return f"RMS error [{w0:g}, {end:g}] s (rad)", f"{_fmt(s['rms_error_rad'])}  {cut}"
 
@@ -190,8 +192,9 @@ def cmd_run(args) -> int:
     notes: list[str] = []
     if args.bandwidth is not None and args.model is None:
         raise UserError("--bandwidth: only with --model (it sets the derived gains' design)")
-    scenario = api.resolve(args.scenario, args.duration, args.seed, args.set, args.model, notes,
-                           args.bandwidth)  # fmt: skip
+    scenario = api.resolve(
+        args.scenario, args.duration, args.seed, args.set, args.model, notes, args.bandwidth
+    )
     out = Path(args.out) if args.out else None
     if out is None:  # a new folder, even for two runs started in the same second
         from .logs.outdir import fresh
@@ -201,8 +204,11 @@ def cmd_run(args) -> int:
     sizes = api.log_sizes(scenario, mcap, rrd, args.mcap_rate, args.rrd_rate)
     api.check_disk(scenario, out, mcap, rrd, args.mcap_rate, args.rrd_rate)
     if sum(sizes.values()) > 100e6:
-        print(f"ioc-mujoco: note: logs of about {sizes['mcap'] / 1e6:,.0f} MB (MCAP) and "
-              f"{sizes['rrd'] / 1e6:,.0f} MB (.rrd) expected", file=sys.stderr)  # fmt: skip
+        print(
+            f"ioc-mujoco: note: logs of about {sizes['mcap'] / 1e6:,.0f} MB (MCAP) and "
+            f"{sizes['rrd'] / 1e6:,.0f} MB (.rrd) expected",
+            file=sys.stderr,
+        )
     from .plants import make_plant
 
     plant = make_plant(scenario)
@@ -211,27 +217,40 @@ def cmd_run(args) -> int:
     lay = plant.layout
     if lay.passive_joints or lay.passive_actuators:
         joints = ", ".join(f"{j} ({why})" for j, why in lay.left_out) or "none"
-        acts = ", ".join(f"{a} at {c:g}" for a, c in zip(lay.passive_actuators, lay.passive_ctrl,
-                                                          strict=True)) or "none"  # fmt: skip
-        print(f"ioc-mujoco: note: left to the physics: joints {joints}; actuators (ctrl) "
-              f"{acts}", file=sys.stderr)  # fmt: skip
+        acts = (
+            ", ".join(
+                f"{a} at {c:g}"
+                for a, c in zip(lay.passive_actuators, lay.passive_ctrl, strict=True)
+            )
+            or "none"
+        )
+        print(
+            f"ioc-mujoco: note: left to the physics: joints {joints}; actuators (ctrl) {acts}",
+            file=sys.stderr,
+        )
     from .verdict import verdict
 
     judged = verdict(scenario)  # one line at most: a warning if unstable, a note if unknown
     if judged.verdict == "unstable":
-        print(f"ioc-mujoco: warning: predicted unstable: {judged.reason} (ioc-mujoco check)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ioc-mujoco: warning: predicted unstable: {judged.reason} (ioc-mujoco check)",
+            file=sys.stderr,
+        )
     elif judged.verdict == "unknown" and judged.covered:
-        print(f"ioc-mujoco: note: stability unknown: {judged.reason} (ioc-mujoco check)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ioc-mujoco: note: stability unknown: {judged.reason} (ioc-mujoco check)",
+            file=sys.stderr,
+        )
     from .run.metrics import evaluation_window
 
     start, end, clipped = evaluation_window(scenario)
     if clipped:
         w0, w1 = scenario.evaluation.window
-        print(f"ioc-mujoco: note: the evaluation window [{w0:g}, {w1:g}] s does not fit the "
-              f"{scenario.duration:g} s run; errors are taken over [{start:g}, {end:g}] s",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ioc-mujoco: note: the evaluation window [{w0:g}, {w1:g}] s does not fit the "
+            f"{scenario.duration:g} s run; errors are taken over [{start:g}, {end:g}] s",
+            file=sys.stderr,
+        )
     observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
     flag = StopFlag()
     with _Signals(flag) as signals:
@@ -310,9 +329,16 @@ def cmd_sweep(args) -> int:
     from .tools.sweep import sweep
 
     start = time.perf_counter()
-    results = sweep(args.spec, args.out, executor=args.executor, workers=args.workers,
-                    logs=args.logs, progress=True, overwrite=args.overwrite,
-                    resume=args.resume)  # fmt: skip
+    results = sweep(
+        args.spec,
+        args.out,
+        executor=args.executor,
+        workers=args.workers,
+        logs=args.logs,
+        progress=True,
+        overwrite=args.overwrite,
+        resume=args.resume,
+    )
     print(f"wrote {results} in {time.perf_counter() - start:.1f} s")
     return EXIT_OK
 
@@ -342,11 +368,26 @@ def cmd_tune(args) -> int:
     if args.trials < 1 or args.batch < 1 or (args.robust_trials or 1) < 1:
         raise UserError("tune: --trials and --batch must be >= 1")
     robust = args.robust_trials or args.trials
-    return main_tune(args.trials, robust, args.seed, args.kinds, args.tunings, args.batch,
-                     args.sampler, args.write, model=args.model, scenario=args.scenario,
-                     sets=args.set or (), out=args.out, resume=args.resume,
-                     overwrite=args.overwrite, executor=args.executor, workers=args.workers,
-                     per_joint=args.per_joint, bandwidth=args.bandwidth)  # fmt: skip
+    return main_tune(
+        args.trials,
+        robust,
+        args.seed,
+        args.kinds,
+        args.tunings,
+        args.batch,
+        args.sampler,
+        args.write,
+        model=args.model,
+        scenario=args.scenario,
+        sets=args.set or (),
+        out=args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        executor=args.executor,
+        workers=args.workers,
+        per_joint=args.per_joint,
+        bandwidth=args.bandwidth,
+    )
 
 
 def cmd_study(args) -> int:
@@ -358,12 +399,19 @@ def cmd_study(args) -> int:
 def _arm_args(p: argparse.ArgumentParser) -> None:
     """The options tune and study share: the arm, the base, the search's execution."""
     p.add_argument("--model", metavar="ARM.xml", help="any MuJoCo arm (default: the Pelican)")
-    p.add_argument("--bandwidth", type=float, metavar="RAD_S",
-                   help="with --model: derive.py's bandwidth design at RAD_S")  # fmt: skip
+    p.add_argument(
+        "--bandwidth",
+        type=float,
+        metavar="RAD_S",
+        help="with --model: derive.py's bandwidth design at RAD_S",
+    )
     p.add_argument("--scenario", help="base scenario (default: default)")
-    p.add_argument("--set", action="append", metavar="PATH=VALUE",
-                   help="override a scenario field by its dotted path; repeat it for "
-                        "more")  # fmt: skip
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="PATH=VALUE",
+        help="override a scenario field by its dotted path; repeat it for more",
+    )
     p.add_argument("--seed", type=int, default=0, help="the searches' seed")
     p.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
     p.add_argument("--workers", type=int, help="threads or processes (default: one per core)")
@@ -373,50 +421,86 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
 
 
 def _viewer_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--spawn", action="store_true",
-                   help="open a Rerun viewer on this machine (or use the one already on "
-                        "--viewer-port) and stream to it")  # fmt: skip
-    p.add_argument("--viewer-port", type=int, default=9876, metavar="PORT",
-                   help="the port of the viewer --spawn opens")  # fmt: skip
-    p.add_argument("--connect", metavar="URL",
-                   help="stream to the Rerun viewer at URL (rerun+http://HOST:PORT/proxy, "
-                        "HOST:PORT or PORT); one that does not answer within 2 s is a "
-                        "warning, and the files are written all the same")  # fmt: skip
+    p.add_argument(
+        "--spawn",
+        action="store_true",
+        help="open a Rerun viewer on this machine (or use the one already on "
+        "--viewer-port) and stream to it",
+    )
+    p.add_argument(
+        "--viewer-port",
+        type=int,
+        default=9876,
+        metavar="PORT",
+        help="the port of the viewer --spawn opens",
+    )
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        help="stream to the Rerun viewer at URL (rerun+http://HOST:PORT/proxy, "
+        "HOST:PORT or PORT); one that does not answer within 2 s is a "
+        "warning, and the files are written all the same",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ioc-mujoco", description=DESCRIPTION, epilog=EPILOG)
-    parser.add_argument("--debug", action="store_true",
-                        help="show tracebacks on errors (here or after the command)")  # fmt: skip
-    parser.add_argument("--version", action=_Version, nargs=0,
-                        help="print the versions of ioc-mujoco, MuJoCo, NumPy, Rerun and "
-                             "MCAP, and exit")  # fmt: skip
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
-                                title="commands", metavar="COMMAND")  # fmt: skip
+    parser.add_argument(
+        "--debug", action="store_true", help="show tracebacks on errors (here or after the command)"
+    )
+    parser.add_argument(
+        "--version",
+        action=_Version,
+        nargs=0,
+        help="print the versions of ioc-mujoco, MuJoCo, NumPy, Rerun and MCAP, and exit",
+    )
+    sub = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, title="commands", metavar="COMMAND"
+    )
 
-    run = sub.add_parser("run", help="run one scenario in closed loop",
-                         description="Run one scenario in closed loop (the arm, the identifier, "
-                         "the controller) and write DIR/run.mcap, DIR/run.rrd and "
-                         "DIR/summary.json; prints the summary.")  # fmt: skip
-    run.add_argument("--scenario", default="default",
-                     help="shipped name, TOML path, or a run's MCAP log (its "
-                          "scenario)")  # fmt: skip
-    run.add_argument("--model", metavar="ARM.xml",
-                     help="any MuJoCo arm: derive its scenario (--scenario: the base)")  # fmt: skip
-    run.add_argument("--bandwidth", type=float, metavar="RAD_S",
-                     help="with --model: the design bandwidth of the gains (default: 20 "
-                          "rad/s)")  # fmt: skip
-    run.add_argument("--duration", type=float, metavar="S",
-                     help="seconds simulated (default: the scenario's)")  # fmt: skip
-    run.add_argument("--out", metavar="DIR",
-                     help="output folder (default: runs/<scenario>-<timestamp>)")  # fmt: skip
+    run = sub.add_parser(
+        "run",
+        help="run one scenario in closed loop",
+        description="Run one scenario in closed loop (the arm, the identifier, "
+        "the controller) and write DIR/run.mcap, DIR/run.rrd and "
+        "DIR/summary.json; prints the summary.",
+    )
+    run.add_argument(
+        "--scenario",
+        default="default",
+        help="shipped name, TOML path, or a run's MCAP log (its scenario)",
+    )
+    run.add_argument(
+        "--model",
+        metavar="ARM.xml",
+        help="any MuJoCo arm: derive its scenario (--scenario: the base)",
+    )
+    run.add_argument(
+        "--bandwidth",
+        type=float,
+        metavar="RAD_S",
+        help="with --model: the design bandwidth of the gains (default: 20 rad/s)",
+    )
+    run.add_argument(
+        "--duration", type=float, metavar="S", help="seconds simulated (default: the scenario's)"
+    )
+    run.add_argument(
+        "--out", metavar="DIR", help="output folder (default: runs/<scenario>-<timestamp>)"
+    )
     run.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
-    run.add_argument("--set", action="append", metavar="PATH=VALUE",
-                     help="override a scenario field by its dotted path; repeat it for "
-                          "more")  # fmt: skip
-    run.add_argument("--engine", choices=("auto", "c", "python"), default="auto",
-                     help="c: the compiled loop; python: the reference loop; auto: the "
-                          "compiled one where it applies")  # fmt: skip
+    run.add_argument(
+        "--set",
+        action="append",
+        metavar="PATH=VALUE",
+        help="override a scenario field by its dotted path; repeat it for more",
+    )
+    run.add_argument(
+        "--engine",
+        choices=("auto", "c", "python"),
+        default="auto",
+        help="c: the compiled loop; python: the reference loop; auto: the "
+        "compiled one where it applies",
+    )
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
     run.add_argument("--no-rrd", action="store_true", help="do not write DIR/run.rrd")
     run.add_argument(
@@ -428,43 +512,65 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HZ",
         help="keep one step in 1/(HZ T) in the MCAP log (default: every step)",
     )
-    run.add_argument("--rrd-rate", type=float, metavar="HZ",
-                     help="min/max envelopes at HZ in the .rrd (default: every step up to "
-                          "600 s, 10 Hz beyond)")  # fmt: skip
+    run.add_argument(
+        "--rrd-rate",
+        type=float,
+        metavar="HZ",
+        help="min/max envelopes at HZ in the .rrd (default: every step up to 600 s, 10 Hz beyond)",
+    )
     _viewer_args(run)
     run.set_defaults(func=cmd_run)
 
-    rep = sub.add_parser("replay", help="rebuild the Rerun recording of a run from its MCAP",
-                         description="Rebuild the Rerun recording of a run from its MCAP log "
-                         "alone, as the live run drew it: into an .rrd file or a "
-                         "viewer.")  # fmt: skip
+    rep = sub.add_parser(
+        "replay",
+        help="rebuild the Rerun recording of a run from its MCAP",
+        description="Rebuild the Rerun recording of a run from its MCAP log "
+        "alone, as the live run drew it: into an .rrd file or a "
+        "viewer.",
+    )
     rep.add_argument("log", metavar="RUN.mcap", help="the run's MCAP log")
-    rep.add_argument("--rrd", metavar="OUT.rrd",
-                     help="write here (default: RUN-replay.rrd, unless a viewer is asked "
-                          "for)")  # fmt: skip
+    rep.add_argument(
+        "--rrd",
+        metavar="OUT.rrd",
+        help="write here (default: RUN-replay.rrd, unless a viewer is asked for)",
+    )
     _viewer_args(rep)
     rep.set_defaults(func=cmd_replay)
 
-    plot = sub.add_parser("plot", help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log",
-                          description="Draw the paper's Fig. 1 (tracking, per joint) and "
-                          "Fig. 2 (torques) from a run's MCAP log into a PNG.")  # fmt: skip
+    plot = sub.add_parser(
+        "plot",
+        help="draw the paper's Fig. 1 and Fig. 2 from an MCAP log",
+        description="Draw the paper's Fig. 1 (tracking, per joint) and "
+        "Fig. 2 (torques) from a run's MCAP log into a PNG.",
+    )
     plot.add_argument("log", metavar="RUN.mcap", help="the run's MCAP log")
     plot.add_argument("-o", "--output", metavar="FIG.png", help="the figure (default: RUN.png)")
     plot.set_defaults(func=cmd_plot)
 
-    sw = sub.add_parser("sweep", help="many runs: scenario fields x controllers x seeds",
-                        description="Many runs from a spec (controllers x cases, a grid or "
-                        "random draws, x seeds), one row of results.csv each; the spec is "
-                        "checked field by field before any run, and a sweep run again "
-                        "skips the runs it has.")  # fmt: skip
+    sw = sub.add_parser(
+        "sweep",
+        help="many runs: scenario fields x controllers x seeds",
+        description="Many runs from a spec (controllers x cases, a grid or "
+        "random draws, x seeds), one row of results.csv each; the spec is "
+        "checked field by field before any run, and a sweep run again "
+        "skips the runs it has.",
+    )
     sw.add_argument("spec", metavar="SPEC.toml", help="the sweep's spec")
-    sw.add_argument("--out", required=True, metavar="DIR",
-                    help="output folder (results.csv, timings.csv, results.png)")  # fmt: skip
-    sw.add_argument("--executor", default="local",
-                    help="local (processes on this machine), dask (a local Dask cluster) or "
-                         "dask://HOST:PORT (a running scheduler)")  # fmt: skip
-    sw.add_argument("--workers", type=int, metavar="N",
-                    help="processes or threads (default: one per core)")  # fmt: skip
+    sw.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (results.csv, timings.csv, results.png)",
+    )
+    sw.add_argument(
+        "--executor",
+        default="local",
+        help="local (processes on this machine), dask (a local Dask cluster) or "
+        "dask://HOST:PORT (a running scheduler)",
+    )
+    sw.add_argument(
+        "--workers", type=int, metavar="N", help="processes or threads (default: one per core)"
+    )
     sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
     again = sw.add_mutually_exclusive_group()
     again.add_argument(
@@ -485,27 +591,36 @@ def build_parser() -> argparse.ArgumentParser:
         "or no diagnosis for the controller kind); 2 bad input",
     )
     chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
-    chk.add_argument("--set", action="append", metavar="PATH=VALUE",
-                     help="override a scenario field by its dotted path; repeat it for "
-                          "more")  # fmt: skip
+    chk.add_argument(
+        "--set",
+        action="append",
+        metavar="PATH=VALUE",
+        help="override a scenario field by its dotted path; repeat it for more",
+    )
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     chk.set_defaults(func=cmd_check)
 
     from .tools.spaces import __doc__ as spaces_doc
 
     dims = spaces_doc.split("Any arm, shared", 1)[1].split("\n", 1)[1]
-    tune = sub.add_parser("tune", help="fair gain searches for every controller (Optuna)",
-                          formatter_class=_RawHelp,
-                          description="Fair gain searches (CMA-ES, seeded, resumable) on the "
-                          "Pelican or any arm.",
-                          epilog="search dimensions on any arm (shared; +per joint with "
-                          "--per-joint):\n" + dims)  # fmt: skip
+    tune = sub.add_parser(
+        "tune",
+        help="fair gain searches for every controller (Optuna)",
+        formatter_class=_RawHelp,
+        description="Fair gain searches (CMA-ES, seeded, resumable) on the Pelican or any arm.",
+        epilog="search dimensions on any arm (shared; +per joint with --per-joint):\n" + dims,
+    )
     _arm_args(tune)
     tune.add_argument("--trials", type=int, default=1000, help="trials per kind, nominal")
-    tune.add_argument("--robust-trials", type=int, default=300,
-                      help="trials per kind, robust (each runs every training plant)")  # fmt: skip
-    tune.add_argument("--sampler", choices=("cmaes", "tpe"), default="cmaes",
-                      help="Optuna's sampler")  # fmt: skip
+    tune.add_argument(
+        "--robust-trials",
+        type=int,
+        default=300,
+        help="trials per kind, robust (each runs every training plant)",
+    )
+    tune.add_argument(
+        "--sampler", choices=("cmaes", "tpe"), default="cmaes", help="Optuna's sampler"
+    )
     tune.add_argument("--batch", type=int, default=16, help="trials asked at once")
     tune.add_argument(
         "--kinds",
@@ -514,12 +629,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller kinds, or a class: file.py:Class | module:Class (default: the five "
         "built-in kinds that the arm supports)",
     )
-    tune.add_argument("--tunings", nargs="+", choices=("nominal", "robust"),
-                      default=["nominal", "robust"], help="which searches")  # fmt: skip
-    tune.add_argument("--per-joint", action="store_true",
-                      help="add one factor per joint to the shared spaces")  # fmt: skip
-    tune.add_argument("--out", help="folder for the journal and the winners' scenarios "
-                      "(default: tunes/<arm>-<timestamp>)")  # fmt: skip
+    tune.add_argument(
+        "--tunings",
+        nargs="+",
+        choices=("nominal", "robust"),
+        default=["nominal", "robust"],
+        help="which searches",
+    )
+    tune.add_argument(
+        "--per-joint", action="store_true", help="add one factor per joint to the shared spaces"
+    )
+    tune.add_argument(
+        "--out",
+        help="folder for the journal and the winners' scenarios (default: tunes/<arm>-<timestamp>)",
+    )
     tune.add_argument(
         "--write",
         action="store_true",
@@ -528,29 +651,43 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.set_defaults(func=cmd_tune)
 
-    st = sub.add_parser("study", help="tune every kind both ways and run the test set: "
-                        "DIR/report.md, results.csv, figure, scenarios",
-                        description="The fair study on one arm (docs/study_arms.md): every "
-                        "controller kind tuned on the nominal plant and robustly with the same "
-                        "budget, then run on a test set neither tuning saw; the same seed "
-                        "gives the same files.")  # fmt: skip
+    st = sub.add_parser(
+        "study",
+        help="tune every kind both ways and run the test set: "
+        "DIR/report.md, results.csv, figure, scenarios",
+        description="The fair study on one arm (docs/study_arms.md): every "
+        "controller kind tuned on the nominal plant and robustly with the same "
+        "budget, then run on a test set neither tuning saw; the same seed "
+        "gives the same files.",
+    )
     _arm_args(st)
-    st.add_argument("--budget", choices=("tiny", "small", "full"), default="small",
-                    help="trials per tuning (tiny: a test's seconds)")  # fmt: skip
+    st.add_argument(
+        "--budget",
+        choices=("tiny", "small", "full"),
+        default="small",
+        help="trials per tuning (tiny: a test's seconds)",
+    )
     st.add_argument("--kinds", "--kind", nargs="+", help="controller kinds (default: all five)")
     st.add_argument("--out", help="output folder (default: studies_out/<arm>-<timestamp>)")
     st.set_defaults(func=cmd_study)
 
-    bench = sub.add_parser("bench", help="closed loop against MuJoCo's own speed, one process",
-                           description="The closed loop's speed against MuJoCo's own (bare "
-                           "mj_step), each engine, logs on and off, side by side in one "
-                           "process; and a batch of arms on threads.")  # fmt: skip
+    bench = sub.add_parser(
+        "bench",
+        help="closed loop against MuJoCo's own speed, one process",
+        description="The closed loop's speed against MuJoCo's own (bare "
+        "mj_step), each engine, logs on and off, side by side in one "
+        "process; and a batch of arms on threads.",
+    )
     bench.add_argument("--scenario", default="default", help="shipped name or TOML path")
     bench.add_argument("--duration", type=float, help="seconds per run (default: scenario's)")
     bench.add_argument("--repeats", type=int, default=5, help="repeats of each case")
     bench.add_argument("--batch", type=int, default=256, help="arms in the batched case (0: skip)")
-    bench.add_argument("--batch-duration", type=float, metavar="S",
-                       help="seconds per batched arm (default: --duration)")  # fmt: skip
+    bench.add_argument(
+        "--batch-duration",
+        type=float,
+        metavar="S",
+        help="seconds per batched arm (default: --duration)",
+    )
     bench.add_argument("--batch-repeats", type=int, default=3, help="repeats of the batched case")
     bench.add_argument("--json", action="store_true", help="print JSON instead of a table")
     bench.add_argument(
@@ -562,8 +699,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--arms", type=int, default=64, help="arms of --vector (default 64)")
     bench.set_defaults(func=cmd_bench)
     for command in sub.choices.values():  # --debug after the command too
-        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                             help="show tracebacks on errors")  # fmt: skip
+        command.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="show tracebacks on errors",
+        )
     return parser
 
 

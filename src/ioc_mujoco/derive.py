@@ -75,16 +75,24 @@ SINE_MAX = {"hinge": 0.8, "slide": 0.1}
 BLEND_S = 1.0  # the references are blended in from rest over this long
 
 _PER_JOINT = {  # section -> fields with a leading joint dimension
-    "plant": ("initial_q", "initial_dq", "torque_limit", "mass_scale", "inertia_scale",
-              "damping_scale", "coulomb_friction"),
+    "plant": (
+        "initial_q",
+        "initial_dq",
+        "torque_limit",
+        "mass_scale",
+        "inertia_scale",
+        "damping_scale",
+        "coulomb_friction",
+    ),
     "identifier": ("beta", "w_fixed", "eta", "initial_state", "initial_weights", "P0", "Q", "R"),
     "control": ("P", "K", "kp", "kd", "ki", "ct_bandwidth", "sl_lambda", "sl_kd"),
     "disturbance": ("torque",),
-}  # fmt: skip
+}
 
 
-def derive(base: dict, model: str | Path, overrides=(),
-           bandwidth: float | None = None) -> tuple[dict, list[str]]:  # fmt: skip
+def derive(
+    base: dict, model: str | Path, overrides=(), bandwidth: float | None = None
+) -> tuple[dict, list[str]]:
     """The plain data of a scenario for the arm in ``model`` (see the module's docstring), and
     one-line notes on what was derived. ``overrides`` ((path, value) pairs) are applied before
     the identification experiment, so that it runs on the plant the run will drive;
@@ -95,26 +103,33 @@ def derive(base: dict, model: str | Path, overrides=(),
     searched = bandwidth is None
     bandwidth = BANDWIDTH if searched else bandwidth
     if not 0 < bandwidth < 1.0 / (2.0 * period):  # before any work on the model
-        raise ScenarioError(f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
-                            "(the velocity correction per period, 2 w T, below 1)")  # fmt: skip
+        raise ScenarioError(
+            f"--bandwidth: must be in (0, {1.0 / (2.0 * period):g}) rad/s "
+            "(the velocity correction per period, 2 w T, below 1)"
+        )
     path = model_file(str(model))
     spec = load_spec(path, "--model")
     plant = data.setdefault("plant", {})
     plant["model"] = str(path)
     data["name"] = f"{data.get('name', 'scenario')}-{path.stem}"
-    data["description"] = (f"{data.get('name')}: derived for {path.name} by ioc-mujoco run "
-                           "--model (derive.py)")  # fmt: skip
+    data["description"] = (
+        f"{data.get('name')}: derived for {path.name} by ioc-mujoco run --model (derive.py)"
+    )
     notes = []
     given = _given(data, overrides)
     exclude_contacts(spec, given["plant.exclude_contacts"])
     m = spec.compile()
-    kinds = {actuator_kind(m, a) for a in range(m.nu)
-             if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}  # fmt: skip
+    kinds = {
+        actuator_kind(m, a)
+        for a in range(m.nu)
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+    }
     servos = bool(kinds & {"position", "velocity"})
     if servos and "motor" not in kinds and plant.get("actuation", "motor") == "motor":
         plant["actuation"] = "torque"
-        notes.append(f"{path.name}: driven by servos; plant.actuation = torque (servos become "
-                     "torque motors)")  # fmt: skip
+        notes.append(
+            f"{path.name}: driven by servos; plant.actuation = torque (servos become torque motors)"
+        )
     if plant.get("actuation") == "torque":  # the servos of the joints to control only
         chosen, _ = choose_joints(m, given["plant.joints"], servos=True)
         to_torque(spec, {joint_name(m, j) for j in chosen})
@@ -128,8 +143,7 @@ def derive(base: dict, model: str | Path, overrides=(),
     plant["initial_q"] = q0
     plant["initial_dq"] = [0.0] * n
     plant["torque_limit"] = list(lay.model_limit)
-    notes.append(f"{path.name}: {n} joints driven ({', '.join(lay.joint_names)}), start at "
-                 f"{where}")  # fmt: skip
+    notes.append(f"{path.name}: {n} joints driven ({', '.join(lay.joint_names)}), start at {where}")
     # The identifier starts predicting the start pose (its bias weight and state), so that the
     # first step does not see an error of the whole pose: with zero weights the seven-joint
     # arm's first torques hit 56 N m, with these 1.5, for the same tracking afterwards.
@@ -138,17 +152,26 @@ def derive(base: dict, model: str | Path, overrides=(),
     idf["initial_weights"] = [[[0.0, float(q)], [0.0, 0.0]] for q in q0]
     data["reference"] = _references(m, lay, q0)
     data["reference_blend"] = max(float(data.get("reference_blend", 0.0)), BLEND_S)
-    reach = check_references(m, lay, q0, [r["amplitude"] for r in data["reference"]],
-                             [r["omega"] for r in data["reference"]], given["duration"],
-                             data["reference_blend"], f"{path.name}: ")  # fmt: skip
+    reach = check_references(
+        m,
+        lay,
+        q0,
+        [r["amplitude"] for r in data["reference"]],
+        [r["omega"] for r in data["reference"]],
+        given["duration"],
+        data["reference_blend"],
+        f"{path.name}: ",
+    )
     for r, amplitude in zip(data["reference"], reach.amplitudes, strict=True):
         r["amplitude"] = amplitude
     notes += reach.notes
     for p, v in overrides:
         set_path(data, p, v, f"--model {path.name}")
     b = identify(data)
-    notes.append(f"{path.name}: identification experiment: b = T D^-1_ii = "
-                 + ", ".join(f"{x:.3g}" for x in b))  # fmt: skip
+    notes.append(
+        f"{path.name}: identification experiment: b = T D^-1_ii = "
+        + ", ".join(f"{x:.3g}" for x in b)
+    )
     _design(data, b, period, bandwidth, searched)
     for p, v in overrides:  # the user's values win over the design
         set_path(data, p, v, f"--model {path.name}")
@@ -166,10 +189,14 @@ def _given(data: dict, overrides) -> dict:
     out = {"duration": probe["duration"]}
     for key in ("joints", "exclude_contacts"):  # validated as the schema will
         raw = plant.get(key, [])
-        out[f"plant.{key}"] = validate_strings(raw, 1 if key == "joints" else 2, f"plant.{key}",
-                                       _fail)  # fmt: skip
-    if isinstance(out["duration"], bool) or not isinstance(out["duration"], int | float) or (
-            not out["duration"] > 0):  # fmt: skip
+        out[f"plant.{key}"] = validate_strings(
+            raw, 1 if key == "joints" else 2, f"plant.{key}", _fail
+        )
+    if (
+        isinstance(out["duration"], bool)
+        or not isinstance(out["duration"], int | float)
+        or (not out["duration"] > 0)
+    ):
         _fail("duration", f"must be a positive number, got {out['duration']!r}")
     return out
 
@@ -212,8 +239,15 @@ def _references(m: mujoco.MjModel, lay, q0: list[float]) -> list[dict]:
             amp = min(SINE_FRACTION * (rng[1] - rng[0]) / 2, 0.9 * max(room, 0.0))
         amp = min(amp, SINE_MAX[kind])
         omega = 0.5 + 0.1 * i  # distinct frequencies: the joints do not move in lockstep
-        out.append({"kind": "sine", "amplitude": float(amp), "omega": omega, "phase": 0.0,
-                    "offset": float(q0[i])})  # fmt: skip
+        out.append(
+            {
+                "kind": "sine",
+                "amplitude": float(amp),
+                "omega": omega,
+                "phase": 0.0,
+                "offset": float(q0[i]),
+            }
+        )
     return out
 
 
@@ -241,9 +275,11 @@ def identify(data: dict) -> np.ndarray:
         b[i] = (speeds[0] - speeds[1]) / (2 * d)
     if not np.all(np.isfinite(b)) or np.any(b <= 0):
         bad = int(np.flatnonzero(~(np.isfinite(b) & (b > 0)))[0])
-        raise ScenarioError(f"--model: the identification experiment found no positive torque "
-                            f"-> speed gain on joint {arm.joint_names[bad]} "
-                            f"(b = {b[bad]:g})")  # fmt: skip
+        raise ScenarioError(
+            f"--model: the identification experiment found no positive torque "
+            f"-> speed gain on joint {arm.joint_names[bad]} "
+            f"(b = {b[bad]:g})"
+        )
     return b
 
 

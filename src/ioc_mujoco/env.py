@@ -83,8 +83,10 @@ def spaces_of(s, torque_limit, actions: str) -> tuple[spaces.Box, spaces.Box, np
     n = s.n_joints
     if actions == "normalized":
         if not np.all(np.isfinite(limit)):
-            raise UserError("env: actions='normalized' needs a finite torque limit on every "
-                            "joint (set plant.torque_limit, or pass actions='torque')")  # fmt: skip
+            raise UserError(
+                "env: actions='normalized' needs a finite torque limit on every "
+                "joint (set plant.torque_limit, or pass actions='torque')"
+            )
         action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float64)
     else:
         action_space = spaces.Box(-limit, limit, shape=(n,), dtype=np.float64)
@@ -122,9 +124,17 @@ class TrackingEnv(gym.Env):
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's convention
 
-    def __init__(self, scenario="default", model: str | None = None, overrides=None,
-                 out: str | Path | None = None, mcap: bool = True, rrd: bool = True,
-                 velocity_weight: float = 0.01, actions: str = "normalized"):  # fmt: skip
+    def __init__(
+        self,
+        scenario="default",
+        model: str | None = None,
+        overrides=None,
+        out: str | Path | None = None,
+        mcap: bool = True,
+        rrd: bool = True,
+        velocity_weight: float = 0.01,
+        actions: str = "normalized",
+    ):
         self.scenario = api.resolve(scenario, overrides=overrides, model=model)
         self.plant = make_plant(self.scenario)
         n = self.scenario.n_joints
@@ -132,7 +142,8 @@ class TrackingEnv(gym.Env):
         self.velocity_weight = float(velocity_weight)
         self.actions = actions
         self.action_space, self.observation_space, self._limit = spaces_of(
-            self.scenario, self.plant.torque_limit, actions)  # fmt: skip
+            self.scenario, self.plant.torque_limit, actions
+        )
         self._high = self.observation_space.high
         self.out = Path(out) if out is not None else None
         self._mcap, self._rrd = mcap, rrd
@@ -165,16 +176,20 @@ class TrackingEnv(gym.Env):
         if self._feed is None:
             raise RuntimeError("TrackingEnv: call reset() before step()")
         s, k = self.scenario, self._k
-        u = torques(np.asarray(action, dtype=np.float64).reshape(self.n), self.actions,
-                    self._limit)  # fmt: skip
+        u = torques(np.asarray(action, dtype=np.float64).reshape(self.n), self.actions, self._limit)
         q, dq = self.plant.state()
         u = u.tolist()
         self._row(k, q + dq + self._pad + u)
         if not all(map(math.isfinite, u)):  # diverged, as in simulate: the arm is not stepped
             self._flush(k + 1)
             self._ended = True
-            return self._observe(), FAILED_REWARD, True, False, {"t": k * s.control.period,
-                                                                 "step": k}  # fmt: skip
+            return (
+                self._observe(),
+                FAILED_REWARD,
+                True,
+                False,
+                {"t": k * s.control.period, "step": k},
+            )
         i = k - self._feed.lo
         if self._feed.disturbance is not None:
             self.plant.external_torque(self._feed.disturbance[i].tolist())
@@ -186,16 +201,14 @@ class TrackingEnv(gym.Env):
             self._next_block()
         q, dq = (np.array(v) for v in self.plant.state())
         qr, dqr = self._feed.q_ref[k - self._feed.lo], self._feed.dq_ref[k - self._feed.lo]
-        r = float(reward(np.concatenate([q, dq]), np.concatenate([qr, dqr]),
-                         self.velocity_weight))  # fmt: skip
+        r = float(reward(np.concatenate([q, dq]), np.concatenate([qr, dqr]), self.velocity_weight))
         diverged = not (np.all(np.isfinite(q)) and np.all(np.abs(dq) <= s.plant.max_speed))
         truncated = k >= s.steps and not diverged
         if diverged or truncated:  # the final state, with no torque, as the loop logs it
             self._row(k, q.tolist() + dq.tolist() + self._pad + [math.nan] * self.n)
             self._flush(k + 1)
             self._ended = True
-        return self._observe(), r, diverged, truncated, {"t": k * s.control.period,
-                                                         "step": k}  # fmt: skip
+        return self._observe(), r, diverged, truncated, {"t": k * s.control.period, "step": k}
 
     def close(self) -> None:
         self._finish_logs()
@@ -234,8 +247,9 @@ class TrackingEnv(gym.Env):
         self._episode += 1
         s = self.scenario
         api.check_disk(s, folder, self._mcap, self._rrd, None, None)
-        self._sinks = api._open_sinks(s, self.plant, folder, self._mcap, self._rrd, False,
-                                      None, None, None, [])  # fmt: skip
+        self._sinks = api._open_sinks(
+            s, self.plant, folder, self._mcap, self._rrd, False, None, None, None, []
+        )
 
     def _finish_logs(self) -> None:
         """An episode cut short (reset or close before its end) keeps its complete rows."""
@@ -262,11 +276,20 @@ class TrackingVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
 
-    def __init__(self, num_envs: int = 1, scenario="default", model: str | None = None,
-                 overrides=None, out: str | Path | None = None, mcap: bool = True,
-                 rrd: bool = True, velocity_weight: float = 0.01, actions: str = "normalized",
-                 threads: int | None = None,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):  # fmt: skip
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario="default",
+        model: str | None = None,
+        overrides=None,
+        out: str | Path | None = None,
+        mcap: bool = True,
+        rrd: bool = True,
+        velocity_weight: float = 0.01,
+        actions: str = "normalized",
+        threads: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+    ):
         from .run.kernel import load, why_not
         from .run.kernel.arms import Arms
 
@@ -281,7 +304,8 @@ class TrackingVectorEnv(VectorEnv):
         plants = make_plants([s] * num_envs)
         self.arms = Arms(plants, [s] * num_envs, threads=threads)
         self.single_action_space, self.single_observation_space, self._limit = spaces_of(
-            s, plants[0].torque_limit, actions)  # fmt: skip
+            s, plants[0].torque_limit, actions
+        )
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._high = np.ascontiguousarray(self.single_observation_space.high, dtype=np.float64)
@@ -341,8 +365,9 @@ class TrackingVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP and n_done:
             final_obs = obs
             for b in np.flatnonzero(done):
-                infos = self._add_info(infos, {"final_obs": final_obs[b],
-                                               "final_info": self._info(b)}, int(b))  # fmt: skip
+                infos = self._add_info(
+                    infos, {"final_obs": final_obs[b], "final_info": self._info(b)}, int(b)
+                )
                 self._restart(int(b))
             infos.update(self._infos())
             obs = self._observations()
@@ -404,8 +429,9 @@ class TrackingVectorEnv(VectorEnv):
         self._episodes[b] += 1
         s, plant = self.arms.scenarios[b], self.arms.plants[b]
         api.check_disk(s, folder, self._mcap, self._rrd, None, None)
-        self._sinks[b] = api._open_sinks(s, plant, folder, self._mcap, self._rrd, False, None,
-                                         None, None, [])  # fmt: skip
+        self._sinks[b] = api._open_sinks(
+            s, plant, folder, self._mcap, self._rrd, False, None, None, None, []
+        )
 
     def _finish_logs(self, b: int) -> None:
         """An episode cut short (reset or close before its end) keeps its complete rows."""

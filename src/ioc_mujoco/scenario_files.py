@@ -123,8 +123,9 @@ def load_class(kind: str) -> type:
                 spec.loader.exec_module(module)
             except Exception as exc:
                 del sys.modules[module_name]
-                raise ScenarioError(f"control.kind: {where} fails to import: "
-                                    f"{type(exc).__name__}: {exc}") from None  # fmt: skip
+                raise ScenarioError(
+                    f"control.kind: {where} fails to import: {type(exc).__name__}: {exc}"
+                ) from None
     else:
         if "" not in sys.path and str(Path.cwd()) not in sys.path:
             sys.path.insert(0, str(Path.cwd()))  # as `python -m` would: the user's own modules
@@ -133,8 +134,9 @@ def load_class(kind: str) -> type:
         except ImportError as exc:
             raise ScenarioError(f"control.kind: cannot import {where}: {exc}") from None
         except Exception as exc:
-            raise ScenarioError(f"control.kind: {where} fails to import: "
-                                f"{type(exc).__name__}: {exc}") from None  # fmt: skip
+            raise ScenarioError(
+                f"control.kind: {where} fails to import: {type(exc).__name__}: {exc}"
+            ) from None
     cls = getattr(module, name, None)
     if cls is None:
         raise ScenarioError(f"control.kind: {where} has no {name}")

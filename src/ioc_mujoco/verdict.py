@@ -52,12 +52,22 @@ class Verdict:
 def nominal(s: scn.Scenario, duration: float | None = None) -> scn.Scenario:
     """The scenario on its nominal arm: no perturbation, sensor noise, disturbance or event."""
     n = s.n_joints
-    plant = dataclasses.replace(s.plant, payload_mass=0.0, mass_scale=(1.0,) * n,
-                                inertia_scale=(1.0,) * n, damping_scale=(1.0,) * n,
-                                coulomb_friction=(0.0,) * n)  # fmt: skip
-    return dataclasses.replace(s, plant=plant, sensor=scn.SensorSpec(),
-                               disturbance=scn.DisturbanceSpec(), event=(),
-                               duration=s.duration if duration is None else duration)  # fmt: skip
+    plant = dataclasses.replace(
+        s.plant,
+        payload_mass=0.0,
+        mass_scale=(1.0,) * n,
+        inertia_scale=(1.0,) * n,
+        damping_scale=(1.0,) * n,
+        coulomb_friction=(0.0,) * n,
+    )
+    return dataclasses.replace(
+        s,
+        plant=plant,
+        sensor=scn.SensorSpec(),
+        disturbance=scn.DisturbanceSpec(),
+        event=(),
+        duration=s.duration if duration is None else duration,
+    )
 
 
 def start_run(s: scn.Scenario) -> dict:
@@ -67,8 +77,11 @@ def start_run(s: scn.Scenario) -> dict:
 
     short = nominal(s, min(START_S, s.duration))
     res = simulate(short, mcap=False, rrd=False, keep="all")
-    out = {"duration_s": short.duration, "diverged_at_step": res.diverged_at,
-           "peak_speed": float(np.nanmax(np.abs(res.dq))) if res.dq.size else math.nan}  # fmt: skip
+    out = {
+        "duration_s": short.duration,
+        "diverged_at_step": res.diverged_at,
+        "peak_speed": float(np.nanmax(np.abs(res.dq))) if res.dq.size else math.nan,
+    }
     if res.diverged_at is None:
         tail = slice(max(len(res.t) * 3 // 4, 0), None)
         err = np.abs(res.q[tail] - res.q_ref[tail]).max(axis=0)
@@ -94,8 +107,15 @@ def _neural(s: scn.Scenario) -> Verdict:
 
     linear = lin.linear_part(s, plant.model, plant.layout, ekf_gain_path)
     start = start_run(s)
-    v = Verdict("unknown", "", s.control.kind, radius=linear["radius"], joints=linear["joints"],
-                start=start, linear=linear)  # fmt: skip
+    v = Verdict(
+        "unknown",
+        "",
+        s.control.kind,
+        radius=linear["radius"],
+        joints=linear["joints"],
+        start=start,
+        linear=linear,
+    )
     v.verdict, v.reason = decide(linear, start)
     return v
 
@@ -110,13 +130,16 @@ def decide(linear: dict, start: dict) -> tuple[str, str]:
     call, why = lin.linear_call(linear)
     r = linear["radius"]
     unsettled = max(start["end_error"]) > START_SETTLED
-    settle = (f"an error of {max(start['end_error']):.3g} rad remains after "
-              f"{start['duration_s']:g} s")  # fmt: skip
+    settle = (
+        f"an error of {max(start['end_error']):.3g} rad remains after {start['duration_s']:g} s"
+    )
     if call is False:
         return "unstable", why
     if unsettled and call is None and r > 1.0 + linear["margin"]:
-        return "unstable", (f"start transient: {settle}, and the linear model (radius {r:.6f}) "
-                            "has no stable mode to bring it back")  # fmt: skip
+        return "unstable", (
+            f"start transient: {settle}, and the linear model (radius {r:.6f}) "
+            "has no stable mode to bring it back"
+        )
     if unsettled:
         return "unknown", f"start transient: {settle}, outside the linear model's reach"
     if call:
@@ -131,20 +154,25 @@ def _pd(s: scn.Scenario) -> Verdict:
     ctl = s.control
     ks = np.linspace(0.0, s.duration, lin.SAMPLES)
     ki = np.array(ctl.ki) if ctl.kind == "pid" else np.zeros(s.n_joints)
-    radii = [lin.spectral_radius(lin.pd_loop(A, B, np.array(ctl.kp), np.array(ctl.kd), ki,
-                                             ctl.period))
-             for A, B in lin.linearizations(s, plant.model, plant.layout, ks)]  # fmt: skip
+    radii = [
+        lin.spectral_radius(lin.pd_loop(A, B, np.array(ctl.kp), np.array(ctl.kd), ki, ctl.period))
+        for A, B in lin.linearizations(s, plant.model, plant.layout, ks)
+    ]
     lo, hi = float(min(radii)), float(max(radii))
     head = f"linearized arm under {ctl.kind.upper()} and the hold: spectral radius"
     if hi < 1.0:
-        return Verdict("stable", f"{head} {hi:.8f} < 1 along the reference", ctl.kind,
-                       radius=hi)  # fmt: skip
+        return Verdict("stable", f"{head} {hi:.8f} < 1 along the reference", ctl.kind, radius=hi)
     if lo > 1.0:
-        return Verdict("unstable", f"{head} {lo:.8f} > 1 along the whole reference", ctl.kind,
-                       radius=hi)  # fmt: skip
-    return Verdict("unknown", f"{head} {lo:.6f}..{hi:.6f} along the reference: above 1 at some "
-                   "poses only, which a time-varying loop may ride through", ctl.kind,
-                   radius=hi)  # fmt: skip
+        return Verdict(
+            "unstable", f"{head} {lo:.8f} > 1 along the whole reference", ctl.kind, radius=hi
+        )
+    return Verdict(
+        "unknown",
+        f"{head} {lo:.6f}..{hi:.6f} along the reference: above 1 at some "
+        "poses only, which a time-varying loop may ride through",
+        ctl.kind,
+        radius=hi,
+    )
 
 
 def format_verdict(s: scn.Scenario, v: Verdict, joint_names: tuple[str, ...]) -> str:
@@ -152,13 +180,20 @@ def format_verdict(s: scn.Scenario, v: Verdict, joint_names: tuple[str, ...]) ->
     lines = [f"scenario {s.name} ({v.kind}): {v.verdict.upper()}: {v.reason}"]
     for d in v.joints:
         lo, hi = d["ratio"]
-        lines.append(f"  {joint_names[d['joint']]}: x = w'2^2 Pbar22 = {d['x']:.4g}, "
-                     f"b/w'2 = {lo:.3g}..{hi:.3g}, EKF gain {d['lam'][0]:.3g}..{d['lam'][1]:.3g}"
-                     f", {d['resets']} trace resets")  # fmt: skip
+        lines.append(
+            f"  {joint_names[d['joint']]}: x = w'2^2 Pbar22 = {d['x']:.4g}, "
+            f"b/w'2 = {lo:.3g}..{hi:.3g}, EKF gain {d['lam'][0]:.3g}..{d['lam'][1]:.3g}"
+            f", {d['resets']} trace resets"
+        )
     if v.start:
         st = v.start
-        lines.append(f"  start ({st['duration_s']:g} s on the nominal arm): peak speed "
-                     f"{st['peak_speed']:.3g} rad/s"
-                     + (f", largest error at its end {max(st['end_error']):.3g} rad"
-                        if "end_error" in st else ""))  # fmt: skip
+        lines.append(
+            f"  start ({st['duration_s']:g} s on the nominal arm): peak speed "
+            f"{st['peak_speed']:.3g} rad/s"
+            + (
+                f", largest error at its end {max(st['end_error']):.3g} rad"
+                if "end_error" in st
+                else ""
+            )
+        )
     return "\n".join(lines)

@@ -27,8 +27,9 @@ class ContactPoints:
 
     @staticmethod
     def empty() -> ContactPoints:
-        return ContactPoints(np.zeros(0, np.int64), np.zeros((0, 2), np.int32),
-                             np.zeros((0, 3)), np.zeros(0))  # fmt: skip
+        return ContactPoints(
+            np.zeros(0, np.int64), np.zeros((0, 2), np.int32), np.zeros((0, 3)), np.zeros(0)
+        )
 
     def counts(self, steps: np.ndarray) -> np.ndarray:
         """Contact points at each of ``steps`` (sorted)."""
@@ -59,8 +60,10 @@ def can_collide(m: mujoco.MjModel) -> bool:
     bodies = m.geom_bodyid
     for g1 in range(m.ngeom):
         for g2 in range(g1 + 1, m.ngeom):
-            if not (m.geom_contype[g1] & m.geom_conaffinity[g2]
-                    or m.geom_contype[g2] & m.geom_conaffinity[g1]):  # fmt: skip
+            if not (
+                m.geom_contype[g1] & m.geom_conaffinity[g2]
+                or m.geom_contype[g2] & m.geom_conaffinity[g1]
+            ):
                 continue
             b1, b2 = int(bodies[g1]), int(bodies[g2])
             w1, w2 = int(weld[b1]), int(weld[b2])
@@ -119,9 +122,12 @@ class ContactProbe:
                 dist.append(c.dist.copy())
         if not rows:
             return ContactPoints.empty()
-        return ContactPoints(np.repeat(steps[rows], counts).astype(np.int64),
-                             np.sort(np.concatenate(geom), axis=1).astype(np.int32),
-                             np.concatenate(pos), np.concatenate(dist))  # fmt: skip
+        return ContactPoints(
+            np.repeat(steps[rows], counts).astype(np.int64),
+            np.sort(np.concatenate(geom), axis=1).astype(np.int32),
+            np.concatenate(pos),
+            np.concatenate(dist),
+        )
 
     def pairs_at(self, q: np.ndarray) -> set[tuple[int, int]]:
         """The geom pairs in contact at any row of q."""
@@ -137,6 +143,8 @@ class ContactProbe:
     def describe(self, g1: int, g2: int) -> dict:
         """The names of a pair: geoms and bodies."""
         m = self.model
-        return {"geoms": [geom_label(m, g1), geom_label(m, g2)],
-                "bodies": [body_name(m, int(m.geom_bodyid[g])) for g in (g1, g2)],
-                "kind": self.kind(g1, g2)}  # fmt: skip
+        return {
+            "geoms": [geom_label(m, g1), geom_label(m, g2)],
+            "bodies": [body_name(m, int(m.geom_bodyid[g])) for g in (g1, g2)],
+            "kind": self.kind(g1, g2),
+        }

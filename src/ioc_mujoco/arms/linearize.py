@@ -79,11 +79,13 @@ def maps_along(
     states[:, [ov + a for a in dadr]] = x[..., n:].reshape(-1, n)
     control = np.zeros((poses * 6 * n, 1, model.nu))
     control[:, 0, act] = np.tile(dtau / np.asarray(lay.gear), (poses, 1))
-    out, _ = rollout.rollout(model, d, states, control, nstep=substeps,
-                             initial_warmstart=np.zeros((1, model.nv)))  # fmt: skip
+    out, _ = rollout.rollout(
+        model, d, states, control, nstep=substeps, initial_warmstart=np.zeros((1, model.nv))
+    )
     end = out[:, -1, :]
-    after = np.concatenate([end[:, [oq + a for a in qadr]], end[:, [ov + a for a in dadr]]],
-                           axis=1).reshape(poses, 6 * n, 2 * n)  # fmt: skip
+    after = np.concatenate(
+        [end[:, [oq + a for a in qadr]], end[:, [ov + a for a in dadr]]], axis=1
+    ).reshape(poses, 6 * n, 2 * n)
     diff = after[:, 0::2, :] - after[:, 1::2, :]  # (poses, 3n, 2n): + minus -
     maps = []
     for k in range(poses):

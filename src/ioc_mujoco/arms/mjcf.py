@@ -36,8 +36,11 @@ _JOINT_KIND = {
 _GAIN_FIXED = mujoco.mjtGain.mjGAIN_FIXED
 _BIAS_NONE, _BIAS_AFFINE = mujoco.mjtBias.mjBIAS_NONE, mujoco.mjtBias.mjBIAS_AFFINE
 _DYN_NONE = mujoco.mjtDyn.mjDYN_NONE
-_TRN_WHAT = {int(mujoco.mjtTrn.mjTRN_TENDON): "a tendon", int(mujoco.mjtTrn.mjTRN_SITE): "a site",
-             int(mujoco.mjtTrn.mjTRN_BODY): "a body"}  # fmt: skip
+_TRN_WHAT = {
+    int(mujoco.mjtTrn.mjTRN_TENDON): "a tendon",
+    int(mujoco.mjtTrn.mjTRN_SITE): "a site",
+    int(mujoco.mjtTrn.mjTRN_BODY): "a body",
+}
 _OBJ = mujoco.mjtObj
 
 
@@ -69,8 +72,13 @@ def servo_kind(gaintype, biastype, gainprm, biasprm, dyntype) -> str:
 
 def actuator_kind(m: mujoco.MjModel, a: int) -> str:
     """``servo_kind`` of actuator a of a compiled model."""
-    return servo_kind(m.actuator_gaintype[a], m.actuator_biastype[a], m.actuator_gainprm[a],
-                      m.actuator_biasprm[a], m.actuator_dyntype[a])  # fmt: skip
+    return servo_kind(
+        m.actuator_gaintype[a],
+        m.actuator_biastype[a],
+        m.actuator_gainprm[a],
+        m.actuator_biasprm[a],
+        m.actuator_dyntype[a],
+    )
 
 
 def to_torque(spec: mujoco.MjSpec, joints: set[str] | None = None) -> list[str]:
@@ -133,8 +141,11 @@ def coupled_joints(m: mujoco.MjModel) -> dict[int, str]:
                         out.setdefault(j, f"in a closed loop ({label})")
     for t in range(m.ntendon):
         adr, num = int(m.tendon_adr[t]), int(m.tendon_num[t])
-        joints = [int(m.wrap_objid[adr + i]) for i in range(num)
-                  if m.wrap_type[adr + i] == mujoco.mjtWrap.mjWRAP_JOINT]  # fmt: skip
+        joints = [
+            int(m.wrap_objid[adr + i])
+            for i in range(num)
+            if m.wrap_type[adr + i] == mujoco.mjtWrap.mjWRAP_JOINT
+        ]
         if len(joints) < 2:
             continue
         tname = _name(m, _OBJ.mjOBJ_TENDON, t, "tendon")
@@ -151,8 +162,9 @@ def _matches(pattern: str, name: str) -> bool:
     return name == pattern or fnmatch.fnmatchcase(name, pattern)
 
 
-def choose_joints(m: mujoco.MjModel, patterns=(), servos: bool = False,
-                  where: str = "plant.joints") -> tuple[list[int], dict[int, str]]:  # fmt: skip
+def choose_joints(
+    m: mujoco.MjModel, patterns=(), servos: bool = False, where: str = "plant.joints"
+) -> tuple[list[int], dict[int, str]]:
     """The joints to control, in MJCF order, and why each other joint is left out.
 
     A joint can be controlled when it is a hinge or a slide with one joint actuator that is a
@@ -193,15 +205,18 @@ def choose_joints(m: mujoco.MjModel, patterns=(), servos: bool = False,
         try:
             hits = [j for j, name in enumerate(names) if _matches(pattern, name)]
         except re.error as exc:
-            raise ScenarioError(f"{where}[{i}]: bad regular expression {pattern!r}: "
-                                f"{exc}") from None  # fmt: skip
+            raise ScenarioError(
+                f"{where}[{i}]: bad regular expression {pattern!r}: {exc}"
+            ) from None
         if not hits:
-            raise ScenarioError(f"{where}[{i}]: {pattern!r} matches no joint (joints: "
-                                f"{', '.join(names)})")  # fmt: skip
+            raise ScenarioError(
+                f"{where}[{i}]: {pattern!r} matches no joint (joints: {', '.join(names)})"
+            )
         for j in hits:
             if j in why:
-                raise ScenarioError(f"{where}[{i}]: joint '{names[j]}' cannot be controlled: "
-                                    f"{why[j]}")  # fmt: skip
+                raise ScenarioError(
+                    f"{where}[{i}]: joint '{names[j]}' cannot be controlled: {why[j]}"
+                )
         chosen_set.update(hits)
     why = {j: "not in plant.joints" for j in range(m.njnt) if j not in chosen_set}
     return sorted(chosen_set), why
@@ -248,9 +263,11 @@ def layout(m: mujoco.MjModel, where: str = "plant.model", joints=()) -> ArmLayou
         j = int(m.actuator_trnid[a, 0])
         jkind = _JOINT_KIND[int(m.jnt_type[j])]
         if jkind not in ("hinge", "slide"):
-            raise ScenarioError(f"{where}: actuator '{name}' drives {jkind} joint "
-                                f"'{joint_name(m, j)}'; motors must drive hinge or slide "
-                                "joints")  # fmt: skip
+            raise ScenarioError(
+                f"{where}: actuator '{name}' drives {jkind} joint "
+                f"'{joint_name(m, j)}'; motors must drive hinge or slide "
+                "joints"
+            )
         if j in motors:
             raise ScenarioError(
                 f"{where}: joint '{joint_name(m, j)}' has two motors "
@@ -271,20 +288,28 @@ def layout(m: mujoco.MjModel, where: str = "plant.model", joints=()) -> ArmLayou
     qadr = [int(m.jnt_qposadr[j]) for j in chosen]
     dadr = [int(m.jnt_dofadr[j]) for j in chosen]
     n = len(chosen)
-    simple = (m.nq == m.nv == m.nu == n and qadr == list(range(n)) and dadr == list(range(n))
-              and acts == list(range(n)) and all(g == 1.0 for g in gear))  # fmt: skip
+    simple = (
+        m.nq == m.nv == m.nu == n
+        and qadr == list(range(n))
+        and dadr == list(range(n))
+        and acts == list(range(n))
+        and all(g == 1.0 for g in gear)
+    )
     return ArmLayout(
         joint_names=tuple(joint_name(m, j) for j in chosen),
         joint_kinds=tuple(_JOINT_KIND[int(m.jnt_type[j])] for j in chosen),
-        qpos_adr=tuple(qadr), dof_adr=tuple(dadr), actuators=tuple(acts), gear=tuple(gear),
+        qpos_adr=tuple(qadr),
+        dof_adr=tuple(dadr),
+        actuators=tuple(acts),
+        gear=tuple(gear),
         model_limit=tuple(limits),
         passive_joints=tuple(joint_name(m, j) for j in range(m.njnt) if j not in chosen),
-        passive_actuators=tuple(_name(m, _OBJ.mjOBJ_ACTUATOR, a, "actuator")
-                                for a in passive_ids),
-        simple=simple, passive_actuator_ids=tuple(passive_ids),
+        passive_actuators=tuple(_name(m, _OBJ.mjOBJ_ACTUATOR, a, "actuator") for a in passive_ids),
+        simple=simple,
+        passive_actuator_ids=tuple(passive_ids),
         passive_ctrl=tuple(ctrl[a] for a in passive_ids),
         left_out=tuple((joint_name(m, j), why[j]) for j in range(m.njnt) if j not in chosen),
-    )  # fmt: skip
+    )
 
 
 def _refusal(m: mujoco.MjModel, why: dict[int, str]) -> str:
@@ -293,8 +318,9 @@ def _refusal(m: mujoco.MjModel, why: dict[int, str]) -> str:
     for a in range(m.nu):
         what = _TRN_WHAT.get(int(m.actuator_trntype[a]))
         if what:
-            parts.append(f"actuator '{_name(m, _OBJ.mjOBJ_ACTUATOR, a, 'actuator')}' acts on "
-                         f"{what}")  # fmt: skip
+            parts.append(
+                f"actuator '{_name(m, _OBJ.mjOBJ_ACTUATOR, a, 'actuator')}' acts on {what}"
+            )
     servos = any(actuator_kind(m, a) in ("position", "velocity") for a in range(m.nu))
     hint = '; set plant.actuation = "torque"' if servos else ""
     return "; ".join(parts or ["no joint"]) + hint

@@ -62,8 +62,9 @@ def _times(amps, omegas, duration: float, blend: float) -> np.ndarray:
     parts, start = [], 0.0
     if blend > 0:
         stop = min(blend, end)
-        fast = max([abs(a) * (w + 1.875 / blend) for a, w in zip(amps, omegas, strict=True)]
-                   + [1e-12])  # fmt: skip
+        fast = max(
+            [abs(a) * (w + 1.875 / blend) for a, w in zip(amps, omegas, strict=True)] + [1e-12]
+        )
         parts.append(np.linspace(0.0, stop, int(math.ceil(stop * fast / SAMPLE_STEP)) + 2))
         start = stop
     if end > start:
@@ -94,8 +95,16 @@ def _path_joints(m: mujoco.MjModel, lay: ArmLayout, g1: int, g2: int) -> list[in
     return [i for i, j in enumerate(ids) if int(m.jnt_bodyid[j]) in between]
 
 
-def check_references(m: mujoco.MjModel, lay: ArmLayout, q0, amps, omegas, duration: float,
-                     blend: float, label: str = "") -> ReachCheck:  # fmt: skip
+def check_references(
+    m: mujoco.MjModel,
+    lay: ArmLayout,
+    q0,
+    amps,
+    omegas,
+    duration: float,
+    blend: float,
+    label: str = "",
+) -> ReachCheck:
     """Shrink the amplitudes of derived sine references until their trajectory over
     ``duration`` stays in the joint ranges and brings no two geoms into a new contact."""
     probe = ContactProbe(m, lay.joint_names)
@@ -135,8 +144,11 @@ def check_references(m: mujoco.MjModel, lay: ArmLayout, q0, amps, omegas, durati
             candidates = [i for i in _path_joints(m, lay, *worst) if amps[i] > 0]
         else:  # a range: the joints outside theirs
             q = _poses(q0, amps, omegas, t[bad], blend)
-            candidates = [i for i, rng in enumerate(ranges) if rng is not None
-                          and (q[:, i].min() < rng[0] or q[:, i].max() > rng[1])]  # fmt: skip
+            candidates = [
+                i
+                for i, rng in enumerate(ranges)
+                if rng is not None and (q[:, i].min() < rng[0] or q[:, i].max() > rng[1])
+            ]
         if not candidates:
             if worst is None:  # the start pose itself is out of range: nothing to shrink
                 break
@@ -148,25 +160,30 @@ def check_references(m: mujoco.MjModel, lay: ArmLayout, q0, amps, omegas, durati
             trial = list(amps)
             trial[i] *= SHRINK
             count = int(colliding(trial, times)[0].sum())
-            if best is None or count < best_count or (count == best_count
-                                                        and amps[i] > amps[best]):  # fmt: skip
+            if best is None or count < best_count or (count == best_count and amps[i] > amps[best]):
                 best, best_count = i, count
         amps[best] *= SHRINK
     bad, pairs = colliding(amps, t)
     for i, (a0, a1) in enumerate(zip(first, amps, strict=True)):
         if a1 != a0:
-            notes.append(f"{label}reference of {lay.joint_names[i]}: amplitude {a0:.3g} -> "
-                         f"{a1:.3g}, so that the trajectory stays in the joint ranges and "
-                         "free of self-collision")  # fmt: skip
+            notes.append(
+                f"{label}reference of {lay.joint_names[i]}: amplitude {a0:.3g} -> "
+                f"{a1:.3g}, so that the trajectory stays in the joint ranges and "
+                "free of self-collision"
+            )
     if bad.any() or blocked:
         left = sorted(set(pairs) | blocked)
         names = ", ".join(f"{geom_label(m, a)} | {geom_label(m, b)}" for a, b in left[:4])
-        notes.append(f"{label}the references still bring {names} into contact (no controlled "
-                     "joint between them, or no amplitude left to shrink)")  # fmt: skip
+        notes.append(
+            f"{label}the references still bring {names} into contact (no controlled "
+            "joint between them, or no amplitude left to shrink)"
+        )
     if start_names:
         shown = ", ".join(f"{a} | {b}" for a, b in start_names[:4])
         more = f" and {len(start_names) - 4} more" if len(start_names) > 4 else ""
-        notes.append(f"{label}already in contact at the start pose: {shown}{more} (counted in "
-                     "the summary; plant.exclude_contacts = [[body, body]] leaves a pair "
-                     "out)")  # fmt: skip
+        notes.append(
+            f"{label}already in contact at the start pose: {shown}{more} (counted in "
+            "the summary; plant.exclude_contacts = [[body, body]] leaves a pair "
+            "out)"
+        )
     return ReachCheck(amps, start_names, notes, len(t))

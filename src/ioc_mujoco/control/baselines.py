@@ -185,8 +185,15 @@ class SlotineLi(_Baseline):
         a1, a2 = acc[0] - lam[0] * de1, acc[1] - lam[1] * de2
         s1, s2 = de1 + lam[0] * e1, de2 + lam[1] * e2
         cq, sq = math.cos(q[1]), math.sin(q[1])
-        y1 = (a1, 2.0 * cq * a1 + cq * a2 - sq * (dq[1] * v1 + (dq[0] + dq[1]) * v2),
-              a2, v1, 0.0, math.tanh(dq[0] / fcw), 0.0)  # fmt: skip
+        y1 = (
+            a1,
+            2.0 * cq * a1 + cq * a2 - sq * (dq[1] * v1 + (dq[0] + dq[1]) * v2),
+            a2,
+            v1,
+            0.0,
+            math.tanh(dq[0] / fcw),
+            0.0,
+        )
         y2 = (0.0, cq * a1 + sq * dq[0] * v1, a1 + a2, 0.0, v2, 0.0, math.tanh(dq[1] / fcw))
         t1 = t2 = 0.0
         for j in range(N_THETA):

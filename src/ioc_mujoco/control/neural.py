@@ -72,18 +72,36 @@ class InverseOptimalNeural(Builtin):
                 if self.h_prev is not None:
                     w, P = self.w[nj], self.P[nj]
                     w0, w1, p11, p12, p22, _, _ = ekf_update(
-                        w[0], w[1], P[0], P[1], P[2], self.h_prev[nj], 1.0,
-                        e[j], self.eta[i][j], self.q[i], self.r[i],
-                    )  # fmt: skip
+                        w[0],
+                        w[1],
+                        P[0],
+                        P[1],
+                        P[2],
+                        self.h_prev[nj],
+                        1.0,
+                        e[j],
+                        self.eta[i][j],
+                        self.q[i],
+                        self.r[i],
+                    )
                     p11, p12, p22, reset = bound_trace(p11, p12, p22, self.p0[i], self.trace_max)
                     self.resets[nj] += reset
                     self.w[nj] = [w0, w1]
                     self.P[nj] = [p11, p12, p22]
                 s_now.append(sigmoid(chi[j], a, self.beta[i], g, math.tanh))
             w1, w2 = self.w[2 * i], self.w[2 * i + 1]
-            row += (x[0], x[1], e[0], e[1], w1[0], w1[1], w2[0], w2[1],
-                    self.P[2 * i][0] + self.P[2 * i][2],
-                    self.P[2 * i + 1][0] + self.P[2 * i + 1][2])  # fmt: skip
+            row += (
+                x[0],
+                x[1],
+                e[0],
+                e[1],
+                w1[0],
+                w1[1],
+                w2[0],
+                w2[1],
+                self.P[2 * i][0] + self.P[2 * i][2],
+                self.P[2 * i + 1][0] + self.P[2 * i + 1][2],
+            )
         self.h_prev = s_now
         return s_now
 
@@ -113,9 +131,20 @@ class InverseOptimalNeural(Builtin):
             u = -lim if u < -lim else (lim if u > lim else u)  # a NaN stays NaN
             self.x[i] = [f1, f2 + wf2 * u]
             row += cost_terms(
-                q[i], dq[i], ref_now[0][i], ref_now[1][i], f1, f2, rn1, rn2,
-                wf2, b11, b12, b22, u,
-            )  # fmt: skip
+                q[i],
+                dq[i],
+                ref_now[0][i],
+                ref_now[1][i],
+                f1,
+                f2,
+                rn1,
+                rn2,
+                wf2,
+                b11,
+                b12,
+                b22,
+                u,
+            )
             u_all.append(u)
         return u_all
 

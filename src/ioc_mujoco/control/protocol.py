@@ -46,11 +46,21 @@ from ..errors import UserError
 
 # The neural controller's diagnostic columns per joint (NaN in every other controller's rows)
 DIAGNOSTICS = (
-    "xhat1", "xhat2", "err1", "err2",
-    "w11", "w12", "w21", "w22",
-    "ptrace1", "ptrace2",
-    "V", "dV", "yu", "l",
-)  # fmt: skip
+    "xhat1",
+    "xhat2",
+    "err1",
+    "err2",
+    "w11",
+    "w12",
+    "w21",
+    "w22",
+    "ptrace1",
+    "ptrace2",
+    "V",
+    "dV",
+    "yu",
+    "l",
+)
 N_DIAGNOSTICS = len(DIAGNOSTICS)
 MAX_SIGNALS = 256  # floats a controller's signals() may return at each call, all names together
 
@@ -97,8 +107,9 @@ class Builtin:
 
     def reset(self, arm: Arm | None = None) -> None:
         if arm is not None and arm.n_joints != self.n:
-            raise ControllerError(f"controller: built for {self.n} joints, the arm has "
-                                  f"{arm.n_joints}")  # fmt: skip
+            raise ControllerError(
+                f"controller: built for {self.n} joints, the arm has {arm.n_joints}"
+            )
         self._preview = arm.reference if arm is not None else None
         self._row: list[float] = []
         self._restart()
@@ -133,8 +144,9 @@ class Builtin:
 def signal_layout(values: dict) -> list[tuple[str, int]]:
     """(name, size) of each signal, from one ``signals()`` answer."""
     if not isinstance(values, dict):
-        raise ControllerError(f"controller: signals() must return a dict, not "
-                              f"{type(values).__name__}")  # fmt: skip
+        raise ControllerError(
+            f"controller: signals() must return a dict, not {type(values).__name__}"
+        )
     out = []
     for name, value in values.items():
         if not isinstance(name, str) or not name:
@@ -145,8 +157,10 @@ def signal_layout(values: dict) -> list[tuple[str, int]]:
         out.append((name, size))
     total = sum(size for _, size in out)
     if total > MAX_SIGNALS:
-        raise ControllerError(f"controller: signals() returned {total:,} floats, more than "
-                              f"the {MAX_SIGNALS} a step can log")  # fmt: skip
+        raise ControllerError(
+            f"controller: signals() returned {total:,} floats, more than "
+            f"the {MAX_SIGNALS} a step can log"
+        )
     return out
 
 
@@ -210,8 +224,9 @@ class Adapter:
         except ControllerError as exc:
             raise self._fail(f"{str(exc).removeprefix('controller: ')} (step {self.k})") from exc
         except Exception as exc:
-            raise self._fail(f"signals() raised {type(exc).__name__} at step {self.k} "
-                             f"(t = {t:g} s): {exc}") from exc  # fmt: skip
+            raise self._fail(
+                f"signals() raised {type(exc).__name__} at step {self.k} (t = {t:g} s): {exc}"
+            ) from exc
         if self.signal_layout is None:
             self.signal_layout = layout  # the first call fixes the names and sizes
         elif layout != self.signal_layout:
@@ -221,28 +236,31 @@ class Adapter:
     def step(self, q, dq, ref_now, ref_next, row) -> list[float]:
         t = self.k * self.period
         try:
-            u = self.inner(t, np.array(q), np.array(dq), np.array(ref_now[0]),
-                           np.array(ref_now[1]))  # fmt: skip
+            u = self.inner(t, np.array(q), np.array(dq), np.array(ref_now[0]), np.array(ref_now[1]))
             if u is None:  # a forgotten return: say so, not "1 torque"
                 raise self._fail(f"returned None at step {self.k}, not {self.n} torques")
             u = np.asarray(u, dtype=float).ravel()
         except ControllerError:
             raise
         except Exception as exc:
-            raise self._fail(f"raised {type(exc).__name__} at step {self.k} (t = {t:g} s): "
-                             f"{exc}") from exc  # fmt: skip
+            raise self._fail(
+                f"raised {type(exc).__name__} at step {self.k} (t = {t:g} s): {exc}"
+            ) from exc
         if u.shape != (self.n,):
             raise self._fail(f"returned {u.size} torques at step {self.k}, not {self.n}")
         torques = u.tolist()
         if not all(map(math.isfinite, torques)):  # its fault, not the arm's divergence
-            raise self._fail(f"returned non-finite torques {torques} at step {self.k} "
-                             f"(t = {t:g} s)")  # fmt: skip
+            raise self._fail(
+                f"returned non-finite torques {torques} at step {self.k} (t = {t:g} s)"
+            )
         if self._signals:
             self.extra = self._read_signals(t)
         self.k += 1
         row += self._pad
-        return [-lim if v < -lim else (lim if v > lim else v)
-                for v, lim in zip(torques, self.limit, strict=True)]  # fmt: skip
+        return [
+            -lim if v < -lim else (lim if v > lim else v)
+            for v, lim in zip(torques, self.limit, strict=True)
+        ]
 
     def observe(self, q, dq, row) -> None:
         row += self._pad
@@ -273,8 +291,10 @@ class OneOfBatch:
 
     def __getattr__(self, name):  # signals() only where the batched controller has it
         if name == "signals" and callable(getattr(self.inner, "signals", None)):
-            return lambda: {k: np.asarray(v, dtype=float).reshape(1, -1)[0]
-                            for k, v in self.inner.signals().items()}  # fmt: skip
+            return lambda: {
+                k: np.asarray(v, dtype=float).reshape(1, -1)[0]
+                for k, v in self.inner.signals().items()
+            }
         raise AttributeError(name)
 
 
@@ -300,8 +320,9 @@ class BatchAdapter:
         for name, v in values.items():
             a = np.asarray(v, dtype=float)
             if a.size % self.B or a.shape[:1] != (self.B,):
-                raise self._fail(f"signal '{name}' must have {self.B} rows (one per arm), "
-                                 f"has shape {a.shape}")  # fmt: skip
+                raise self._fail(
+                    f"signal '{name}' must have {self.B} rows (one per arm), has shape {a.shape}"
+                )
             out[name] = a.reshape(self.B, -1)
         return out
 
@@ -317,8 +338,9 @@ class BatchAdapter:
             raise self._fail(f"reset raised {type(exc).__name__}: {exc}") from exc
         self.extra_columns = signal_columns(self.signal_layout)
 
-    def __call__(self, k: int, t: float, obs: np.ndarray, u_out: np.ndarray,
-                 extra_out: np.ndarray) -> None:  # fmt: skip
+    def __call__(
+        self, k: int, t: float, obs: np.ndarray, u_out: np.ndarray, extra_out: np.ndarray
+    ) -> None:
         """Step k: torques for the (B, 4n) observations (q, dq, q_ref, dq_ref) into u_out."""
         n = self.n
         q, dq, qr, dqr = (obs[:, i * n : (i + 1) * n].copy() for i in range(4))
@@ -330,13 +352,14 @@ class BatchAdapter:
                     raise self._fail("signals() changed its names or sizes")
                 if values:
                     extra_out[:, : len(self.extra_columns)] = np.concatenate(
-                        list(values.values()), axis=1)  # fmt: skip
+                        list(values.values()), axis=1
+                    )
         except ControllerError:
             raise
         except Exception as exc:
-            raise self._fail(f"raised {type(exc).__name__} at step {k} (t = {t:g} s): "
-                             f"{exc}") from exc  # fmt: skip
+            raise self._fail(
+                f"raised {type(exc).__name__} at step {k} (t = {t:g} s): {exc}"
+            ) from exc
         if u.shape != (self.B, n):
-            raise self._fail(f"returned torques of shape {u.shape} at step {k}, not "
-                             f"{(self.B, n)}")  # fmt: skip
+            raise self._fail(f"returned torques of shape {u.shape} at step {k}, not {(self.B, n)}")
         u_out[:] = u

@@ -17,9 +17,13 @@ from .protocol import Adapter, Arm, Controller, ControllerError, OneOfBatch, is_
 
 def arm_of(scenario: Scenario, joint_names: tuple[str, ...], torque_limit) -> Arm:
     """The ``Arm`` a controller is handed at reset: names, period, limits, the reference."""
-    return Arm(n_joints=scenario.n_joints, joint_names=tuple(joint_names),
-               period=scenario.control.period, torque_limit=tuple(torque_limit),
-               reference=scenario.reference_at)  # fmt: skip
+    return Arm(
+        n_joints=scenario.n_joints,
+        joint_names=tuple(joint_names),
+        period=scenario.control.period,
+        torque_limit=tuple(torque_limit),
+        reference=scenario.reference_at,
+    )
 
 
 def is_builtin(kind: str) -> bool:
@@ -30,8 +34,13 @@ def needs_nominal(kind: str) -> bool:
     return kind in KINDS and KINDS[kind].needs_nominal
 
 
-def make_controller(scenario: Scenario, torque_limit: tuple[float, ...], nominal=None,
-                    joint_names: tuple[str, ...] | None = None, controller=None):  # fmt: skip
+def make_controller(
+    scenario: Scenario,
+    torque_limit: tuple[float, ...],
+    nominal=None,
+    joint_names: tuple[str, ...] | None = None,
+    controller=None,
+):
     """The controller ``control.kind`` names (or ``controller``, a protocol object), ready
     for the loop; ``nominal`` is the model-based baselines' model."""
     kind = scenario.control.kind
@@ -60,8 +69,10 @@ def instantiate(cls: type, scenario: Scenario):
     try:
         return cls(**params)
     except Exception as exc:
-        raise ControllerError(f"controller {getattr(cls, '__name__', cls)}: its constructor "
-                              f"raised {type(exc).__name__}: {exc}") from exc  # fmt: skip
+        raise ControllerError(
+            f"controller {getattr(cls, '__name__', cls)}: its constructor "
+            f"raised {type(exc).__name__}: {exc}"
+        ) from exc
 
 
 def check_params(cls: type, scenario: Scenario) -> dict:
@@ -72,8 +83,9 @@ def check_params(cls: type, scenario: Scenario) -> dict:
     try:
         inspect.signature(cls).bind(**params)
     except TypeError as exc:
-        raise ScenarioError(f"control.params: {scenario.control.kind} does not take them: "
-                            f"{exc}") from None  # fmt: skip
+        raise ScenarioError(
+            f"control.params: {scenario.control.kind} does not take them: {exc}"
+        ) from None
     except ValueError:  # no signature to read (a builtin type): the call itself will say
         pass
     return params

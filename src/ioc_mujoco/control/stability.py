@@ -48,9 +48,18 @@ FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flip
 
 
 def ekf_gain_path(
-    chi: np.ndarray, p0: float, q: float, r: float, eta: float, alpha: float, beta: float,
-    gamma: float, trace_max: float, fast=None, state: list[float] | None = None,
-) -> tuple[np.ndarray, int]:  # fmt: skip
+    chi: np.ndarray,
+    p0: float,
+    q: float,
+    r: float,
+    eta: float,
+    alpha: float,
+    beta: float,
+    gamma: float,
+    trace_max: float,
+    fast=None,
+    state: list[float] | None = None,
+) -> tuple[np.ndarray, int]:
     """lam_k = eta H_k'P_k H_k / (R + H_k'P_k H_k) along the EKF recursion (eq. 32-33) driven by
     the neuron's input chi_k (H_k = [S(chi_k), 1]), and the number of trace resets.
 
@@ -84,15 +93,25 @@ def ekf_gain_path(
 def law_gains(w2: np.ndarray, b12: np.ndarray, b22: np.ndarray, gain: float, T: float):
     """C: u = C z for z = (e1, e2, d2, d1) stacked by block (eq. 38, linear in the errors)."""
     G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
-    return np.hstack([np.diag(-G * b12), np.diag(-G * (b12 * T + b22)), np.diag(G * b22),
-                      np.diag(G * b12)])  # fmt: skip
+    return np.hstack(
+        [np.diag(-G * b12), np.diag(-G * (b12 * T + b22)), np.diag(G * b22), np.diag(G * b12)]
+    )
 
 
 def neural_loop(
-    A: np.ndarray, B: np.ndarray, T: float, w1: np.ndarray, w2: np.ndarray, b12: np.ndarray,
-    b22: np.ndarray, gain: float, lam1: np.ndarray, lam2: np.ndarray, s1: np.ndarray,
+    A: np.ndarray,
+    B: np.ndarray,
+    T: float,
+    w1: np.ndarray,
+    w2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    gain: float,
+    lam1: np.ndarray,
+    lam2: np.ndarray,
+    s1: np.ndarray,
     s2: np.ndarray,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """The one-step map M of z = (e1, e2, d2, d1) (4n): z' = M z, for the arm's (A, B) (2n, 2n x n).
 
     Every other argument holds one number per joint (module docstring).
@@ -111,8 +130,7 @@ def neural_loop(
     d1 = np.hstack([zero, zero, zero, eye])
     col = lambda v: v[:, None]  # noqa: E731 - per-joint numbers scale rows
     d2n = col(1 - lam2) * d2 + col(1 - s2 - lam2) * dv + col(lam2 * w2) * C
-    d1n = (col(1 - lam1) * d1 + col((1 - s1) * T) * e2 + col(1 - s1 - lam1) * eps
-           + col(T - w1) * dv)  # fmt: skip
+    d1n = col(1 - lam1) * d1 + col((1 - s1) * T) * e2 + col(1 - s1 - lam1) * eps + col(T - w1) * dv
     return np.vstack([Xn, d2n, d1n])
 
 
@@ -177,9 +195,18 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
                 if states[i][j] is None:
                     states[i][j] = [idf.P0[i], 0.0, idf.P0[i]]
                 got, count = ekf_gain_path(
-                    chi, idf.P0[i], idf.Q[i], idf.R[i], idf.eta[i][j], idf.alpha, idf.beta[i],
-                    idf.gamma, idf.trace_max, fast, states[i][j],
-                )  # fmt: skip
+                    chi,
+                    idf.P0[i],
+                    idf.Q[i],
+                    idf.R[i],
+                    idf.eta[i][j],
+                    idf.alpha,
+                    idf.beta[i],
+                    idf.gamma,
+                    idf.trace_max,
+                    fast,
+                    states[i][j],
+                )
                 lam[j, i, here] = got[ks[here] - lo]
                 resets[j, i] += count
     w = np.array(idf.w_fixed)
@@ -192,23 +219,36 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
     for m, (A, B) in enumerate(linearizations(s, model, lay, ks * T)):
         for slope, out in radii.items():
             sl = np.full(n, slope)
-            M = neural_loop(A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, m],
-                            lam[1, :, m], sl, sl)  # fmt: skip
+            M = neural_loop(
+                A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, m], lam[1, :, m], sl, sl
+            )
             ev = np.linalg.eigvals(M)
             out.append(float(np.max(np.abs(ev))))
             if slope == 1.0:  # is every growing mode a step-to-step sign flip?
                 flip &= bool(np.all(np.abs(np.angle(ev[np.abs(ev) > 1.0])) > FLIP_ANGLE))
         gains.append(np.diag(B[n:]))
     gains = np.array(gains)
-    joints = [{"joint": i, "x": float(w[i, 1] ** 2 * b22[i]),
-               "ratio": [float(gains[:, i].min() / w[i, 1]), float(gains[:, i].max() / w[i, 1])],
-               "lam": [float(lam[:, i].min()), float(lam[:, i].max())],
-               "resets": int(resets[:, i].sum())} for i in range(n)]  # fmt: skip
+    joints = [
+        {
+            "joint": i,
+            "x": float(w[i, 1] ** 2 * b22[i]),
+            "ratio": [float(gains[:, i].min() / w[i, 1]), float(gains[:, i].max() / w[i, 1])],
+            "lam": [float(lam[:, i].min()), float(lam[:, i].max())],
+            "resets": int(resets[:, i].sum()),
+        }
+        for i in range(n)
+    ]
     worst = {slope: float(max(r)) for slope, r in radii.items()}
     span = max(steps - min(steps, int(round(START_S / T))), 1)
-    return {"margin": float(np.expm1(CLOSE / span)), "radius": min(worst.values()),
-            "radius_unlearned": worst[0.0], "radius_learned": worst[1.0], "joints": joints,
-            "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints), "flip_only": flip}  # fmt: skip
+    return {
+        "margin": float(np.expm1(CLOSE / span)),
+        "radius": min(worst.values()),
+        "radius_unlearned": worst[0.0],
+        "radius_learned": worst[1.0],
+        "joints": joints,
+        "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints),
+        "flip_only": flip,
+    }
 
 
 def linear_call(lin: dict) -> tuple[bool | None, str]:
@@ -225,12 +265,18 @@ def linear_call(lin: dict) -> tuple[bool | None, str]:
     if r < 1.0 - margin:
         return True, f"linear model: spectral radius {r:.6f} < 1"
     if r <= 1.0 + margin:
-        return None, (f"linear model: spectral radius {r:.6f}, too close to 1 to call (its mode "
-                      f"changes by less than e^{CLOSE:g} over the run)")  # fmt: skip
+        return None, (
+            f"linear model: spectral radius {r:.6f}, too close to 1 to call (its mode "
+            f"changes by less than e^{CLOSE:g} over the run)"
+        )
     if lin["w2_below_b"] and lin["flip_only"]:
-        return True, (f"linear model: w'2 below b, spectral radius {r:.6f} > 1 from step-to-step "
-                      "sign flips only, which the torque limits bound")  # fmt: skip
+        return True, (
+            f"linear model: w'2 below b, spectral radius {r:.6f} > 1 from step-to-step "
+            "sign flips only, which the torque limits bound"
+        )
     if lin["w2_below_b"]:
-        return None, (f"linear model: spectral radius {r:.6f} > 1, but w'2 lies below b on a "
-                      "joint, where the model is not reliable")  # fmt: skip
+        return None, (
+            f"linear model: spectral radius {r:.6f} > 1, but w'2 lies below b on a "
+            "joint, where the model is not reliable"
+        )
     return False, f"linear model: spectral radius {r:.6f} > 1"

@@ -37,10 +37,10 @@ class ContactScanner:
             return
         self._steps += len(np.unique(cp.step))
         keys = np.unique(np.column_stack([cp.step, cp.geom]), axis=0)  # one per step and pair
-        pairs, first, counts = np.unique(keys[:, 1:], axis=0, return_index=True,
-                                         return_counts=True)  # fmt: skip
-        for (g1, g2), at, count in zip(pairs.tolist(), first.tolist(), counts.tolist(),
-                                       strict=True):  # fmt: skip
+        pairs, first, counts = np.unique(keys[:, 1:], axis=0, return_index=True, return_counts=True)
+        for (g1, g2), at, count in zip(
+            pairs.tolist(), first.tolist(), counts.tolist(), strict=True
+        ):
             entry = self._pairs.setdefault((g1, g2), [0, int(keys[at, 0])])
             entry[0] += count
             if keys[at, 0] == 0:
@@ -65,10 +65,12 @@ def contact_note(summary: dict) -> str | None:
     if not hits:
         return None
     steps = summary["steps"] + 1
-    shown = ", ".join(f"{c['bodies'][0]}/{c['bodies'][1]} ({c['geoms'][0]} | {c['geoms'][1]}) "
-                      f"{100 * c['steps'] / steps:.0f} % of the steps"
-                      + (", from the start" if c["at_start"] else "")
-                      for c in hits[:4])  # fmt: skip
+    shown = ", ".join(
+        f"{c['bodies'][0]}/{c['bodies'][1]} ({c['geoms'][0]} | {c['geoms'][1]}) "
+        f"{100 * c['steps'] / steps:.0f} % of the steps"
+        + (", from the start" if c["at_start"] else "")
+        for c in hits[:4]
+    )
     more = f", and {len(hits) - 4} more pairs" if len(hits) > 4 else ""
     return f"the arm touched itself or the world: {shown}{more} (summary: contacts)"
 
@@ -92,6 +94,9 @@ def decode_contacts(seqs: list, payloads: list) -> ContactPoints:
     if not steps:
         return ContactPoints.empty()
     order = np.argsort(np.array(steps), kind="stable")
-    return ContactPoints(np.array(steps, np.int64)[order],
-                         np.array(geoms, np.int32).reshape(-1, 2)[order],
-                         np.array(pos).reshape(-1, 3)[order], np.array(dist)[order])  # fmt: skip
+    return ContactPoints(
+        np.array(steps, np.int64)[order],
+        np.array(geoms, np.int32).reshape(-1, 2)[order],
+        np.array(pos).reshape(-1, 3)[order],
+        np.array(dist)[order],
+    )

@@ -34,10 +34,13 @@ class Geom:
 
 
 _KINDS = {
-    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
-    int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
-    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid", int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
-}  # fmt: skip
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
+    int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}
 
 
 def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -117,12 +120,25 @@ class ArmKinematics:
                 full[:] = q
             else:
                 full[:, self.qadr] = q
-            tip_at = (d.site_xpos[self.tip_site] if self.tip_site is not None
-                      else d.xpos[-1]).ctypes.data  # fmt: skip
-            lib.ioc_poses(lib.mj_kinematics_address, m._address, d._address, d.qpos.ctypes.data,
-                          m.nq, full.ctypes.data, count, d.xpos.ctypes.data,
-                          d.xquat.ctypes.data, m.nbody, tip_at, pos.ctypes.data,
-                          quat.ctypes.data, tip.ctypes.data)  # fmt: skip
+            tip_at = (
+                d.site_xpos[self.tip_site] if self.tip_site is not None else d.xpos[-1]
+            ).ctypes.data
+            lib.ioc_poses(
+                lib.mj_kinematics_address,
+                m._address,
+                d._address,
+                d.qpos.ctypes.data,
+                m.nq,
+                full.ctypes.data,
+                count,
+                d.xpos.ctypes.data,
+                d.xquat.ctypes.data,
+                m.nbody,
+                tip_at,
+                pos.ctypes.data,
+                quat.ctypes.data,
+                tip.ctypes.data,
+            )
             return pos, quat, tip
         full = self.qpos0.copy()
         for k in range(count):

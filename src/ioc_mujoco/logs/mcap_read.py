@@ -163,8 +163,9 @@ class _CheckedReader(StreamReader):
         name, media_type = s.read_prefixed_string(), s.read_prefixed_string()
         data = s.read(s.read8())
         crc = s.read4()
-        att = Attachment(create_time=create_time, log_time=log_time, name=name,
-                         media_type=media_type, data=data)  # fmt: skip
+        att = Attachment(
+            create_time=create_time, log_time=log_time, name=name, media_type=media_type, data=data
+        )
         if crc:
             again = RecordBuilder()
             att.write(again)  # the mcap package's own serialization ends with the CRC
@@ -278,8 +279,11 @@ def _decode(topic: Topic, n: int, names: tuple[str, ...], payloads: list) -> dic
     for part in payloads:
         if isinstance(part, np.ndarray) and part.shape[1] == layout.size:
             arr = np.ascontiguousarray(part).reshape(-1).view(layout.dtype)
-            if all(np.array_equal(arr[k], np.broadcast_to(ref[k], arr[k].shape))
-                   for k in layout.dtype.names if k.startswith("_")):  # fmt: skip
+            if all(
+                np.array_equal(arr[k], np.broadcast_to(ref[k], arr[k].shape))
+                for k in layout.dtype.names
+                if k.startswith("_")
+            ):
                 blocks.append({f: arr[f].astype(float) for f in topic.fields})
                 continue
         blocks.append(_decode_protobuf(topic, n, part))
@@ -329,11 +333,19 @@ def _header(path: Path, metadata: dict, attachments: dict) -> dict:
         period = int(meta["control_period_ns"]) * 1e-9
     except (KeyError, ValueError) as exc:
         raise LogError(f"{path}: corrupt 'scenario' metadata: {exc}") from None
-    assets = {k[len(ASSET_PREFIX) :]: v for k, v in attachments.items()
-              if k.startswith(ASSET_PREFIX)}  # fmt: skip
-    return dict(path=path, scenario=scenario, scenario_toml=meta["toml"], metadata=meta,
-                model_xml=attachments[MODEL_ATTACHMENT].decode(), joint_names=names,
-                period=period, assets=assets)  # fmt: skip
+    assets = {
+        k[len(ASSET_PREFIX) :]: v for k, v in attachments.items() if k.startswith(ASSET_PREFIX)
+    }
+    return dict(
+        path=path,
+        scenario=scenario,
+        scenario_toml=meta["toml"],
+        metadata=meta,
+        model_xml=attachments[MODEL_ATTACHMENT].decode(),
+        joint_names=names,
+        period=period,
+        assets=assets,
+    )
 
 
 def _assemble(meta: dict, names: tuple, channels: _Channels, path: Path):
@@ -392,12 +404,20 @@ def read_log(path: str | Path) -> RunLog:
     _check_file(path)
     metadata, attachments, channels, complete, problem = _scan(path)
     head = _header(path, metadata, attachments)
-    steps, arrays, counts, signal_names = _assemble(head["metadata"], head["joint_names"],
-                                                    channels, path)  # fmt: skip
-    return RunLog(**head, steps=steps, arrays=arrays, summary=_summary(metadata),
-                  recovered=not complete, problem=problem if not complete else None,
-                  counts=counts, signal_names=signal_names,
-                  contacts=_contacts(channels))  # fmt: skip
+    steps, arrays, counts, signal_names = _assemble(
+        head["metadata"], head["joint_names"], channels, path
+    )
+    return RunLog(
+        **head,
+        steps=steps,
+        arrays=arrays,
+        summary=_summary(metadata),
+        recovered=not complete,
+        problem=problem if not complete else None,
+        counts=counts,
+        signal_names=signal_names,
+        contacts=_contacts(channels),
+    )
 
 
 def _contacts(channels: _Channels):
@@ -405,8 +425,9 @@ def _contacts(channels: _Channels):
         return None
     from .contacts import decode_contacts
 
-    return decode_contacts(channels.seq.get(CONTACTS_TOPIC, []),
-                           channels.payload.get(CONTACTS_TOPIC, []))  # fmt: skip
+    return decode_contacts(
+        channels.seq.get(CONTACTS_TOPIC, []), channels.payload.get(CONTACTS_TOPIC, [])
+    )
 
 
 def read_log_thinned(path: str | Path, max_rows: int = 200_000) -> RunLog:
@@ -454,14 +475,20 @@ def iter_log(path: str | Path, rows: int = 20_000, align: int = 1):
     done = 0  # pieces handed out
 
     def piece(chans: _Channels, final: bool) -> RunLog:
-        steps, arrays, counts, signal_names = _assemble(head["metadata"], head["joint_names"],
-                                                        chans, path)  # fmt: skip
-        return RunLog(**head, steps=steps, arrays=arrays,
-                      summary=_summary(scan.metadata) if final else None,
-                      recovered=final and not scan.complete,
-                      problem=scan.problem if final and not scan.complete else None,
-                      counts=counts, signal_names=signal_names,
-                      contacts=_contacts(chans))  # fmt: skip
+        steps, arrays, counts, signal_names = _assemble(
+            head["metadata"], head["joint_names"], chans, path
+        )
+        return RunLog(
+            **head,
+            steps=steps,
+            arrays=arrays,
+            summary=_summary(scan.metadata) if final else None,
+            recovered=final and not scan.complete,
+            problem=scan.problem if final and not scan.complete else None,
+            counts=counts,
+            signal_names=signal_names,
+            contacts=_contacts(chans),
+        )
 
     state = TOPICS[0].name
     for _ in scan.records(path):
@@ -500,11 +527,12 @@ def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict
     sig = schema.SignalsLayout(layout)
     seq = np.concatenate(channels.seq[SIGNALS_TOPIC])
     counts[SIGNALS_TOPIC] = len(seq)
-    blobs = [p if isinstance(p, np.ndarray) else np.frombuffer(b"".join(p), np.uint8)
-             for p in channels.payload[SIGNALS_TOPIC]]  # fmt: skip
+    blobs = [
+        p if isinstance(p, np.ndarray) else np.frombuffer(b"".join(p), np.uint8)
+        for p in channels.payload[SIGNALS_TOPIC]
+    ]
     records = np.frombuffer(np.concatenate([b.ravel() for b in blobs]).tobytes(), sig.dtype)
-    values = np.concatenate([records[f].reshape(len(records), -1) for f in sig.field_names],
-                            axis=1)  # fmt: skip
+    values = np.concatenate([records[f].reshape(len(records), -1) for f in sig.field_names], axis=1)
     rows = np.minimum(np.searchsorted(steps, seq), len(steps) - 1)
     ok = steps[rows] == seq
     arrays["signals"][rows[ok]] = values[ok]
@@ -517,8 +545,9 @@ def require_topics(log: RunLog) -> RunLog:
     A topic registered without messages (a file torn after its first chunks) reads as NaN
     rows and passes: replay and plot recover such a file alike.
     """
-    missing = [t.name for t in TOPICS if any(name not in log.arrays for name, _ in
-                                             t.fields.values())]  # fmt: skip
+    missing = [
+        t.name for t in TOPICS if any(name not in log.arrays for name, _ in t.fields.values())
+    ]
     if missing:
         raise LogError(f"{log.path}: ioc-mujoco log without topics {', '.join(missing)}")
     return log

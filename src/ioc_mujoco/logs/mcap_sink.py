@@ -78,8 +78,18 @@ class McapSink:
         # written as run.mcap.partial, renamed by close(): the name appears once it is whole
         self._file = open(partial(self.path), "wb")  # noqa: SIM115 - closed in close()
         try:
-            self._open(scenario, joint_names, model, model_xml, measured, recording_id, rate,
-                       assets, passive, signals)  # fmt: skip
+            self._open(
+                scenario,
+                joint_names,
+                model,
+                model_xml,
+                measured,
+                recording_id,
+                rate,
+                assets,
+                passive,
+                signals,
+            )
         except OSError as exc:
             self._file.close()
             partial(self.path).unlink(missing_ok=True)  # nothing of the run was in it yet
@@ -88,8 +98,19 @@ class McapSink:
     def _failed(self, exc: OSError) -> LogWriteError:
         return LogWriteError(f"cannot write {self.path}: {exc.strerror or exc}")
 
-    def _open(self, scenario, joint_names, model, model_xml, measured, recording_id, rate,
-              assets, passive, signals) -> None:  # fmt: skip
+    def _open(
+        self,
+        scenario,
+        joint_names,
+        model,
+        model_xml,
+        measured,
+        recording_id,
+        rate,
+        assets,
+        passive,
+        signals,
+    ) -> None:
         self.w = BlockMcapWriter(self._file, compression_level=ZSTD_LEVEL, profile=PROFILE)
         self.n = len(joint_names)
         self.period_ns = int(round(scenario.control.period * 1e9))
@@ -179,9 +200,12 @@ class McapSink:
             c = int(counts[lo])
             rows = (first[lo:hi, None] + np.arange(c)).ravel()  # contacts of these steps
             m = hi - lo
-            values = {"geom1": geom[rows, 0].reshape(m, c), "geom2": geom[rows, 1].reshape(m, c),
-                      "position": pos[rows].reshape(m, 3 * c),
-                      "distance": dist[rows].reshape(m, c)}  # fmt: skip
+            values = {
+                "geom1": geom[rows, 0].reshape(m, c),
+                "geom2": geom[rows, 1].reshape(m, c),
+                "position": pos[rows].reshape(m, 3 * c),
+                "distance": dist[rows].reshape(m, c),
+            }
             layout = self._contact_layouts.setdefault(c, schema.ContactsLayout(c))
             records = np.zeros(m, message_dtype(layout.dtype))  # the template cache is per
             layout.fill_constants(records["data"])  # channel and length, not per layout
@@ -237,8 +261,9 @@ class McapSink:
             times = fill_headers(records, self.tf_channel, seq, self.period_ns, suffix=f"_{i}")
             stamp = stamp or layout.stamp(times)
             layout.fill(records[f"data_{i}"], stamp, trans[:, i], wxyz_to_xyzw(rots[:, i]))
-        self.w.write_block(self.tf_channel, records, np.repeat(times, per), per_item=per,
-                           flush=False)  # fmt: skip
+        self.w.write_block(
+            self.tf_channel, records, np.repeat(times, per), per_item=per, flush=False
+        )
 
     def close(self, summary: dict | None = None) -> None:
         """Write the last state, the summary and the index, and give the file its name.

@@ -265,16 +265,24 @@ class BlockMcapWriter:
                 record.write(part)
             data = part.end()
             if data:
-                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start +
-                                             written, group_length=len(data)))  # fmt: skip
+                offsets.append(
+                    SummaryOffset(
+                        group_opcode=opcode,
+                        group_start=summary_start + written,
+                        group_length=len(data),
+                    )
+                )
                 emit(data)
 
         def spilled_group(opcode: int, spill) -> None:
             length = spill.tell()
             if not length:
                 return
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + written,
-                                         group_length=length))  # fmt: skip
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode, group_start=summary_start + written, group_length=length
+                )
+            )
             spill.seek(0)
             while piece := spill.read(1 << 20):
                 emit(piece)
@@ -311,9 +319,12 @@ class BlockMcapWriter:
         )
         footer_crc = zlib.crc32(footer_head, footer_crc)
         self._record(
-            Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                   summary_crc=footer_crc)
-        )  # fmt: skip
+            Footer(
+                summary_start=summary_start,
+                summary_offset_start=offset_start,
+                summary_crc=footer_crc,
+            )
+        )
         self._out.write(MCAP0_MAGIC)
         self._out.flush()
 

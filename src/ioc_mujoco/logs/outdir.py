@@ -112,8 +112,14 @@ def remove(folder: Path, names: Iterable[str]) -> None:
 
 
 @contextmanager
-def claim(folder: Path, names: Iterable[str], what: str, overwrite: bool = False,
-          resume: bool = False, flags: str = "--overwrite") -> Iterator[list[str]]:  # fmt: skip
+def claim(
+    folder: Path,
+    names: Iterable[str],
+    what: str,
+    overwrite: bool = False,
+    resume: bool = False,
+    flags: str = "--overwrite",
+) -> Iterator[list[str]]:
     """Lock ``folder`` for writing results named ``names``; yields the ones it already held.
 
     Held results are refused (``flags`` says how to go on) unless ``overwrite`` (they are

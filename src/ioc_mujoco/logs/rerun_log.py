@@ -59,22 +59,52 @@ def _draw(geom, rgba: np.ndarray) -> list:
     if geom.kind == "capsule":  # Rerun's capsule starts at its translation and runs along +Z
         axis = quat_rotate(geom.quat, np.array([0.0, 0.0, size[1]]))
         start = geom.pos - axis
-        return [rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start],
-                              quaternions=[quat], colors=[rgba])]  # fmt: skip
+        return [
+            rr.Capsules3D(
+                lengths=[2 * size[1]],
+                radii=[size[0]],
+                translations=[start],
+                quaternions=[quat],
+                colors=[rgba],
+            )
+        ]
     if geom.kind == "cylinder":
-        return [rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[geom.pos],
-                               quaternions=[quat], colors=[rgba], fill_mode="solid")]  # fmt: skip
+        return [
+            rr.Cylinders3D(
+                lengths=[2 * size[1]],
+                radii=[size[0]],
+                centers=[geom.pos],
+                quaternions=[quat],
+                colors=[rgba],
+                fill_mode="solid",
+            )
+        ]
     if geom.kind == "box":
-        return [rr.Boxes3D(half_sizes=[size], centers=[geom.pos], quaternions=[quat],
-                           colors=[rgba], fill_mode="solid")]  # fmt: skip
+        return [
+            rr.Boxes3D(
+                half_sizes=[size],
+                centers=[geom.pos],
+                quaternions=[quat],
+                colors=[rgba],
+                fill_mode="solid",
+            )
+        ]
     if geom.kind in ("sphere", "ellipsoid"):
         half = [size[0]] * 3 if geom.kind == "sphere" else size
-        return [rr.Ellipsoids3D(half_sizes=[half], centers=[geom.pos], quaternions=[quat],
-                                colors=[rgba], fill_mode="solid")]  # fmt: skip
+        return [
+            rr.Ellipsoids3D(
+                half_sizes=[half],
+                centers=[geom.pos],
+                quaternions=[quat],
+                colors=[rgba],
+                fill_mode="solid",
+            )
+        ]
     # a mesh: its own frame, posed by a static transform on the same entity
-    return [rr.Transform3D(translation=geom.pos, quaternion=quat),
-            rr.Mesh3D(vertex_positions=geom.vertices, triangle_indices=geom.faces,
-                      albedo_factor=rgba)]  # fmt: skip
+    return [
+        rr.Transform3D(translation=geom.pos, quaternion=quat),
+        rr.Mesh3D(vertex_positions=geom.vertices, triangle_indices=geom.faces, albedo_factor=rgba),
+    ]
 
 
 def _series(name: str, origin: str) -> rrb.TimeSeriesView:
@@ -101,8 +131,9 @@ def view_of(model: mujoco.MjModel | None) -> tuple[list[float], list[float]]:
     return [c[0] + 0.9 * r, c[1] - 1.3 * r, c[2] + 0.6 * r], c
 
 
-def blueprint(joint_names: tuple[str, ...], signals: bool = False,
-              eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0))) -> rrb.Blueprint:  # fmt: skip
+def blueprint(
+    joint_names: tuple[str, ...], signals: bool = False, eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0))
+) -> rrb.Blueprint:
     """3D arm and torques on the left, Fig. 1 per joint in the middle, identifier on the right."""
     eye = rrb.EyeControls3D(position=list(eye[0]), look_target=list(eye[1]), eye_up=[0, 0, 1])
     return rrb.Blueprint(
@@ -150,8 +181,10 @@ def viewer_url(text: str) -> str:
     except ValueError:
         port = -1
     if parts.scheme not in VIEWER_SCHEMES or not parts.hostname or port == -1:
-        raise UserError(f"--connect {text}: not a Rerun viewer address (rerun+http://HOST:PORT"
-                        "/proxy, HOST:PORT or PORT)")  # fmt: skip
+        raise UserError(
+            f"--connect {text}: not a Rerun viewer address (rerun+http://HOST:PORT"
+            "/proxy, HOST:PORT or PORT)"
+        )
     return text
 
 
@@ -166,8 +199,11 @@ def unreachable(url: str, timeout: float = CONNECT_TIMEOUT_S) -> str | None:
             socket.create_connection((parts.hostname, port), timeout=timeout).close()
             answer.append(None)
         except OSError as exc:
-            answer.append(f"no answer in {timeout:g} s" if isinstance(exc, TimeoutError)
-                          else str(exc.strerror or exc))  # fmt: skip
+            answer.append(
+                f"no answer in {timeout:g} s"
+                if isinstance(exc, TimeoutError)
+                else str(exc.strerror or exc)
+            )
 
     thread = threading.Thread(target=probe, name="ioc-mujoco-viewer-probe", daemon=True)
     thread.start()
@@ -218,8 +254,9 @@ def viewer_sinks(spawn: bool | int = False, connect: str | None = None) -> tuple
         if unreachable(url, 0.2) is None:  # a viewer is already there: use it
             sinks.append(rr.GrpcSink(url))
         elif _no_display():
-            problems.append("--spawn: no display (DISPLAY and WAYLAND_DISPLAY are unset), no "
-                            "viewer opened")  # fmt: skip
+            problems.append(
+                "--spawn: no display (DISPLAY and WAYLAND_DISPLAY are unset), no viewer opened"
+            )
         else:
             try:
                 with _children_quiet():  # Rerun spawns only for an enabled recording
@@ -323,8 +360,10 @@ def bounded(call, rrd: Path | None, seconds: float | None = None):
                 _waiter = None
         rr.unregister_shutdown()
         what = rrd if rrd is not None else "the Rerun stream"
-        raise LogWriteError(f"cannot write {what}: Rerun's writer stopped answering for "
-                            f"{seconds:g} s (is the disk full?)")  # fmt: skip
+        raise LogWriteError(
+            f"cannot write {what}: Rerun's writer stopped answering for "
+            f"{seconds:g} s (is the disk full?)"
+        )
     if "error" in box:
         raise box["error"]
     return box.get("value")
@@ -391,8 +430,15 @@ def envelope_every(s, rate: float | None = None) -> int:
 class RerunLogger:
     """Logs blocks of a run's arrays (the names of a Result's arrays) to one stream."""
 
-    def __init__(self, stream: rr.RecordingStream, model: mujoco.MjModel, joints, period: float,
-                 every: int = 1, signals: tuple[str, ...] = ()):  # fmt: skip
+    def __init__(
+        self,
+        stream: rr.RecordingStream,
+        model: mujoco.MjModel,
+        joints,
+        period: float,
+        every: int = 1,
+        signals: tuple[str, ...] = (),
+    ):
         self.stream = stream
         self.signals = tuple(signals)  # a protocol controller's signal columns
         self.joints = tuple(joints)
@@ -415,15 +461,24 @@ class RerunLogger:
         for geom in self.kin.geoms():
             k = count[geom.body] = count.get(geom.body, -1) + 1
             leaf = "geom" if k == 0 else f"geom{k}"
-            roots = (("arm", 1.0),) if geom.body == "world" else (
-                ("arm", 1.0), ("arm/ghost", GHOST_ALPHA))  # fmt: skip
+            roots = (
+                (("arm", 1.0),)
+                if geom.body == "world"
+                else (("arm", 1.0), ("arm/ghost", GHOST_ALPHA))
+            )
             for root, alpha in roots:
                 rgba = (np.array(geom.rgba) * [1, 1, 1, alpha] * 255).astype(np.uint8)
                 log(f"{root}/{geom.body}/{leaf}", *_draw(geom, rgba), static=True)
-        log("arm/tip_trace", rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
-            static=True)  # fmt: skip
-        log(CONTACTS_ENTITY, rr.Points3D.from_fields(radii=[0.008], colors=[[255, 0, 200]]),
-            static=True)  # fmt: skip
+        log(
+            "arm/tip_trace",
+            rr.LineStrips3D.from_fields(radii=[0.004], colors=[[230, 60, 60]]),
+            static=True,
+        )
+        log(
+            CONTACTS_ENTITY,
+            rr.Points3D.from_fields(radii=[0.008], colors=[[255, 0, 200]]),
+            static=True,
+        )
         for entity, names, colors, _, _ in self._series():
             if self.every > 1:  # min and max of each bucket, in the series' colour
                 names = [f"{x} {m}" for x in names for m in ("min", "max")]
@@ -439,21 +494,44 @@ class RerunLogger:
         joints, colours = self.joints, [PALETTE[i % len(PALETTE)] for i in range(len(self.joints))]
         out = []
         for i, j in enumerate(joints):  # Fig. 1: one entity per joint, three series
-            out.append((f"tracking/{j}", list(TRACKING), TRACKING_COLOURS,
-                        lambda a, i=i: np.stack([a["q_ref"][:, i], a["q"][:, i],
-                                                 a["xhat"][:, i, 0]], axis=1), False))  # fmt: skip
+            out.append(
+                (
+                    f"tracking/{j}",
+                    list(TRACKING),
+                    TRACKING_COLOURS,
+                    lambda a, i=i: np.stack(
+                        [a["q_ref"][:, i], a["q"][:, i], a["xhat"][:, i, 0]], axis=1
+                    ),
+                    False,
+                )
+            )
         flat = lambda key: lambda a: a[key].reshape(len(a[key]), -1)  # noqa: E731
         out += [
-            ("tracking_error", [f"e {j}" for j in joints], colours,
-             lambda a: a["q"] - a["q_ref"], False),
+            (
+                "tracking_error",
+                [f"e {j}" for j in joints],
+                colours,
+                lambda a: a["q"] - a["q_ref"],
+                False,
+            ),
             ("torque", [f"u {j}" for j in joints], colours, flat("u"), True),
-            ("identifier/error", [f"{j} e{k}" for j in joints for k in (1, 2)], None,
-             flat("ident_error"), False),
-            ("identifier/weights", [f"{j} w{a}{b}" for j in joints for a in (1, 2) for b in (1, 2)],
-             None, flat("weights"), False),
+            (
+                "identifier/error",
+                [f"{j} e{k}" for j in joints for k in (1, 2)],
+                None,
+                flat("ident_error"),
+                False,
+            ),
+            (
+                "identifier/weights",
+                [f"{j} w{a}{b}" for j in joints for a in (1, 2) for b in (1, 2)],
+                None,
+                flat("weights"),
+                False,
+            ),
             ("controller/V", [f"V {j}" for j in joints], colours, flat("V"), True),
             ("controller/l", [f"l {j}" for j in joints], colours, flat("l"), True),
-        ]  # fmt: skip
+        ]
         if self.signals:
             out.append(("controller/signals", list(self.signals), None, flat("signals"), True))
         return out
@@ -518,9 +596,10 @@ class RerunLogger:
             return
         rows = np.isin(cp.step, steps[draw])
         self.stream.send_columns(
-            CONTACTS_ENTITY, indexes=self._times(steps[draw]),
+            CONTACTS_ENTITY,
+            indexes=self._times(steps[draw]),
             columns=rr.Points3D.columns(positions=cp.pos[rows]).partition(counts[draw]),
-        )  # fmt: skip
+        )
 
     def _envelopes(self, a: dict, steps: np.ndarray, controlled: np.ndarray) -> None:
         """Per bucket of ``every`` steps, the min and max of each series, at the bucket's start.
@@ -542,8 +621,11 @@ class RerunLogger:
             env = np.stack([lo, hi], axis=2).reshape(len(starts), -1)  # min, max per series
             ok = ~np.all(np.isnan(env), axis=1)
             if ok.any():
-                self.stream.send_columns(entity, indexes=self._times(first[ok]),
-                                         columns=rr.Scalars.columns(scalars=env[ok]))  # fmt: skip
+                self.stream.send_columns(
+                    entity,
+                    indexes=self._times(first[ok]),
+                    columns=rr.Scalars.columns(scalars=env[ok]),
+                )
 
     def _trace(self, s3: np.ndarray, tip: np.ndarray) -> None:
         tips = self._tips = np.concatenate([self._tips, tip])
@@ -570,12 +652,19 @@ class RerunSink:
     envelopes (``every`` > 1) only whole buckets are sent; the rest waits for the next flush.
     """
 
-    def __init__(self, open_stream, model, joint_names, period, every=1,
-                 flush_steps: int | None = None, signals: tuple[str, ...] = (),
-                 rrd: Path | None = None):  # fmt: skip
+    def __init__(
+        self,
+        open_stream,
+        model,
+        joint_names,
+        period,
+        every=1,
+        flush_steps: int | None = None,
+        signals: tuple[str, ...] = (),
+        rrd: Path | None = None,
+    ):
         self.rrd = rrd  # the file the stream writes, checked and named by close()
-        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every,
-                                         signals)  # fmt: skip
+        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every, signals)
         self.logger: RerunLogger | None = None
         self._failed: LogWriteError | None = None  # an open that failed is not tried again
         self.every = every
@@ -596,8 +685,7 @@ class RerunSink:
                 # later writes only warn
                 if self.rrd is None or "write" not in str(exc).lower():
                     raise
-                self._failed = LogWriteError(f"cannot write {self.rrd}: "
-                                             f"{str(exc).splitlines()[0]}")  # fmt: skip
+                self._failed = LogWriteError(f"cannot write {self.rrd}: {str(exc).splitlines()[0]}")
                 raise self._failed from None
             except LogWriteError as exc:
                 self._failed = exc

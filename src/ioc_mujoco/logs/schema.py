@@ -18,19 +18,36 @@ PACKAGE = "ioc_mujoco"
 
 # message name -> [(field name, type)], type: "double" | "bool" | "string"; all repeated.
 MESSAGES: dict[str, list[tuple[str, str]]] = {
-    "JointState": [("name", "string"), ("position", "double"), ("velocity", "double"),
-                   ("effort", "double")],
+    "JointState": [
+        ("name", "string"),
+        ("position", "double"),
+        ("velocity", "double"),
+        ("effort", "double"),
+    ],
     "JointPair": [("position", "double"), ("velocity", "double")],
-    "NeuronWeights": [("w1_1", "double"), ("w1_2", "double"), ("w2_1", "double"),
-                      ("w2_2", "double")],
+    "NeuronWeights": [
+        ("w1_1", "double"),
+        ("w1_2", "double"),
+        ("w2_1", "double"),
+        ("w2_2", "double"),
+    ],
     "Covariance": [("trace1", "double"), ("trace2", "double")],
-    "CostTerms": [("V", "double"), ("dV", "double"), ("yu", "double"), ("l", "double"),
-                  ("condition10_held", "bool")],
+    "CostTerms": [
+        ("V", "double"),
+        ("dV", "double"),
+        ("yu", "double"),
+        ("l", "double"),
+        ("condition10_held", "bool"),
+    ],
     # the contact points of one step: geom ids (names: the log's contact_geoms metadata),
     # world positions (x, y, z per contact) and signed distances (< 0: penetration)
-    "Contacts": [("geom1", "fixed32"), ("geom2", "fixed32"), ("position", "double"),
-                 ("distance", "double")],
-}  # fmt: skip
+    "Contacts": [
+        ("geom1", "fixed32"),
+        ("geom2", "fixed32"),
+        ("position", "double"),
+        ("distance", "double"),
+    ],
+}
 
 _TYPES = {
     "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
@@ -276,8 +293,9 @@ class SignalsLayout(_FixedLayout):
     def __post_init__(self) -> None:
         self.field_names = _field_names([name for name, _ in self.layout])
         fields, consts = [], {}
-        for number, (fname, (_, size)) in enumerate(zip(self.field_names, self.layout,
-                                                        strict=True), start=1):  # fmt: skip
+        for number, (fname, (_, size)) in enumerate(
+            zip(self.field_names, self.layout, strict=True), start=1
+        ):
             entries, const = _packed(number, fname, "double", size)
             fields += entries
             consts.update(const)
@@ -290,8 +308,12 @@ class SignalsLayout(_FixedLayout):
         )
         msg = fd.message_type.add(name=self.MESSAGE)
         for number, fname in enumerate(self.field_names, start=1):
-            msg.field.add(name=fname, number=number, type=_TYPES["double"],
-                          label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED)  # fmt: skip
+            msg.field.add(
+                name=fname,
+                number=number,
+                type=_TYPES["double"],
+                label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED,
+            )
         fds = descriptor_pb2.FileDescriptorSet()
         fds.file.append(fd)
         return fds.SerializeToString()

@@ -16,8 +16,9 @@ from pathlib import Path
 MCAP_FIXED, RRD_FIXED = 80e3, 160e3
 
 
-def estimate(steps: int, n: int, mcap_every: int | None, rrd_every: int | None,
-             pose_every: int = 10) -> dict[str, float]:  # fmt: skip
+def estimate(
+    steps: int, n: int, mcap_every: int | None, rrd_every: int | None, pose_every: int = 10
+) -> dict[str, float]:
     """Approximate bytes of run.mcap and run.rrd (None: that file is not written)."""
     out = {"mcap": 0.0, "rrd": 0.0}
     if mcap_every is not None:
@@ -27,8 +28,9 @@ def estimate(steps: int, n: int, mcap_every: int | None, rrd_every: int | None,
         if rrd_every == 1:
             out["rrd"] = RRD_FIXED + steps * (149 + 111 * n)
         else:
-            out["rrd"] = (RRD_FIXED + steps / rrd_every * (192 + 240 * n)
-                          + steps / pose_every * 120 * n)  # fmt: skip
+            out["rrd"] = (
+                RRD_FIXED + steps / rrd_every * (192 + 240 * n) + steps / pose_every * 120 * n
+            )
     return out
 
 

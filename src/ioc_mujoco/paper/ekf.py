@@ -20,9 +20,18 @@ Num = float | np.ndarray  # elementwise: floats in the loop, arrays in tests
 
 
 def ekf_update(
-    w1: Num, w2: Num, p11: Num, p12: Num, p22: Num, h1: Num, h2: Num, e: Num,
-    eta: Num, q: float, r: float,
-) -> tuple[Num, Num, Num, Num, Num, Num, Num]:  # fmt: skip
+    w1: Num,
+    w2: Num,
+    p11: Num,
+    p12: Num,
+    p22: Num,
+    h1: Num,
+    h2: Num,
+    e: Num,
+    eta: Num,
+    q: float,
+    r: float,
+) -> tuple[Num, Num, Num, Num, Num, Num, Num]:
     """One step of eq. (32) for one neuron.
 
     M = 1 / (R + H'PH),  K = P H M,  w += eta K e,  P = P - K H'P + Q (Q = q I).

@@ -60,9 +60,20 @@ def control(
 
 
 def cost_terms(
-    chi1: Num, chi2: Num, rk1: Num, rk2: Num, f1: Num, f2: Num, rn1: Num, rn2: Num,
-    g2: Num, b11: Num, b12: Num, b22: Num, u: Num,
-) -> tuple[Num, Num, Num, Num]:  # fmt: skip
+    chi1: Num,
+    chi2: Num,
+    rk1: Num,
+    rk2: Num,
+    f1: Num,
+    f2: Num,
+    rn1: Num,
+    rn2: Num,
+    g2: Num,
+    b11: Num,
+    b12: Num,
+    b22: Num,
+    u: Num,
+) -> tuple[Num, Num, Num, Num]:
     """Theorem 1's terms on the identifier model for the torque u actually applied.
 
     (rk1, rk2) is the reference at step k and (rn1, rn2) at step k+1. Returns (V, dV, yu, l):
@@ -84,9 +95,21 @@ def cost_terms(
 
 
 def hamiltonian(
-    u: Num, chi1: Num, chi2: Num, rk1: Num, rk2: Num, f1: Num, f2: Num, rn1: Num, rn2: Num,
-    g2: Num, b11: Num, b12: Num, b22: Num, r_weight: float = 1.0,
-) -> Num:  # fmt: skip
+    u: Num,
+    chi1: Num,
+    chi2: Num,
+    rk1: Num,
+    rk2: Num,
+    f1: Num,
+    f2: Num,
+    rn1: Num,
+    rn2: Num,
+    g2: Num,
+    b11: Num,
+    b12: Num,
+    b22: Num,
+    r_weight: float = 1.0,
+) -> Num:
     """Discrete Hamiltonian (4) on the model: L + V(x_{k+1}) - V(x_k), L = l + R u^2 (18)."""
     _, dv, _, ell = cost_terms(chi1, chi2, rk1, rk2, f1, f2, rn1, rn2, g2, b11, b12, b22, u)
     return ell + r_weight * u * u + dv

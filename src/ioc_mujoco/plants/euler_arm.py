@@ -24,8 +24,10 @@ class EulerArm:
         self.joint_names = arm.joint_names
         self.layout, self.assets, self.notes = arm.layout, arm.assets, arm.notes
         if not arm.layout.simple:
-            raise ScenarioError("plant.kind: euler is eq. (36)'s two-link arm: its model must "
-                                "be two hinges with gear-1 motors and nothing else")  # fmt: skip
+            raise ScenarioError(
+                "plant.kind: euler is eq. (36)'s two-link arm: its model must "
+                "be two hinges with gear-1 motors and nothing else"
+            )
         self.torque_limit = arm.torque_limit
         self.T = scenario.control.period
         self._x0 = (*scenario.plant.initial_q, *scenario.plant.initial_dq)

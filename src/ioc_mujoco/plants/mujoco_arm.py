@@ -48,8 +48,10 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
     spec = load_spec(path, "plant.model")
     notes = []
     if abs(spec.option.timestep - p.timestep) > 1e-15:
-        notes.append(f"{path.name}: timestep {spec.option.timestep:g} s replaced by the "
-                     f"scenario's {p.timestep:g} s (control period / substeps)")  # fmt: skip
+        notes.append(
+            f"{path.name}: timestep {spec.option.timestep:g} s replaced by the "
+            f"scenario's {p.timestep:g} s (control period / substeps)"
+        )
     spec.option.timestep = p.timestep
     spec.option.integrator = _INTEGRATORS[p.integrator]
     exclude_contacts(spec, p.exclude_contacts)
@@ -58,8 +60,10 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
         chosen, _ = choose_joints(m0, p.joints, servos=True)
         changed = to_torque(spec, {joint_name(m0, j) for j in chosen})
         if changed:
-            notes.append(f"{path.name}: servos {', '.join(changed)} are torque motors "
-                         "(plant.actuation = torque)")  # fmt: skip
+            notes.append(
+                f"{path.name}: servos {', '.join(changed)} are torque motors "
+                "(plant.actuation = torque)"
+            )
     lay = layout(_compile(spec), "plant.model", p.joints)
     n = scenario.n_joints
     if lay.n_joints != n:
@@ -71,11 +75,13 @@ def build_spec(scenario: Scenario, perturbed: bool = True) -> tuple[mujoco.MjSpe
     joints = [by_name[name] for name in lay.joint_names]
     if perturbed:
         _perturb(spec, joints, p, with_payload=p.payload_mass > 0 or bool(scenario.event))
-    unlimited = [j for j, limit in zip(lay.joint_names, p.torque_limit, strict=True)
-                 if math.isinf(limit)]  # fmt: skip
+    unlimited = [
+        j for j, limit in zip(lay.joint_names, p.torque_limit, strict=True) if math.isinf(limit)
+    ]
     if unlimited and perturbed:
-        notes.append(f"{path.name}: no force limit on {', '.join(unlimited)}: the torque there "
-                     "is unlimited")  # fmt: skip
+        notes.append(
+            f"{path.name}: no force limit on {', '.join(unlimited)}: the torque there is unlimited"
+        )
     acts = list(spec.actuators)
     for a, gear, limit in zip(lay.actuators, lay.gear, p.torque_limit, strict=True):
         motor = acts[a]
@@ -120,8 +126,11 @@ def assets_of(spec: mujoco.MjSpec) -> dict[str, bytes]:
     them after ``portable_xml``: what a log must carry to be replayed elsewhere."""
     out = {}
     root = Path(spec.modelfiledir)  # the folder of the file it was read from
-    for items, folder in ((spec.meshes, spec.meshdir), (spec.textures, spec.texturedir),
-                          (spec.hfields, spec.meshdir)):  # fmt: skip
+    for items, folder in (
+        (spec.meshes, spec.meshdir),
+        (spec.textures, spec.texturedir),
+        (spec.hfields, spec.meshdir),
+    ):
         for item in items:
             if not item.file:
                 continue

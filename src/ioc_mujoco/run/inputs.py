@@ -63,8 +63,15 @@ class StepInputs:
         a, b = lo - self._c_lo, hi - self._c_lo
         q, dq, ddq, nq, ndq, dist = self._chunk
         noise = None if nq is None else (nq[a:b], ndq[a:b])
-        return BlockInputs(lo, hi, q[a : b + 1], dq[a : b + 1], ddq[a : b + 1], noise,
-                           None if dist is None else dist[a:b])  # fmt: skip
+        return BlockInputs(
+            lo,
+            hi,
+            q[a : b + 1],
+            dq[a : b + 1],
+            ddq[a : b + 1],
+            noise,
+            None if dist is None else dist[a:b],
+        )
 
     def _fill(self, lo: int, hi: int) -> None:
         """Inputs of steps lo .. hi-1 at once (a chunk of several blocks: fewer numpy calls
@@ -75,8 +82,10 @@ class StepInputs:
         nq = ndq = None
         if self.noise_std is not None:
             fresh = (hi - max(lo, self._drawn), self.n)
-            new = (self.noise_std[0] * self._rng[0].standard_normal(fresh),
-                   self.noise_std[1] * self._rng[1].standard_normal(fresh))  # fmt: skip
+            new = (
+                self.noise_std[0] * self._rng[0].standard_normal(fresh),
+                self.noise_std[1] * self._rng[1].standard_normal(fresh),
+            )
             keep = self._drawn - lo  # rows already drawn (the previous chunk's tail)
             if keep > 0:
                 old_q, old_dq = self._chunk[3], self._chunk[4]

@@ -18,8 +18,14 @@ from .kernel.arms import DIVERGED, ENDED, NEEDS_BLOCK, Arms
 from .loop import Record, StopFlag, hand_over
 
 
-def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list[tuple],
-        threads: int | None = None, stop: StopFlag | None = None) -> list[Record]:  # fmt: skip
+def run(
+    plants: list,
+    scenarios: list,
+    controller: BatchAdapter,
+    observers: list[tuple],
+    threads: int | None = None,
+    stop: StopFlag | None = None,
+) -> list[Record]:
     """Run every arm to its end; ``observers[b]`` are arm b's (``loop.Observer``)."""
     controller.reset()
     arms = Arms(plants, scenarios, n_extra=len(controller.extra_columns), threads=threads)
@@ -75,7 +81,13 @@ def run(plants: list, scenarios: list, controller: BatchAdapter, observers: list
     if interrupted:
         for b in np.flatnonzero(~finished):
             hand(b)
-    return [Record(arms.rows_done(b), cols,
-                   int(arms.k[b]) if arms.status[b] == DIVERGED else None,
-                   interrupted and arms.status[b] not in (ENDED, DIVERGED), wall)
-            for b in range(B)]  # fmt: skip
+    return [
+        Record(
+            arms.rows_done(b),
+            cols,
+            int(arms.k[b]) if arms.status[b] == DIVERGED else None,
+            interrupted and arms.status[b] not in (ENDED, DIVERGED),
+            wall,
+        )
+        for b in range(B)
+    ]

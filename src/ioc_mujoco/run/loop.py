@@ -185,8 +185,16 @@ class Progress:
         self.done = 0
 
 
-def drive(inputs: StepInputs, steps: int, block: int, events, stop: StopFlag | None,
-          observers, buf: np.ndarray, run_block) -> tuple[int, bool, float]:  # fmt: skip
+def drive(
+    inputs: StepInputs,
+    steps: int,
+    block: int,
+    events,
+    stop: StopFlag | None,
+    observers,
+    buf: np.ndarray,
+    run_block,
+) -> tuple[int, bool, float]:
     """The blocks of a run in order, shared by both engines: ``run_block(feed, progress)`` runs
     one block's steps into ``buf`` (True: the run ended), then its rows are handed over.
 

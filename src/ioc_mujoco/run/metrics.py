@@ -90,8 +90,10 @@ class RunningSummary:
             return x.tolist() if self.count else nan
 
         last_row = self.rows - 1
-        settle = [None if k == last_row else float((k + 1) * self.period)
-                  for k in self.last_outside.tolist()]  # fmt: skip
+        settle = [
+            None if k == last_row else float((k + 1) * self.period)
+            for k in self.last_outside.tolist()
+        ]
         u_max = self.u_max.tolist() if np.isfinite(self.u_max).all() else nan
         diag = diagnosis
         return {

@@ -61,8 +61,22 @@ class Result:
         self.signals = None
 
 
-ARRAY_NAMES = ("t", "q", "dq", "q_ref", "dq_ref", "u", "xhat", "ident_error", "weights",
-               "ptrace", "V", "dV", "yu", "l")  # fmt: skip
+ARRAY_NAMES = (
+    "t",
+    "q",
+    "dq",
+    "q_ref",
+    "dq_ref",
+    "u",
+    "xhat",
+    "ident_error",
+    "weights",
+    "ptrace",
+    "V",
+    "dV",
+    "yu",
+    "l",
+)
 KEEP_LIMIT_BYTES = 256 * 2**20  # simulate() keeps every row by default up to this much
 
 
@@ -103,16 +117,26 @@ class Keeper:
         else:
             pick = np.flatnonzero(block.steps % self.every == 0)
             last = count - 1
-            self._last = (block.steps[last:], block.rows[last:].copy(),
-                          block.inputs.q_ref[last:count].copy(),
-                          block.inputs.dq_ref[last:count].copy())  # fmt: skip
-        self._parts.append((block.steps[pick], block.rows[pick], block.inputs.q_ref[:count][pick],
-                            block.inputs.dq_ref[:count][pick]))  # fmt: skip
+            self._last = (
+                block.steps[last:],
+                block.rows[last:].copy(),
+                block.inputs.q_ref[last:count].copy(),
+                block.inputs.dq_ref[last:count].copy(),
+            )
+        self._parts.append(
+            (
+                block.steps[pick],
+                block.rows[pick],
+                block.inputs.q_ref[:count][pick],
+                block.inputs.dq_ref[:count][pick],
+            )
+        )
 
     def arrays(self, n: int, columns: int) -> dict[str, np.ndarray]:
         parts = list(self._parts)
-        if self._last is not None and (not parts or parts[-1][0].size == 0
-                                       or parts[-1][0][-1] != self._last[0][0]):  # fmt: skip
+        if self._last is not None and (
+            not parts or parts[-1][0].size == 0 or parts[-1][0][-1] != self._last[0][0]
+        ):
             parts.append(self._last)
         if not parts:
             empty = np.zeros((0, n))

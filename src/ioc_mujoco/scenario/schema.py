@@ -280,8 +280,14 @@ def build(data: dict, label: str) -> Scenario:
             values[f.name] = tuple(
                 _section(EventSpec, e, f"event[{i}]", n, fail) for i, e in enumerate(raw)
             )
-        elif f.type in ("PlantSpec", "IdentifierSpec", "ControlSpec", "EvaluationSpec",
-                        "SensorSpec", "DisturbanceSpec"):  # fmt: skip
+        elif f.type in (
+            "PlantSpec",
+            "IdentifierSpec",
+            "ControlSpec",
+            "EvaluationSpec",
+            "SensorSpec",
+            "DisturbanceSpec",
+        ):
             cls = globals()[f.type]
             values[f.name] = _section(cls, raw, f.name, n, fail)
         else:
@@ -362,8 +368,10 @@ def _value(raw: Any, f, path: str, n: int, fail) -> Any:
         if meta.get("or_class") and ":" in raw:
             module, _, name = raw.rpartition(":")
             if not module or not name.isidentifier():
-                fail(path, f"a controller class is 'package.module:Class' or 'file.py:Class', "
-                           f"got {raw!r}")  # fmt: skip
+                fail(
+                    path,
+                    f"a controller class is 'package.module:Class' or 'file.py:Class', got {raw!r}",
+                )
             return raw
         if "choices" in meta and raw not in meta["choices"]:
             extra = " or 'package.module:Class'" if meta.get("or_class") else ""
@@ -413,8 +421,10 @@ def validate_strings(raw: Any, width: int, path: str, fail) -> tuple:
             fail(where, f"must be an array of {width} strings, got {item!r}")
         for k, s in enumerate(items):
             if not isinstance(s, str) or not s:
-                fail(where if width == 1 else f"{where}[{k}]",
-                     f"must be a non-empty string, got {s!r}")  # fmt: skip
+                fail(
+                    where if width == 1 else f"{where}[{k}]",
+                    f"must be a non-empty string, got {s!r}",
+                )
         out.append(item if width == 1 else tuple(item))
     return tuple(out)
 
@@ -455,8 +465,10 @@ def _check_consistency(s: Scenario, fail) -> None:
         )
     steps = s.duration / s.control.period
     if not steps <= MAX_STEPS:  # step k is k * T in float: exact only up to 2^53
-        fail("duration", f"{s.duration:g} s is more than the {MAX_STEPS:.3g} control periods "
-             "a run can count")  # fmt: skip
+        fail(
+            "duration",
+            f"{s.duration:g} s is more than the {MAX_STEPS:.3g} control periods a run can count",
+        )
     if abs(steps - round(steps)) > 1e-6 * max(steps, 1.0):
         fail("duration", f"{s.duration} s is not a whole number of control periods")
     start, end = s.evaluation.window

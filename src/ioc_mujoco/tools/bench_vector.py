@@ -56,8 +56,13 @@ def _drive(env, act, steps: int) -> None:
         obs = env.step(act(obs))[0]
 
 
-def run_vector_bench(scenario: str = "default", arms: int = 64, duration: float = 5.0,
-                     repeats: int = 3, threads: int | None = None) -> dict:  # fmt: skip
+def run_vector_bench(
+    scenario: str = "default",
+    arms: int = 64,
+    duration: float = 5.0,
+    repeats: int = 3,
+    threads: int | None = None,
+) -> dict:
     from gymnasium.vector import SyncVectorEnv
 
     from ..env import TrackingEnv, TrackingVectorEnv
@@ -70,13 +75,17 @@ def run_vector_bench(scenario: str = "default", arms: int = 64, duration: float 
     sync = SyncVectorEnv([lambda: TrackingEnv(s, actions="torque") for _ in range(arms)])
     sync_steps = max(steps // 10, 1)
     cases = {
-        "batched_numpy_pd": (lambda: simulate_batch([s] * arms, controller=pd, threads=threads,
-                                                    keep_arrays=False), steps),
-        "builtin_pd": (lambda: simulate_batch([s] * arms, threads=threads, keep_arrays=False),
-                       steps),
+        "batched_numpy_pd": (
+            lambda: simulate_batch([s] * arms, controller=pd, threads=threads, keep_arrays=False),
+            steps,
+        ),
+        "builtin_pd": (
+            lambda: simulate_batch([s] * arms, threads=threads, keep_arrays=False),
+            steps,
+        ),
         "vector_env": (lambda: _drive(vec, act, steps), steps),
         "sync_vector_env": (lambda: _drive(sync, act, sync_steps), sync_steps),
-    }  # fmt: skip
+    }
     cases["batched_numpy_pd"][0]()  # warm up: the kernel is built on first use
     times: dict[str, list[float]] = {k: [] for k in cases}
     load = [os.getloadavg()[0]]

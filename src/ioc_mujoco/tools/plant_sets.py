@@ -30,9 +30,13 @@ PELICAN_TRAINING = {
     "Coulomb friction 50 %": ["plant.coulomb_friction=[3.585, 0.867]"],
     "damping x 1.5": ["plant.damping_scale=1.5"],
     "sensor noise (small)": ["sensor.noise_std=[5e-5, 5e-3]", "seed=100"],
-    "torque disturbance 10/1 N m": ["disturbance.kind=step", "disturbance.torque=[10.0, 1.0]",
-                                    "disturbance.t0=8.0", "disturbance.duration=3.0"],
-}  # fmt: skip
+    "torque disturbance 10/1 N m": [
+        "disturbance.kind=step",
+        "disturbance.torque=[10.0, 1.0]",
+        "disturbance.t0=8.0",
+        "disturbance.duration=3.0",
+    ],
+}
 
 # A joint without a torque limit: its torque scale is its effective inertia T / b_i times
 # this acceleration (rad/s^2), what a 20 rad/s design spends on a 0.25 rad error.
@@ -77,8 +81,10 @@ def arm_facts(scenario) -> ArmFacts:
     m = arm.model
     mass = float(sum(m.body_mass[i] for i in range(1, m.nbody) if m.body_weldid[i] != 0))
     period = scenario.control.period
-    scale = tuple(float(lim) if math.isfinite(lim) else period / bi * UNLIMITED_ACCELERATION
-                  for lim, bi in zip(arm.torque_limit, b, strict=True))  # fmt: skip
+    scale = tuple(
+        float(lim) if math.isfinite(lim) else period / bi * UNLIMITED_ACCELERATION
+        for lim, bi in zip(arm.torque_limit, b, strict=True)
+    )
     omegas = tuple(getattr(r, "omega", None) for r in scenario.reference)  # sines have one
     path = model_file(scenario.plant.model)
     pelican = path.resolve() == (models_dir() / "two_link_planar.xml").resolve()
@@ -99,14 +105,18 @@ def _friction(facts: ArmFacts, fraction: float) -> list[str]:
 
 
 def _disturbance(facts: ArmFacts, fraction: float, t0: float, duration: float) -> list[str]:
-    return ["disturbance.kind=step",
-            f"disturbance.torque={_per_joint(fraction * s for s in facts.torque_scale)}",
-            f"disturbance.t0={t0}", f"disturbance.duration={duration}"]  # fmt: skip
+    return [
+        "disturbance.kind=step",
+        f"disturbance.torque={_per_joint(fraction * s for s in facts.torque_scale)}",
+        f"disturbance.t0={t0}",
+        f"disturbance.duration={duration}",
+    ]
 
 
 def _faster(facts: ArmFacts, factor: float) -> list[str]:
-    return [f"reference.{i}.omega={factor * w:.6g}" for i, w in enumerate(facts.omegas)
-            if w is not None]  # fmt: skip
+    return [
+        f"reference.{i}.omega={factor * w:.6g}" for i, w in enumerate(facts.omegas) if w is not None
+    ]
 
 
 def _scaled(mass: float) -> list[str]:
@@ -142,14 +152,19 @@ def test_set(facts: ArmFacts) -> list[TestCase]:
         from ..resources import studies_dir
 
         spec = tomllib.loads((studies_dir() / "test_set.toml").read_text())
-        return [TestCase(c["name"], tuple(c.get("set", [])),
-                         NOISE_SEEDS if "noise" in c["name"] else (0,))  # fmt: skip
-                for c in spec["case"]]  # fmt: skip
+        return [
+            TestCase(
+                c["name"], tuple(c.get("set", [])), NOISE_SEEDS if "noise" in c["name"] else (0,)
+            )
+            for c in spec["case"]
+        ]
     m = facts.mass
     cases = [
         ("nominal", []),
-        (f"start {START_OFFSET} off the start pose",
-         [f"plant.initial_q={_per_joint(q + START_OFFSET for q in facts.q0)}"]),
+        (
+            f"start {START_OFFSET} off the start pose",
+            [f"plant.initial_q={_per_joint(q + START_OFFSET for q in facts.q0)}"],
+        ),
         ("payload 5 % of the arm's mass", _payload(facts, 0.05)),
         ("payload 25 % of the arm's mass", _payload(facts, 0.25)),
         ("masses, inertias +30 %", _scaled(1.3)),
@@ -161,8 +176,11 @@ def test_set(facts: ArmFacts) -> list[TestCase]:
         ("torque disturbance 10 % of the limits", _disturbance(facts, 0.10, 10.0, 2.0)),
         ("faster references x 2", _faster(facts, 2.0)),
         ("faster references x 4", _faster(facts, 4.0)),
-        ("payload 25 % attached at 10 s",
-         [f'event=[{{kind = "payload", t = 10.0, mass = {0.25 * m:.6g}}}]']),
-    ]  # fmt: skip
-    return [TestCase(name, tuple(ov), NOISE_SEEDS if "noise" in name else (0,))
-            for name, ov in cases]  # fmt: skip
+        (
+            "payload 25 % attached at 10 s",
+            [f'event=[{{kind = "payload", t = 10.0, mass = {0.25 * m:.6g}}}]'],
+        ),
+    ]
+    return [
+        TestCase(name, tuple(ov), NOISE_SEEDS if "noise" in name else (0,)) for name, ov in cases
+    ]

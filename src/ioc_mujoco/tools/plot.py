@@ -20,8 +20,9 @@ def plot_log(log, out: Path) -> Path:
     n = len(names)
     cols = min(n, COLUMNS)  # a long chain wraps: Fig. 1 over Fig. 2 for each row of joints
     rows = -(-n // cols)
-    fig, grid = plt.subplots(2 * rows, cols, figsize=(5.5 * cols, 6.5 * rows), sharex=True,
-                             squeeze=False)  # fmt: skip
+    fig, grid = plt.subplots(
+        2 * rows, cols, figsize=(5.5 * cols, 6.5 * rows), sharex=True, squeeze=False
+    )
     for ax in grid.ravel():  # the cells past the last joint stay empty
         ax.set_visible(False)
     for i, name in enumerate(names):

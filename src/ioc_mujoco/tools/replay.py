@@ -79,20 +79,25 @@ def replay(
                 require_topics(part)
                 model = compile_model(part)
                 stream = rerun_log.open_stream(
-                    part.metadata.get("rerun_recording_id") or None, part.joint_names, rrd,
-                    viewers, signals=bool(part.signal_names), model=model,
-                )  # fmt: skip
-                logger = rerun_log.RerunLogger(stream, model, part.joint_names, part.period,
-                                               every, part.signal_names)  # fmt: skip
+                    part.metadata.get("rerun_recording_id") or None,
+                    part.joint_names,
+                    rrd,
+                    viewers,
+                    signals=bool(part.signal_names),
+                    model=model,
+                )
+                logger = rerun_log.RerunLogger(
+                    stream, model, part.joint_names, part.period, every, part.signal_names
+                )
                 logger.log_static()
                 probe = ContactProbe(model, part.joint_names)  # for a log without contacts
             steps = part.steps
-            edges = np.searchsorted(steps, np.arange(steps[0] - steps[0] % span,
-                                                     steps[-1] + span + 1, span))  # fmt: skip
+            edges = np.searchsorted(
+                steps, np.arange(steps[0] - steps[0] % span, steps[-1] + span + 1, span)
+            )
             for lo, hi in zip(edges[:-1], edges[1:], strict=True):
                 if hi > lo:
-                    logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()},
-                                     steps[lo:hi])  # fmt: skip
+                    logger.log_block({k: v[lo:hi] for k, v in part.arrays.items()}, steps[lo:hi])
                     logger.log_contacts(contacts(part, lo, hi, probe), steps[lo:hi])
             states += len(steps)
             last = part

@@ -58,8 +58,9 @@ def dimensions(kind: str, n: int, per_joint: bool = False, pelican: bool = False
     if ":" in kind:
         return len(user_space(kind)[0])
     if pelican:
-        return {"inverse_optimal": 21, "pd": 4, "pid": 6, "computed_torque": 2,
-                "slotine_li": 11}[kind]  # fmt: skip
+        return {"inverse_optimal": 21, "pd": 4, "pid": 6, "computed_torque": 2, "slotine_li": 11}[
+            kind
+        ]
     if kind not in SHARED_DIMENSIONS:
         return None
     return SHARED_DIMENSIONS[kind] + (PER_JOINT_DIMENSIONS[kind] * n if per_joint else 0)
@@ -74,18 +75,25 @@ def _list(values) -> str:
 
 
 # ----------------------------------------------------------------------------- any arm
-def arm_space(kind: str, trial, b, period: float, per_joint: bool = False,
-              w1=None) -> list[str]:  # fmt: skip
+def arm_space(kind: str, trial, b, period: float, per_joint: bool = False, w1=None) -> list[str]:
     """The overrides of one trial of ``kind`` on an arm whose experiment measured ``b``."""
     n = len(b)
     mass = [period / bi for bi in b]
     if kind == "inverse_optimal":
-        p = {name: trial.suggest_float(name, lo, hi, log=log)
-             for name, (lo, hi, log) in NEURAL_BOX.items()}  # fmt: skip
-        ds = [trial.suggest_float(f"s_{i + 1}", *FACTOR_BOX) for i in range(n)] if per_joint \
-            else [0.0] * n  # fmt: skip
-        dk = [trial.suggest_float(f"k_{i + 1}", *FACTOR_BOX) for i in range(n)] if per_joint \
-            else [0.0] * n  # fmt: skip
+        p = {
+            name: trial.suggest_float(name, lo, hi, log=log)
+            for name, (lo, hi, log) in NEURAL_BOX.items()
+        }
+        ds = (
+            [trial.suggest_float(f"s_{i + 1}", *FACTOR_BOX) for i in range(n)]
+            if per_joint
+            else [0.0] * n
+        )
+        dk = (
+            [trial.suggest_float(f"k_{i + 1}", *FACTOR_BOX) for i in range(n)]
+            if per_joint
+            else [0.0] * n
+        )
         law = "eq9" if p["law"] < 0.5 else "hamiltonian_min"
         w2 = [bi * 10 ** (p["s"] + d) for bi, d in zip(b, ds, strict=True)]
         p22 = [p["x"] / (w * w) for w in w2]
@@ -102,8 +110,11 @@ def arm_space(kind: str, trial, b, period: float, per_joint: bool = False,
         ]
     if kind in ("pd", "pid", "computed_torque"):
         w = _log(trial, "w", *BANDWIDTH_BOX)
-        f = ([10 ** trial.suggest_float(f"f_{i + 1}", *FACTOR_BOX) for i in range(n)]
-             if per_joint else [1.0] * n)  # fmt: skip
+        f = (
+            [10 ** trial.suggest_float(f"f_{i + 1}", *FACTOR_BOX) for i in range(n)]
+            if per_joint
+            else [1.0] * n
+        )
         wj = [min(w * fi, BANDWIDTH_BOX[1]) for fi in f]
         if kind == "computed_torque":
             return ["control.kind=computed_torque", f"control.ct_bandwidth={_list(wj)}"]
@@ -120,8 +131,10 @@ def arm_space(kind: str, trial, b, period: float, per_joint: bool = False,
             )  # noqa: E501
         return out
     if kind == "slotine_li":
-        raise UserError("tune: slotine_li has a regressor for the two-link planar arm only "
-                        "(docs/study_arms.md says why it is left out on other arms)")  # fmt: skip
+        raise UserError(
+            "tune: slotine_li has a regressor for the two-link planar arm only "
+            "(docs/study_arms.md says why it is left out on other arms)"
+        )
     if ":" in kind:
         return user_overrides(kind, trial)
     raise UserError(f"tune: no search space for controller kind {kind!r}")
@@ -144,9 +157,13 @@ def arm_start(kind: str, scenario, b, per_joint: bool = False) -> dict:
             "x": w2 * w2 * P[1][1],
             "rho": P[0][1] / P[1][1],
             "k": K[0][0],
-            "P0": idf.P0[0], "Q": max(idf.Q[0], NEURAL_BOX["Q"][0]), "R": idf.R[0],
-            "eta1": idf.eta[0][0], "eta2": idf.eta[0][1], "beta": idf.beta[0],
-        }  # fmt: skip
+            "P0": idf.P0[0],
+            "Q": max(idf.Q[0], NEURAL_BOX["Q"][0]),
+            "R": idf.R[0],
+            "eta1": idf.eta[0][0],
+            "eta2": idf.eta[0][1],
+            "beta": idf.beta[0],
+        }
         start = {k: _clip(v, *NEURAL_BOX[k][:2]) for k, v in start.items()}
         extra = ("s", "k")
     elif kind in ("pd", "pid"):
@@ -211,9 +228,11 @@ def pelican_space(kind: str, trial) -> list[str]:
             f"identifier.beta={_pair(lambda i: p[i]['beta'])}",
         ]
     if kind in ("pd", "pid"):
-        out = [f"control.kind={kind}",
-               f"control.kp={_pair(lambda i: _log(trial, f'kp_{i + 1}', 1.0, 1e5))}",
-               f"control.kd={_pair(lambda i: _log(trial, f'kd_{i + 1}', 1e-2, 1e3))}"]  # fmt: skip
+        out = [
+            f"control.kind={kind}",
+            f"control.kp={_pair(lambda i: _log(trial, f'kp_{i + 1}', 1.0, 1e5))}",
+            f"control.kd={_pair(lambda i: _log(trial, f'kd_{i + 1}', 1e-2, 1e3))}",
+        ]
         if kind == "pid":
             out.append(f"control.ki={_pair(lambda i: _log(trial, f'ki_{i + 1}', 1e-1, 1e6))}")
         return out
@@ -222,10 +241,12 @@ def pelican_space(kind: str, trial) -> list[str]:
         return ["control.kind=computed_torque", f"control.ct_bandwidth={bw}"]
     if kind == "slotine_li":
         gains = [_log(trial, f"g_{j + 1}", 1e-4, 1e5) for j in range(7)]
-        return ["control.kind=slotine_li",
-                f"control.sl_lambda={_pair(lambda i: _log(trial, f'lam_{i + 1}', 0.5, 200.0))}",
-                f"control.sl_kd={_pair(lambda i: _log(trial, f'kds_{i + 1}', 1e-1, 1e4))}",
-                f"control.sl_gain={json.dumps(gains)}"]  # fmt: skip
+        return [
+            "control.kind=slotine_li",
+            f"control.sl_lambda={_pair(lambda i: _log(trial, f'lam_{i + 1}', 0.5, 200.0))}",
+            f"control.sl_kd={_pair(lambda i: _log(trial, f'kds_{i + 1}', 1e-1, 1e4))}",
+            f"control.sl_gain={json.dumps(gains)}",
+        ]
     if ":" in kind:
         return user_overrides(kind, trial)
     raise UserError(f"tune: no search space for controller kind {kind!r}")
@@ -234,17 +255,39 @@ def pelican_space(kind: str, trial) -> list[str]:
 # Each kind's first trial on the Pelican: its shipped configuration (the neural one is `default`).
 PELICAN_START = {
     "inverse_optimal": {
-        "law": 0.25, "w2_1": 8.0, "w2_2": 9.0, "x_1": 1.0, "x_2": 1.62, "rho_1": 0.5,
-        "rho_2": 0.5, "k_1": 2500.0, "k_2": 95.0, "P0_1": 1e4, "P0_2": 1e4, "Q_1": 5e3,
-        "Q_2": 5e3, "R_1": 1e4, "R_2": 1e4, "eta1_1": 0.8, "eta1_2": 0.8, "eta2_1": 0.85,
-        "eta2_2": 0.85, "beta_1": 1.0, "beta_2": 1.0,
+        "law": 0.25,
+        "w2_1": 8.0,
+        "w2_2": 9.0,
+        "x_1": 1.0,
+        "x_2": 1.62,
+        "rho_1": 0.5,
+        "rho_2": 0.5,
+        "k_1": 2500.0,
+        "k_2": 95.0,
+        "P0_1": 1e4,
+        "P0_2": 1e4,
+        "Q_1": 5e3,
+        "Q_2": 5e3,
+        "R_1": 1e4,
+        "R_2": 1e4,
+        "eta1_1": 0.8,
+        "eta1_2": 0.8,
+        "eta2_1": 0.85,
+        "eta2_2": 0.85,
+        "beta_1": 1.0,
+        "beta_2": 1.0,
     },
     "pd": {"kp_1": 2000.0, "kp_2": 200.0, "kd_1": 100.0, "kd_2": 10.0},
     "pid": {"kp_1": 2000.0, "kp_2": 200.0, "kd_1": 100.0, "kd_2": 10.0, "ki_1": 1.0, "ki_2": 1.0},
     "computed_torque": {"bw_1": 30.0, "bw_2": 30.0},
-    "slotine_li": {"lam_1": 20.0, "lam_2": 20.0, "kds_1": 50.0, "kds_2": 50.0,
-                   **{f"g_{j + 1}": 1e-4 for j in range(7)}},
-}  # fmt: skip
+    "slotine_li": {
+        "lam_1": 20.0,
+        "lam_2": 20.0,
+        "kds_1": 50.0,
+        "kds_2": 50.0,
+        **{f"g_{j + 1}": 1e-4 for j in range(7)},
+    },
+}
 
 
 # ----------------------------------------------------------------------------- a user's class
@@ -253,8 +296,9 @@ def user_overrides(kind: str, trial) -> list[str]:
     space_of, _ = user_space(kind)
     params = {}
     for name, (lo, hi, scale) in space_of.items():
-        params[name] = (_log(trial, name, lo, hi) if scale == "log"
-                        else trial.suggest_float(name, lo, hi))  # fmt: skip
+        params[name] = (
+            _log(trial, name, lo, hi) if scale == "log" else trial.suggest_float(name, lo, hi)
+        )
     table = ", ".join(f"{k} = {v!r}" for k, v in params.items())
     return [f'control.kind="{kind}"', f"control.params={{{table}}}"]
 
@@ -270,18 +314,28 @@ def user_space(kind: str) -> tuple[dict, dict]:
     cls = load_class(kind)
     found = getattr(cls, "search_space", None)
     if not isinstance(found, dict) or not found:
-        raise UserError(f"tune: {kind} has no search_space = {{param: (low, high, 'log' | "
-                        "'linear')}} class attribute")  # fmt: skip
-    defaults = {k: p.default for k, p in inspect.signature(cls).parameters.items()
-                if p.default is not inspect.Parameter.empty}  # fmt: skip
+        raise UserError(
+            f"tune: {kind} has no search_space = {{param: (low, high, 'log' | "
+            "'linear')}} class attribute"
+        )
+    defaults = {
+        k: p.default
+        for k, p in inspect.signature(cls).parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
     start = {}
     for name, bounds in found.items():
-        ok = (isinstance(bounds, tuple | list) and len(bounds) == 3
-              and bounds[2] in ("log", "linear") and bounds[0] < bounds[1]
-              and (bounds[2] == "linear" or bounds[0] > 0))  # fmt: skip
+        ok = (
+            isinstance(bounds, tuple | list)
+            and len(bounds) == 3
+            and bounds[2] in ("log", "linear")
+            and bounds[0] < bounds[1]
+            and (bounds[2] == "linear" or bounds[0] > 0)
+        )
         if not ok:
-            raise UserError(f"tune: {kind}.search_space[{name!r}] must be (low, high, 'log' "
-                            "or 'linear')")  # fmt: skip
+            raise UserError(
+                f"tune: {kind}.search_space[{name!r}] must be (low, high, 'log' or 'linear')"
+            )
         lo, hi = float(bounds[0]), float(bounds[1])
         start[name] = min(max(float(defaults.get(name, (lo + hi) / 2)), lo), hi)
     return dict(found), start

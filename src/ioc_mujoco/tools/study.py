@@ -48,8 +48,13 @@ class Entry:
     overrides: tuple[str, ...]
 
 
-SHORT_NAMES = {"inverse_optimal": "neural", "pd": "PD", "pid": "PID",
-               "computed_torque": "computed torque", "slotine_li": "Slotine-Li"}  # fmt: skip
+SHORT_NAMES = {
+    "inverse_optimal": "neural",
+    "pd": "PD",
+    "pid": "PID",
+    "computed_torque": "computed torque",
+    "slotine_li": "Slotine-Li",
+}
 
 
 def _kind_name(kind: str) -> str:
@@ -65,8 +70,14 @@ def row_of(summary: dict, limits) -> dict:
     rms = [v for v in summary["rms_error_rad"] if v is not None]
     ide = [v for v in summary.get("rms_identification_error") or [] if v is not None]
     torque = summary["max_abs_torque_nm"]
-    share = max((t / lim for t, lim in zip(torque, limits, strict=True)
-                 if t is not None and math.isfinite(lim)), default=None)  # fmt: skip
+    share = max(
+        (
+            t / lim
+            for t, lim in zip(torque, limits, strict=True)
+            if t is not None and math.isfinite(lim)
+        ),
+        default=None,
+    )
     return {
         "status": "ok",
         "worst_rms_mrad": max(rms) * 1e3,
@@ -89,10 +100,18 @@ def _cell(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
-def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: int = 0,
-              kinds=None, executor: str = "local", workers: int | None = None,
-              progress: bool = True, resume: bool = False,
-              overwrite: bool = False) -> Path:  # fmt: skip
+def run_study(
+    proto: tuning.Protocol,
+    out: Path,
+    budget: str = "small",
+    seed: int = 0,
+    kinds=None,
+    executor: str = "local",
+    workers: int | None = None,
+    progress: bool = True,
+    resume: bool = False,
+    overwrite: bool = False,
+) -> Path:
     """Run the study into ``out``; returns the path of report.md."""
     if budget not in BUDGETS:
         raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
@@ -102,20 +121,27 @@ def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: in
     skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
     kinds = [k for k in kinds if k not in skipped]
     if not kinds:
-        raise UserError(f"study: no controller kind to tune on {proto.label} ("
-                        + "; ".join(f"{k}: {why}" for k, why in skipped.items()) + ")")  # fmt: skip
+        raise UserError(
+            f"study: no controller kind to tune on {proto.label} ("
+            + "; ".join(f"{k}: {why}" for k, why in skipped.items())
+            + ")"
+        )
     with tuning.claimed(out, resume, overwrite, "study"):
         cases = proto.test_set()
         runs_per_ctl = sum(len(c.seeds) for c in cases)
         todo = [(k, r) for k in kinds for r in (False, True)]
         entries_n = 2 * len(kinds) + 1
-        show = tuning.Progress(tuning.runs_of(proto, todo, trials, robust_trials)
-                               + runs_per_ctl * entries_n + 4, progress)  # fmt: skip
+        show = tuning.Progress(
+            tuning.runs_of(proto, todo, trials, robust_trials) + runs_per_ctl * entries_n + 4,
+            progress,
+        )
         if progress:
-            print(f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
-                  f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
-                  f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
+                f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
+                f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
+                file=sys.stderr,
+            )
         times: dict[str, float] = {}
         evaluator = tuning.Evaluator(executor, workers)
         studies = {}
@@ -124,13 +150,28 @@ def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: in
             for kind, robust in todo:
                 t0 = time.perf_counter()
                 n = robust_trials if robust else trials
-                st = tuning.tune(kind, robust, n, seed, batch, progress=show, proto=proto,
-                                 journal=out / tuning.JOURNAL, evaluator=evaluator)  # fmt: skip
+                st = tuning.tune(
+                    kind,
+                    robust,
+                    n,
+                    seed,
+                    batch,
+                    progress=show,
+                    proto=proto,
+                    journal=out / tuning.JOURNAL,
+                    evaluator=evaluator,
+                )
                 studies[kind, robust] = st
                 tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
                 times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
-            entries = [Entry(f"neural ({'paper box, default' if proto.pelican else 'start'})",
-                             "inverse_optimal", "start", ())]  # fmt: skip
+            entries = [
+                Entry(
+                    f"neural ({'paper box, default' if proto.pelican else 'start'})",
+                    "inverse_optimal",
+                    "start",
+                    (),
+                )
+            ]
             for kind in kinds:
                 for robust in (False, True):
                     best = studies[kind, robust].best_trial.user_attrs["overrides"]
@@ -147,11 +188,23 @@ def run_study(proto: tuning.Protocol, out: Path, budget: str = "small", seed: in
         times["total"] = time.perf_counter() - t_all
         _write_csv(out / "results.csv", rows)
         figure = _figure(out / "test_set.png", rows, entries, cases, proto.label)
-        text = report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed,
-                      (trials, robust_trials, batch), figure.name)  # fmt: skip
+        text = report(
+            proto,
+            studies,
+            entries,
+            rows,
+            cases,
+            ablation,
+            skipped,
+            budget,
+            seed,
+            (trials, robust_trials, batch),
+            figure.name,
+        )
         (out / "report.md").write_text(text)
-        (out / "timings.json").write_text(json.dumps({k: round(v, 2) for k, v in times.items()},
-                                                     indent=1) + "\n")  # fmt: skip
+        (out / "timings.json").write_text(
+            json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
+        )
     return out / "report.md"
 
 
@@ -167,9 +220,18 @@ def _test(proto, entries, cases, evaluator, show) -> list[dict]:
     summaries = evaluator(proto.base, jobs, python)
     show.runs(f"test set: {len(jobs)} runs", len(jobs))
     limits = proto.base.plant.torque_limit
-    return [{"arm": proto.label, "controller": e.name, "kind": e.kind, "tuning": e.tuning,
-             "case": case, "seed": s, **row_of(summ, limits)}
-            for (e, case, s), summ in zip(meta, summaries, strict=True)]  # fmt: skip
+    return [
+        {
+            "arm": proto.label,
+            "controller": e.name,
+            "kind": e.kind,
+            "tuning": e.tuning,
+            "case": case,
+            "seed": s,
+            **row_of(summ, limits),
+        }
+        for (e, case, s), summ in zip(meta, summaries, strict=True)
+    ]
 
 
 def _ablation(proto, studies, evaluator, show) -> list[dict]:
@@ -188,8 +250,10 @@ def _ablation(proto, studies, evaluator, show) -> list[dict]:
     summaries = evaluator(proto.base, [v for _, v in variants])
     show.runs("ablation: 4 runs", len(variants))
     limits = proto.base.plant.torque_limit
-    return [{"variant": name, **row_of(s, limits)}
-            for (name, _), s in zip(variants, summaries, strict=True)]  # fmt: skip
+    return [
+        {"variant": name, **row_of(s, limits)}
+        for (name, _), s in zip(variants, summaries, strict=True)
+    ]
 
 
 IDENTIFIER_FIELDS = ("P0", "Q", "R", "eta", "beta")  # what the ablation swaps
@@ -197,8 +261,9 @@ IDENTIFIER_FIELDS = ("P0", "Q", "R", "eta", "beta")  # what the ablation swaps
 
 def identifier_of(s) -> list[str]:
     """The overrides that give another scenario ``s``'s identifier (its EKF and sigmoid)."""
-    return [f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}"
-            for k in IDENTIFIER_FIELDS]  # fmt: skip
+    return [
+        f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}" for k in IDENTIFIER_FIELDS
+    ]
 
 
 def _plain(v):
@@ -234,16 +299,19 @@ def table(rows: list[dict]) -> dict[tuple[str, str], float]:
     vals: dict[tuple[str, str], list] = {}
     for r in rows:
         vals.setdefault((r["controller"], r["case"]), []).append(r["worst_rms_mrad"])
-    return {k: (math.inf if any(x is None for x in v) else statistics.median(v))
-            for k, v in vals.items()}  # fmt: skip
+    return {
+        k: (math.inf if any(x is None for x in v) else statistics.median(v))
+        for k, v in vals.items()
+    }
 
 
 def _median(values) -> float:
     return statistics.median(values) if values else math.nan
 
 
-def report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed, sizes,
-           figure) -> str:  # fmt: skip
+def report(
+    proto, studies, entries, rows, cases, ablation, skipped, budget, seed, sizes, figure
+) -> str:
     """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
     trials, robust_trials, batch = sizes
     f = proto.facts
@@ -257,49 +325,74 @@ def report(proto, studies, entries, rows, cases, ablation, skipped, budget, seed
         f"robust trials per kind (each on the {len(proto.training())} training plants); "
         f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
         "of the worst joint's RMS error over [5, 20] s.",
-        "- Search dimensions: " + ", ".join(f"{_kind_name(k)} {proto.dimensions(k)}"
-                                            for k, _ in studies if not _) + ".",
+        "- Search dimensions: "
+        + ", ".join(f"{_kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
+        + ".",
         "- Training plants: " + "; ".join(proto.training()) + ".",
         f"- Test set ({len(cases)} cases, seen by neither tuning): " + "; ".join(names) + ".",
         "- Wall times: `timings.json` (kept out of this file, so that a rerun repeats it).",
         "- Versions (the figures are bit-exact for these only): "
-        + ", ".join(f"{k} {v}" for k, v in versions().items()) + ".",
-    ]  # fmt: skip
+        + ", ".join(f"{k} {v}" for k, v in versions().items())
+        + ".",
+    ]
     for kind, why in skipped.items():
         lines.append(f"- {_kind_name(kind)} is left out: {why}.")
-    lines += ["", "## Tuning", "", "| controller | nominal tuning (mrad) | robust tuning (mrad) |",
-              "|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## Tuning",
+        "",
+        "| controller | nominal tuning (mrad) | robust tuning (mrad) |",
+        "|---|---|---|",
+    ]
     for kind in dict.fromkeys(k for k, _ in studies):
         nom, rob = studies[kind, False].best_value, studies[kind, True].best_value
         lines.append(f"| {_kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
-    lines += ["", "(geometric mean over the plants of the worst joint's RMS error over [5, 20] "
-              "s: 10^objective)", ""]  # fmt: skip
+    lines += [
+        "",
+        "(geometric mean over the plants of the worst joint's RMS error over [5, 20] "
+        "s: 10^objective)",
+        "",
+    ]
     for tag in ("robust", "nominal"):
         group = [e for e in entries if e.tuning in (tag, "start")]
-        lines += [f"## Test set, {tag} tunings", "",
-                  "Worst joint's RMS error over [5, 20] s, mrad (median over seeds); **D**: "
-                  "diverged.", "",
-                  "| case | " + " | ".join(e.name for e in group) + " |",
-                  "|---|" + "---|" * len(group)]  # fmt: skip
+        lines += [
+            f"## Test set, {tag} tunings",
+            "",
+            "Worst joint's RMS error over [5, 20] s, mrad (median over seeds); **D**: diverged.",
+            "",
+            "| case | " + " | ".join(e.name for e in group) + " |",
+            "|---|" + "---|" * len(group),
+        ]
         for case in names:
             cells = [tab[e.name, case] for e in group]
             finite = [c for c in cells[1:] if math.isfinite(c)]
             best = min(finite) if finite else None
-            lines.append(f"| {case} | " + " | ".join(
-                (f"**{_fmt(c)}**" if c == best and i > 0 else _fmt(c))
-                for i, c in enumerate(cells)) + " |")  # fmt: skip
+            lines.append(
+                f"| {case} | "
+                + " | ".join(
+                    (f"**{_fmt(c)}**" if c == best and i > 0 else _fmt(c))
+                    for i, c in enumerate(cells)
+                )
+                + " |"
+            )
         meds = [_median([tab[e.name, c] for c in names]) for e in group]
         lines.append("| *median over the cases* | " + " | ".join(_fmt(m) for m in meds) + " |")
         lines.append("")
     lines += [f"![worst joint's RMS error per case]({figure})", ""]
     if ablation:
-        lines += ["## What limits the neural controller", "",
-                  "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.", "",
-                  "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
-                  "|---|---|---|"]  # fmt: skip
+        lines += [
+            "## What limits the neural controller",
+            "",
+            "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.",
+            "",
+            "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
+            "|---|---|---|",
+        ]
         for a in ablation:
-            lines.append(f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
-                         f"{_fmt(a['worst_identification_mrad'])} |")  # fmt: skip
+            lines.append(
+                f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
+                f"{_fmt(a['worst_identification_mrad'])} |"
+            )
         lines.append("")
     lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation) + [""]
     return "\n".join(lines)
@@ -326,26 +419,44 @@ def verdict(proto, entries, tab, names, ablation) -> list[str]:
             om = _median([tab[o.name, c] for c in names])
             beat = [c for c in names if tab[mine, c] < tab[o.name, c]]
             ratio = (om / med) if med > 0 and math.isfinite(om) and math.isfinite(med) else None
-            rel = (f"{ratio:.3g} times its" if ratio is not None and ratio >= 1
-                   else f"1/{1 / ratio:.3g} of its" if ratio else "against its")  # fmt: skip
-            parts.append(f"{o.name} {_fmt(om)} ({rel}; the neural one is better in "
-                         f"{len(beat)} of {len(names)} cases)")  # fmt: skip
+            rel = (
+                f"{ratio:.3g} times its"
+                if ratio is not None and ratio >= 1
+                else f"1/{1 / ratio:.3g} of its"
+                if ratio
+                else "against its"
+            )
+            parts.append(
+                f"{o.name} {_fmt(om)} ({rel}; the neural one is better in "
+                f"{len(beat)} of {len(names)} cases)"
+            )
         s += ("; " + "; ".join(parts)) if parts else ""
-        s += (f". It is the best of the {tag} controllers in {len(wins)} case"
-              f"{'s' if len(wins) != 1 else ''}" + (f" ({', '.join(wins)})" if wins else "")
-              + (f" and diverged in {len(div)} ({', '.join(div)})." if div
-                 else " and never diverged."))  # fmt: skip
+        s += (
+            f". It is the best of the {tag} controllers in {len(wins)} case"
+            f"{'s' if len(wins) != 1 else ''}"
+            + (f" ({', '.join(wins)})" if wins else "")
+            + (
+                f" and diverged in {len(div)} ({', '.join(div)})."
+                if div
+                else " and never diverged."
+            )
+        )
         pid = next((o for o in others if o.kind == "pid"), None)
         if pid is not None:
             pm = _median([tab[pid.name, c] for c in names])
-            s += (" On the median of the test set it " + ("beats" if med < pm else "does not beat")
-                  + f" the {tag} PID ({_fmt(med)} against {_fmt(pm)} mrad).")  # fmt: skip
+            s += (
+                " On the median of the test set it "
+                + ("beats" if med < pm else "does not beat")
+                + f" the {tag} PID ({_fmt(med)} against {_fmt(pm)} mrad)."
+            )
             beat = [c for c in names if tab[mine, c] < tab[pid.name, c]]
             lost = [c for c in names if c not in beat]
             for verb, group in (("beats", beat), ("loses to", lost)):
                 if group:
-                    pairs = [f"{c} ({_fmt(tab[mine, c])} against {_fmt(tab[pid.name, c])})"
-                             for c in group]  # fmt: skip
+                    pairs = [
+                        f"{c} ({_fmt(tab[mine, c])} against {_fmt(tab[pid.name, c])})"
+                        for c in group
+                    ]
                     s += f" It {verb} that PID on {', '.join(pairs)}."
         out.append(s)
     if ablation:
@@ -353,28 +464,36 @@ def verdict(proto, entries, tab, names, ablation) -> list[str]:
         won, swap = a["the nominal winner"], a["its law, the start's identifier"]
         other = a["the start's law, its identifier"]
         if won["worst_rms_mrad"] is not None:
-            s = (f"- **What limits it.** On the nominal plant the winner tracks at "
-                 f"{_fmt(won['worst_rms_mrad'])} mrad with an identification error of "
-                 f"{_fmt(won['worst_identification_mrad'])} mrad. With the starting design's "
-                 f"identifier its law tracks at {_fmt(swap['worst_rms_mrad'])} mrad "
-                 f"(identification {_fmt(swap['worst_identification_mrad'])} mrad); the "
-                 f"starting design's law with the winner's identifier tracks at "
-                 f"{_fmt(other['worst_rms_mrad'])} mrad.")  # fmt: skip
+            s = (
+                f"- **What limits it.** On the nominal plant the winner tracks at "
+                f"{_fmt(won['worst_rms_mrad'])} mrad with an identification error of "
+                f"{_fmt(won['worst_identification_mrad'])} mrad. With the starting design's "
+                f"identifier its law tracks at {_fmt(swap['worst_rms_mrad'])} mrad "
+                f"(identification {_fmt(swap['worst_identification_mrad'])} mrad); the "
+                f"starting design's law with the winner's identifier tracks at "
+                f"{_fmt(other['worst_rms_mrad'])} mrad."
+            )
             worse_id = _ratio(swap["worst_rms_mrad"], won["worst_rms_mrad"])
             worse_law = _ratio(other["worst_rms_mrad"], won["worst_rms_mrad"])
             if worse_id >= worse_law:
-                s += (f" The starting design's identifier costs the winner more ({worse_id:.3g} "
-                      f"times its error) than its law does ({worse_law:.3g} times).")  # fmt: skip
+                s += (
+                    f" The starting design's identifier costs the winner more ({worse_id:.3g} "
+                    f"times its error) than its law does ({worse_law:.3g} times)."
+                )
             else:
-                s += (f" The starting design's law costs the winner more ({worse_law:.3g} times "
-                      f"its error) than its identifier does ({worse_id:.3g} times).")  # fmt: skip
+                s += (
+                    f" The starting design's law costs the winner more ({worse_law:.3g} times "
+                    f"its error) than its identifier does ({worse_id:.3g} times)."
+                )
             track, ident = won["worst_rms_mrad"], won["worst_identification_mrad"]
             if ident:
                 ratio = track / ident
                 close = ratio <= IDENTIFICATION_BOUND
-                s += (f" The winner's tracking error is {ratio:.3g} times its identification "
-                      "error: " + ("identification sets most of it." if close
-                                   else "the law adds most of it."))  # fmt: skip
+                s += (
+                    f" The winner's tracking error is {ratio:.3g} times its identification "
+                    "error: "
+                    + ("identification sets most of it." if close else "the law adds most of it.")
+                )
             out.append(s)
     return out
 
@@ -400,8 +519,15 @@ def _figure(path: Path, rows, entries, cases, label) -> Path:
         ys = [tab[e.name, c] for c in names]
         style = "-" if e.tuning == "robust" else (":" if e.tuning == "nominal" else "--")
         color = f"C{(i + 1) // 2 if e.tuning != 'start' else 9}"
-        ax.plot(range(len(names)), [y if math.isfinite(y) else math.nan for y in ys], style,
-                marker="o", ms=3, color=color, label=e.name)  # fmt: skip
+        ax.plot(
+            range(len(names)),
+            [y if math.isfinite(y) else math.nan for y in ys],
+            style,
+            marker="o",
+            ms=3,
+            color=color,
+            label=e.name,
+        )
         bad = [k for k, y in enumerate(ys) if not math.isfinite(y)]
         ax.plot(bad, [top] * len(bad), "x", color=color, ms=8)
     ax.set_yscale("log")
@@ -409,8 +535,9 @@ def _figure(path: Path, rows, entries, cases, label) -> Path:
     ax.set_xticks(range(len(names)))
     ax.set_xticklabels(names, rotation=30, ha="right", fontsize=7)
     ax.grid(alpha=0.3)
-    ax.set_title(f"{label}: solid robust, dotted nominal tunings; x at the top: diverged",
-                 fontsize=9)  # fmt: skip
+    ax.set_title(
+        f"{label}: solid robust, dotted nominal tunings; x at the top: diverged", fontsize=9
+    )
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})
@@ -425,7 +552,17 @@ def main_study(args) -> int:
         if args.out
         else (Path("studies_out") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}")
     )
-    path = run_study(proto, out, args.budget, args.seed, args.kinds, args.executor,
-                     args.workers, True, args.resume, args.overwrite)  # fmt: skip
+    path = run_study(
+        proto,
+        out,
+        args.budget,
+        args.seed,
+        args.kinds,
+        args.executor,
+        args.workers,
+        True,
+        args.resume,
+        args.overwrite,
+    )
     print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
     return 0

@@ -67,8 +67,18 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         _fail(path, "no such file")
     except tomllib.TOMLDecodeError as exc:
         _fail(path, f"not valid TOML: {exc}")
-    allowed = {"name", "description", "scenario", "model", "duration", "seeds", "controllers",
-               "case", "grid", "random"}  # fmt: skip
+    allowed = {
+        "name",
+        "description",
+        "scenario",
+        "model",
+        "duration",
+        "seeds",
+        "controllers",
+        "case",
+        "grid",
+        "random",
+    }
     unknown = sorted(set(spec) - allowed)
     if unknown:
         _fail(path, f"{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -90,10 +100,12 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         if not all(isinstance(v, list) and v for v in values):
             _fail(path, "grid: every field needs a non-empty list of values")
         cases = [
-            (", ".join(f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)),
-             [f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)])
+            (
+                ", ".join(f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)),
+                [f"{f}={_toml(v)}" for f, v in zip(fields, combo, strict=True)],
+            )
             for combo in itertools.product(*values)
-        ]  # fmt: skip
+        ]
     elif "random" in spec:
         rnd = dict(spec["random"])
         samples, seed = rnd.pop("samples", 10), rnd.pop("seed", 0)
@@ -111,8 +123,19 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         key = [cname, case, seed, scenario, overrides, spec.get("duration")]
         key = json.dumps(key + ([model] if model else []))
         run_id = hashlib.sha1(key.encode()).hexdigest()[:12]
-        runs.append(RunSpec(len(runs), run_id, cname, case, seed, scenario, overrides,
-                            spec.get("duration"), model))  # fmt: skip
+        runs.append(
+            RunSpec(
+                len(runs),
+                run_id,
+                cname,
+                case,
+                seed,
+                scenario,
+                overrides,
+                spec.get("duration"),
+                model,
+            )
+        )
     return spec, runs
 
 
@@ -184,9 +207,13 @@ def _check_fields(path: Path, spec: dict) -> None:
         for f, r in rnd.items():
             if f in ("samples", "seed"):
                 continue
-            if not (isinstance(r, dict) and set(r) == {"low", "high"}
-                    and _is_number(r["low"]) and _is_number(r["high"])
-                    and r["low"] <= r["high"]):  # fmt: skip
+            if not (
+                isinstance(r, dict)
+                and set(r) == {"low", "high"}
+                and _is_number(r["low"])
+                and _is_number(r["high"])
+                and r["low"] <= r["high"]
+            ):
                 _fail(path, f"random.{f}: must be {{low = ..., high = ...}}, numbers, low <= high")
 
 
@@ -247,8 +274,14 @@ def row_of(run: RunSpec, result) -> dict:
     """A sweep's row of a run's Result, or of the Exception it failed with."""
     from ..run.metrics import json_safe
 
-    row = {"index": run.index, "run_id": run.run_id, "controller": run.controller,
-           "case": run.case, "seed": run.seed, "overrides": "; ".join(run.overrides)}  # fmt: skip
+    row = {
+        "index": run.index,
+        "run_id": run.run_id,
+        "controller": run.controller,
+        "case": run.case,
+        "seed": run.seed,
+        "overrides": "; ".join(run.overrides),
+    }
     try:
         if isinstance(result, Exception):
             raise result
@@ -258,8 +291,15 @@ def row_of(run: RunSpec, result) -> dict:
         row["status"] = "diverged" if summ["diverged"] else "ok"
         row["error"] = ""
         for key, value in summ.items():
-            if key in ("scenario", "plant", "controller", "joint_names", "seed",
-                       "rms_error_window_s", "contacts") or isinstance(value, dict):  # fmt: skip
+            if key in (
+                "scenario",
+                "plant",
+                "controller",
+                "joint_names",
+                "seed",
+                "rms_error_window_s",
+                "contacts",
+            ) or isinstance(value, dict):
                 continue  # per-pair contacts and name tables: summary.json, not a CSV row
             if isinstance(value, list):
                 for i, v in enumerate(value):
@@ -330,8 +370,11 @@ def _sweep(spec_path, spec, runs, out, executor, workers, logs, progress) -> Pat
     start = time.perf_counter()
     tty = sys.stderr.isatty()
     if progress:
-        print(f"sweep {spec.get('name', Path(spec_path).stem)}: {len(runs)} runs, "
-              f"{len(runs) - len(todo)} already done", file=sys.stderr)  # fmt: skip
+        print(
+            f"sweep {spec.get('name', Path(spec_path).stem)}: {len(runs)} runs, "
+            f"{len(runs) - len(todo)} already done",
+            file=sys.stderr,
+        )
     with open(partial, "a") as sink:
         for i, row in enumerate(_execute(todo, executor, workers, logs_dir), start=1):
             sink.write(json.dumps(row) + "\n")  # appended as it finishes: resumable
@@ -409,8 +452,11 @@ def _execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str 
         for pool_cls, runs in ((ThreadPoolExecutor, batched), (ProcessPoolExecutor, rest)):
             if not runs:
                 continue
-            extra = {} if pool_cls is ThreadPoolExecutor else {
-                "initializer": die_with_parent, "initargs": (os.getpid(),)}  # fmt: skip
+            extra = (
+                {}
+                if pool_cls is ThreadPoolExecutor
+                else {"initializer": die_with_parent, "initargs": (os.getpid(),)}
+            )
             with pool_cls(max_workers=workers, **extra) as pool:
                 futures = [pool.submit(run_one, run, logs) for run in runs]
                 for fut in as_completed(futures):
@@ -427,8 +473,9 @@ def _resolve(run: RunSpec):
     once per scenario, overrides, duration and model; the seed set on it."""
     from ..scenario import with_changes
 
-    return with_changes(_resolve_once(run.scenario, run.overrides, run.duration, run.model),
-                        seed=int(run.seed))  # fmt: skip
+    return with_changes(
+        _resolve_once(run.scenario, run.overrides, run.duration, run.model), seed=int(run.seed)
+    )
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -496,12 +543,18 @@ def _execute_dask(todo, executor, workers, logs):
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
     except ImportError:
-        raise UserError("sweep: --executor dask needs dask distributed "
-                        "(pip install 'ioc-mujoco[dask]')") from None  # fmt: skip
+        raise UserError(
+            "sweep: --executor dask needs dask distributed (pip install 'ioc-mujoco[dask]')"
+        ) from None
     cluster = None
     if executor == "dask":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None)  # fmt: skip
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
         client = Client(cluster)
     else:
         client = Client(executor.replace("dask://", "tcp://"))
@@ -534,18 +587,33 @@ def plot_results(results: Path, png: Path) -> Path:
         for j, ctl in enumerate(ctls):
             ys, xs, bad = [], [], []
             for i, case in enumerate(cases):
-                vals = [float(r[col]) for r in rows if r["case"] == case and r["controller"] == ctl
-                        and r["status"] == "ok" and r[col] not in ("", None)]  # fmt: skip
-                failed = any(r["status"] != "ok" for r in rows
-                             if r["case"] == case and r["controller"] == ctl)  # fmt: skip
+                vals = [
+                    float(r[col])
+                    for r in rows
+                    if r["case"] == case
+                    and r["controller"] == ctl
+                    and r["status"] == "ok"
+                    and r[col] not in ("", None)
+                ]
+                failed = any(
+                    r["status"] != "ok"
+                    for r in rows
+                    if r["case"] == case and r["controller"] == ctl
+                )
                 xs.append(i + (j - (len(ctls) - 1) / 2) * width)
                 ys.append(np.median(vals) if vals else np.nan)
                 bad.append(failed)
             ax.bar(xs, ys, width=width, label=ctl)
             for x, failed in zip(xs, bad, strict=True):
                 if failed:
-                    ax.text(x, ax.get_ylim()[0] if ax.get_yscale() == "log" else 0, "x",
-                            ha="center", va="bottom", color="red")  # fmt: skip
+                    ax.text(
+                        x,
+                        ax.get_ylim()[0] if ax.get_yscale() == "log" else 0,
+                        "x",
+                        ha="center",
+                        va="bottom",
+                        color="red",
+                    )
         ax.set_yscale("log")
         ax.set_ylabel(f"RMS error joint {col.rsplit('_', 1)[1]} (rad)")
         ax.set_xticks(range(len(cases)))

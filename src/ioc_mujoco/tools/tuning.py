@@ -60,8 +60,13 @@ JOURNAL = "journal.log"
 TRAINING = plant_sets.PELICAN_TRAINING
 START = PELICAN_START
 space = pelican_space
-SHORT = {"inverse_optimal": "neural", "pd": "pd", "pid": "pid", "computed_torque": "ct",
-         "slotine_li": "sl"}  # fmt: skip
+SHORT = {
+    "inverse_optimal": "neural",
+    "pd": "pd",
+    "pid": "pid",
+    "computed_torque": "ct",
+    "slotine_li": "sl",
+}
 
 
 @dataclass
@@ -106,16 +111,23 @@ class Protocol:
     def supports(self, kind: str) -> str | None:
         """None if ``kind`` can be tuned on this arm, else why not (one line)."""
         if kind == "slotine_li" and not self.pelican:
-            return ("its regressor is the two-link planar arm's; one from MuJoCo's inverse "
-                    "dynamics is not built (docs/study_arms.md)")  # fmt: skip
+            return (
+                "its regressor is the two-link planar arm's; one from MuJoCo's inverse "
+                "dynamics is not built (docs/study_arms.md)"
+            )
         return None
 
 
 _PROTOCOLS: dict = {}
 
 
-def protocol(scenario: str | None = None, model: str | None = None, sets=(),
-             per_joint: bool = False, bandwidth: float | None = None) -> Protocol:  # fmt: skip
+def protocol(
+    scenario: str | None = None,
+    model: str | None = None,
+    sets=(),
+    per_joint: bool = False,
+    bandwidth: float | None = None,
+) -> Protocol:
     """The protocol for an arm: ``model`` (an MJCF path or shipped name; derived as ``run
     --model`` does, ``bandwidth`` selecting derive.py's bandwidth design), ``scenario`` (the
     base; default ``default``) and ``--set`` overrides. The two-link planar arm without a
@@ -130,8 +142,9 @@ def protocol(scenario: str | None = None, model: str | None = None, sets=(),
     derive = model is not None and model_file(str(model)).resolve() != pelican_file
     if bandwidth is not None and not derive:
         raise UserError("--bandwidth: only with --model of an arm other than the Pelican")
-    base = api.resolve(scenario or BASE, overrides=list(sets), model=model if derive else None,
-                       bandwidth=bandwidth)  # fmt: skip
+    base = api.resolve(
+        scenario or BASE, overrides=list(sets), model=model if derive else None, bandwidth=bandwidth
+    )
     facts = plant_sets.arm_facts(base)
     label = facts.name if not facts.pelican else "two_link_planar"
     p = Protocol(base, facts, per_joint, label)
@@ -192,8 +205,9 @@ class Evaluator:
         self.executor, self.workers = executor, workers or os.cpu_count() or 1
         self._client = self._cluster = self._procs = None
         if executor not in ("local", "dask") and not executor.startswith(("dask://", "tcp://")):
-            raise UserError(f"tune: --executor must be local, dask or dask://HOST:PORT, not "
-                            f"{executor}")  # fmt: skip
+            raise UserError(
+                f"tune: --executor must be local, dask or dask://HOST:PORT, not {executor}"
+            )
 
     def __call__(self, base, overrides: list[list[str]], python: bool = False) -> list[dict]:
         if self.executor != "local":
@@ -215,12 +229,17 @@ class Evaluator:
             try:
                 from distributed import Client, LocalCluster
             except ImportError:
-                raise UserError("tune: --executor dask needs dask distributed "
-                                "(pip install 'ioc-mujoco[dask]')") from None  # fmt: skip
+                raise UserError(
+                    "tune: --executor dask needs dask distributed (pip install 'ioc-mujoco[dask]')"
+                ) from None
             if self.executor == "dask":
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                             processes=True, host="127.0.0.1",
-                                             dashboard_address=None)  # fmt: skip
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                )
                 self._client = Client(self._cluster)
             else:
                 self._client = Client(self.executor.replace("dask://", "tcp://"))
@@ -251,8 +270,9 @@ def _sampler(name: str, seed: int, trials: int, start: dict):
 
     if name == "tpe":
         startup = min(20, max(trials // 5, 1))
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
-                                          n_startup_trials=startup)  # fmt: skip
+        return optuna.samplers.TPESampler(
+            seed=seed, multivariate=True, constant_liar=True, n_startup_trials=startup
+        )
     if name == "cmaes":  # needs the cmaes package; starts from the kind's starting design
         with warnings.catch_warnings():  # x0 is deprecated in Optuna 4.9 but works until v6
             warnings.simplefilter("ignore", FutureWarning)
@@ -284,17 +304,20 @@ class Progress:
         if self.enabled:
             print(f"  {label}; {100 * self.done / max(self.total, 1):.0f} % done", file=sys.stderr)
 
-    def __call__(self, label: str, done_here: int, of: int, best: float, runs: int,
-                 per_trial: int) -> None:  # fmt: skip
+    def __call__(
+        self, label: str, done_here: int, of: int, best: float, runs: int, per_trial: int
+    ) -> None:
         self.done += runs
         if not self.enabled:
             return
         rate = (self.done - self.first) / max(time.perf_counter() - self.start, 1e-9)
         left = (self.total - self.done) / rate if rate > 0 else float("nan")
         tty = sys.stderr.isatty()
-        line = (f"  {label}: {done_here}/{of} trials, {rate / per_trial:.2f} trials/s, best "
-                f"{10**best * 1e3:.4g} mrad; {100 * self.done / max(self.total, 1):.0f} % "
-                f"done, {_clock(left)} left")  # fmt: skip
+        line = (
+            f"  {label}: {done_here}/{of} trials, {rate / per_trial:.2f} trials/s, best "
+            f"{10**best * 1e3:.4g} mrad; {100 * self.done / max(self.total, 1):.0f} % "
+            f"done, {_clock(left)} left"
+        )
         print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr)
         if tty and done_here >= of:
             print(file=sys.stderr)
@@ -307,10 +330,19 @@ def _clock(seconds: float) -> str:
     return f"{m // 60}h{m % 60:02d}m" if m >= 60 else f"{m}m{s:02d}s"
 
 
-def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
-         threads: int | None = None, progress: bool | Progress = True, sampler: str = "cmaes",
-         proto: Protocol | None = None, journal: Path | None = None,
-         evaluator: Evaluator | None = None):  # fmt: skip
+def tune(
+    kind: str,
+    robust: bool,
+    trials: int,
+    seed: int = 0,
+    batch: int = 16,
+    threads: int | None = None,
+    progress: bool | Progress = True,
+    sampler: str = "cmaes",
+    proto: Protocol | None = None,
+    journal: Path | None = None,
+    evaluator: Evaluator | None = None,
+):
     """Run one search (or go on with it, from ``journal``); returns the Optuna study (values:
     the objective, lower is better). Each trial's overrides are its ``overrides`` user attr."""
     try:
@@ -329,20 +361,37 @@ def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
         from optuna.storages.journal import JournalFileBackend, JournalStorage
 
         storage = JournalStorage(JournalFileBackend(str(journal)))
-    config = {"kind": kind, "robust": robust, "trials": trials, "seed": seed, "batch": batch,
-              "sampler": sampler, "arm": proto.label, "per_joint": proto.per_joint}  # fmt: skip
-    study = optuna.create_study(study_name=study_name(kind, robust), storage=storage,
-                                direction="minimize", load_if_exists=True,
-                                sampler=_sampler(sampler, seed, trials, first))  # fmt: skip
+    config = {
+        "kind": kind,
+        "robust": robust,
+        "trials": trials,
+        "seed": seed,
+        "batch": batch,
+        "sampler": sampler,
+        "arm": proto.label,
+        "per_joint": proto.per_joint,
+    }
+    study = optuna.create_study(
+        study_name=study_name(kind, robust),
+        storage=storage,
+        direction="minimize",
+        load_if_exists=True,
+        sampler=_sampler(sampler, seed, trials, first),
+    )
     if not study.trials:
         study.set_user_attr("config", config)
         study.enqueue_trial(first)
     elif study.user_attrs.get("config") != config:
-        raise UserError(f"tune: {journal} holds a search with other settings "
-                        f"({study.user_attrs.get('config')}); use --overwrite or another "
-                        "--out")  # fmt: skip
-    show = (progress if isinstance(progress, Progress)
-            else Progress(trials * len(plants), bool(progress)))  # fmt: skip
+        raise UserError(
+            f"tune: {journal} holds a search with other settings "
+            f"({study.user_attrs.get('config')}); use --overwrite or another "
+            "--out"
+        )
+    show = (
+        progress
+        if isinstance(progress, Progress)
+        else Progress(trials * len(plants), bool(progress))
+    )
     own = evaluator is None
     evaluator = evaluator or Evaluator("local", threads)
     python = ":" in kind
@@ -367,8 +416,14 @@ def tune(kind: str, robust: bool, trials: int, seed: int = 0, batch: int = 16,
                 mine = runs[k * len(plants) : (k + 1) * len(plants)]
                 trial.set_user_attr("overrides", sets[k])
                 study.tell(trial, sum(score(r) for r in mine) / len(mine))
-            show(label, done + len(asked), trials, study.best_value,
-                 len(asked) * len(plants), len(plants))  # fmt: skip
+            show(
+                label,
+                done + len(asked),
+                trials,
+                study.best_value,
+                len(asked) * len(plants),
+                len(plants),
+            )
     finally:
         if own:
             evaluator.close()
@@ -397,8 +452,11 @@ def scenario_name(kind: str, robust: bool) -> str:
 
 
 def _how(proto: Protocol, robust: bool) -> str:
-    return (f"robustly, on the {len(proto.training())} training plants of plant_sets.training"
-            if robust else "on the nominal plant")  # fmt: skip
+    return (
+        f"robustly, on the {len(proto.training())} training plants of plant_sets.training"
+        if robust
+        else "on the nominal plant"
+    )
 
 
 def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampler: str) -> Path:
@@ -408,23 +466,36 @@ def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampl
     overrides = study.best_trial.user_attrs["overrides"]
     s = api.resolve(BASE, overrides=overrides)
     data = s.to_dict()
-    how = (f"robustly, on the {len(TRAINING)} training plants of tuning.TRAINING" if robust
-           else "on the nominal plant")  # fmt: skip
+    how = (
+        f"robustly, on the {len(TRAINING)} training plants of tuning.TRAINING"
+        if robust
+        else "on the nominal plant"
+    )
     description = f"{kind} tuned {how} ({trials} {sampler} trials, seed {seed})."
     lines = [f'base = "{BASE}"', f'name = "{name}"', f"description = {json.dumps(description)}"]
     for table in ("identifier", "control"):
         lines += ["", f"[{table}]"] + [f"{k} = {_toml(v)}" for k, v in data[table].items()]
-    head = (f"# Written by `ioc-mujoco tune --write` (tuning.py; {trials} {sampler} trials, "
-            f"seed {seed}): {kind}, tuned {how}.\n"
-            f"# Objective: mean log10 of the larger joint's RMS error over [5, 20] s = "
-            f"{study.best_value:.4f} ({10 ** study.best_value * 1e3:.4g} mrad).\n")  # fmt: skip
+    head = (
+        f"# Written by `ioc-mujoco tune --write` (tuning.py; {trials} {sampler} trials, "
+        f"seed {seed}): {kind}, tuned {how}.\n"
+        f"# Objective: mean log10 of the larger joint's RMS error over [5, 20] s = "
+        f"{study.best_value:.4f} ({10**study.best_value * 1e3:.4g} mrad).\n"
+    )
     path = (Path.cwd() if ":" in kind else scenarios_dir()) / f"{name}.toml"
     path.write_text(head + "\n".join(lines) + "\n")
     return path
 
 
-def write_winner(proto: Protocol, kind: str, robust: bool, study, folder: Path, trials: int,
-                 seed: int, sampler: str) -> Path:  # fmt: skip
+def write_winner(
+    proto: Protocol,
+    kind: str,
+    robust: bool,
+    study,
+    folder: Path,
+    trials: int,
+    seed: int,
+    sampler: str,
+) -> Path:
     """The winner as a complete scenario file ``folder/<name>.toml`` (no base: it runs
     anywhere the arm's MJCF is), written to a temporary name and renamed."""
     import tomli_w
@@ -442,10 +513,12 @@ def write_winner(proto: Protocol, kind: str, robust: bool, study, folder: Path, 
         f"{kind} tuned {_how(proto, robust)} of {proto.label} "
         f"({trials} {sampler} trials, seed {seed}) by ioc-mujoco tune"
     )
-    head = (f"# Written by ioc-mujoco tune ({trials} {sampler} trials, seed {seed}): {kind} on "
-            f"{proto.label}, tuned {_how(proto, robust)}.\n"
-            f"# Objective: mean log10 of the worst joint's RMS error over [5, 20] s = "
-            f"{study.best_value:.4f} ({10 ** study.best_value * 1e3:.4g} mrad).\n")  # fmt: skip
+    head = (
+        f"# Written by ioc-mujoco tune ({trials} {sampler} trials, seed {seed}): {kind} on "
+        f"{proto.label}, tuned {_how(proto, robust)}.\n"
+        f"# Objective: mean log10 of the worst joint's RMS error over [5, 20] s = "
+        f"{study.best_value:.4f} ({10**study.best_value * 1e3:.4g} mrad).\n"
+    )
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}.toml"
     tmp = path.with_suffix(".toml.tmp")
@@ -480,29 +553,49 @@ def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Ite
 def check_kinds(kinds: list[str]) -> None:
     for kind in kinds:
         if kind not in KINDS and ":" not in kind:
-            raise UserError(f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)} nor "
-                            "'package.module:Class' or 'file.py:Class'")  # fmt: skip
+            raise UserError(
+                f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)} nor "
+                "'package.module:Class' or 'file.py:Class'"
+            )
         if ":" in kind:
             user_space(kind)  # a bad class or space is refused before any trial
 
 
-def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str] | None,
-              tunings: list[str], batch: int, sampler: str, write: bool, model: str | None = None,
-              scenario: str | None = None, sets=(), out: str | None = None,
-              resume: bool = False, overwrite: bool = False, executor: str = "local",
-              workers: int | None = None, per_joint: bool = False,
-              bandwidth: float | None = None) -> int:  # fmt: skip
+def main_tune(
+    trials: int,
+    robust_trials: int,
+    seed: int,
+    kinds: list[str] | None,
+    tunings: list[str],
+    batch: int,
+    sampler: str,
+    write: bool,
+    model: str | None = None,
+    scenario: str | None = None,
+    sets=(),
+    out: str | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    executor: str = "local",
+    workers: int | None = None,
+    per_joint: bool = False,
+    bandwidth: float | None = None,
+) -> int:
     proto = protocol(scenario, model, sets, per_joint, bandwidth)
     if not kinds:  # every built-in kind the arm supports
         for kind in KINDS:
             if proto.supports(kind):
-                print(f"tune: note: {kind} left out on {proto.label}: {proto.supports(kind)}",
-                      file=sys.stderr)  # fmt: skip
+                print(
+                    f"tune: note: {kind} left out on {proto.label}: {proto.supports(kind)}",
+                    file=sys.stderr,
+                )
         kinds = [k for k in KINDS if not proto.supports(k)]
     check_kinds(kinds)
     if write and not proto.pelican:
-        raise UserError(f"tune: --write replaces the shipped two-link scenarios; the winners on "
-                        f"{proto.label} go to --out")  # fmt: skip
+        raise UserError(
+            f"tune: --write replaces the shipped two-link scenarios; the winners on "
+            f"{proto.label} go to --out"
+        )
     folder = Path(out) if out else Path("tunes") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}"
     with claimed(folder, resume, overwrite):
         todo = [(k, t == "robust") for k in kinds for t in tunings]
@@ -511,20 +604,33 @@ def main_tune(trials: int, robust_trials: int, seed: int, kinds: list[str] | Non
             if why:
                 raise UserError(f"tune: {kind} on {proto.label}: {why}")
         dims = ", ".join(f"{k} {proto.dimensions(k)}" for k in kinds)
-        print(f"tune {proto.label} ({proto.facts.n} joints) into {folder}; search dimensions: "
-              f"{dims}", file=sys.stderr)  # fmt: skip
+        print(
+            f"tune {proto.label} ({proto.facts.n} joints) into {folder}; search dimensions: {dims}",
+            file=sys.stderr,
+        )
         show = Progress(runs_of(proto, todo, trials, robust_trials))
         evaluator = Evaluator(executor, workers)
         try:
             for kind, robust in todo:
                 n = robust_trials if robust else trials
-                study = tune(kind, robust, n, seed, batch, progress=show, sampler=sampler,
-                             proto=proto, journal=folder / JOURNAL,
-                             evaluator=evaluator)  # fmt: skip
+                study = tune(
+                    kind,
+                    robust,
+                    n,
+                    seed,
+                    batch,
+                    progress=show,
+                    sampler=sampler,
+                    proto=proto,
+                    journal=folder / JOURNAL,
+                    evaluator=evaluator,
+                )
                 best = 10**study.best_value * 1e3
                 path = write_winner(proto, kind, robust, study, folder, n, seed, sampler)
-                print(f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
-                      f"({best:.4g} mrad): {path}")  # fmt: skip
+                print(
+                    f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
+                    f"({best:.4g} mrad): {path}"
+                )
                 if write:
                     written = write_scenario(kind, robust, study, n, seed, sampler)
                     print(f"  overwrote the shipped scenario {written}")

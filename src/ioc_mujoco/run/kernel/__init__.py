@@ -40,29 +40,61 @@ P_INT64 = ctypes.POINTER(ctypes.c_int64)
 
 class _Ctx(ctypes.Structure):
     _fields_ = [
-        ("n", ctypes.c_int64), ("substeps", ctypes.c_int64), ("steps", ctypes.c_int64),
-        ("max_speed", ctypes.c_double), ("kind", ctypes.c_int64),
-        ("alpha", ctypes.c_double), ("gamma", ctypes.c_double),
-        ("trace_max", ctypes.c_double), ("gain", ctypes.c_double),
-        ("beta", P_DOUBLE), ("p0", P_DOUBLE), ("qn", P_DOUBLE), ("rn", P_DOUBLE),
-        ("w_fixed", P_DOUBLE), ("eta", P_DOUBLE), ("pbar", P_DOUBLE), ("limit", P_DOUBLE),
-        ("q_ref", P_DOUBLE), ("dq_ref", P_DOUBLE),
-        ("x", P_DOUBLE), ("w", P_DOUBLE), ("P", P_DOUBLE), ("h_prev", P_DOUBLE),
-        ("has_prev", P_INT64), ("resets", P_INT64),
-        ("model", ctypes.c_void_p), ("data", ctypes.c_void_p),
-        ("qpos", P_DOUBLE), ("qvel", P_DOUBLE), ("ctrl", P_DOUBLE),
+        ("n", ctypes.c_int64),
+        ("substeps", ctypes.c_int64),
+        ("steps", ctypes.c_int64),
+        ("max_speed", ctypes.c_double),
+        ("kind", ctypes.c_int64),
+        ("alpha", ctypes.c_double),
+        ("gamma", ctypes.c_double),
+        ("trace_max", ctypes.c_double),
+        ("gain", ctypes.c_double),
+        ("beta", P_DOUBLE),
+        ("p0", P_DOUBLE),
+        ("qn", P_DOUBLE),
+        ("rn", P_DOUBLE),
+        ("w_fixed", P_DOUBLE),
+        ("eta", P_DOUBLE),
+        ("pbar", P_DOUBLE),
+        ("limit", P_DOUBLE),
+        ("q_ref", P_DOUBLE),
+        ("dq_ref", P_DOUBLE),
+        ("x", P_DOUBLE),
+        ("w", P_DOUBLE),
+        ("P", P_DOUBLE),
+        ("h_prev", P_DOUBLE),
+        ("has_prev", P_INT64),
+        ("resets", P_INT64),
+        ("model", ctypes.c_void_p),
+        ("data", ctypes.c_void_p),
+        ("qpos", P_DOUBLE),
+        ("qvel", P_DOUBLE),
+        ("ctrl", P_DOUBLE),
         ("mj_step", ctypes.c_void_p),
         ("rows", P_DOUBLE),
-        ("noise_q", P_DOUBLE), ("noise_dq", P_DOUBLE), ("dist", P_DOUBLE),
+        ("noise_q", P_DOUBLE),
+        ("noise_dq", P_DOUBLE),
+        ("dist", P_DOUBLE),
         ("qfrc_applied", P_DOUBLE),
-        ("kp", P_DOUBLE), ("kd", P_DOUBLE), ("ki", P_DOUBLE), ("lam", P_DOUBLE),
-        ("ddq_ref", P_DOUBLE), ("period", ctypes.c_double), ("integ", P_DOUBLE),
-        ("ct_model", ctypes.c_void_p), ("ct_data", ctypes.c_void_p),
-        ("ct_qpos", P_DOUBLE), ("ct_qvel", P_DOUBLE), ("ct_qacc", P_DOUBLE),
-        ("ct_qfrc_inverse", P_DOUBLE), ("mj_inverse", ctypes.c_void_p),
-        ("theta", P_DOUBLE), ("adapt_gain", P_DOUBLE), ("fc_width", ctypes.c_double),
+        ("kp", P_DOUBLE),
+        ("kd", P_DOUBLE),
+        ("ki", P_DOUBLE),
+        ("lam", P_DOUBLE),
+        ("ddq_ref", P_DOUBLE),
+        ("period", ctypes.c_double),
+        ("integ", P_DOUBLE),
+        ("ct_model", ctypes.c_void_p),
+        ("ct_data", ctypes.c_void_p),
+        ("ct_qpos", P_DOUBLE),
+        ("ct_qvel", P_DOUBLE),
+        ("ct_qacc", P_DOUBLE),
+        ("ct_qfrc_inverse", P_DOUBLE),
+        ("mj_inverse", ctypes.c_void_p),
+        ("theta", P_DOUBLE),
+        ("adapt_gain", P_DOUBLE),
+        ("fc_width", ctypes.c_double),
         ("k_base", ctypes.c_int64),
-    ]  # fmt: skip
+    ]
 
 
 KINDS = {"InverseOptimalNeural": 0, "PD": 1, "PID": 2, "ComputedTorque": 3, "SlotineLi": 4}
@@ -92,13 +124,19 @@ def _build() -> Path:
         if recorded == _sha256(target):
             return target
         if recorded is not None:  # truncated or altered: loading it could end in SIGBUS
-            print(f"ioc-mujoco: note: the cached kernel {target} does not match its "
-                  "checksum; rebuilding it", file=sys.stderr)  # fmt: skip
+            print(
+                f"ioc-mujoco: note: the cached kernel {target} does not match its "
+                "checksum; rebuilding it",
+                file=sys.stderr,
+            )
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        done = subprocess.run([cc, *CFLAGS, "-o", str(out), *map(str, sources), "-lm",
-                               "-lpthread"], capture_output=True, text=True)  # fmt: skip
+        done = subprocess.run(
+            [cc, *CFLAGS, "-o", str(out), *map(str, sources), "-lm", "-lpthread"],
+            capture_output=True,
+            text=True,
+        )
         if done.returncode != 0:
             raise RuntimeError(f"{cc} failed: {done.stderr.strip()[:500]}")
         staged = checksum_path(out)
@@ -141,21 +179,33 @@ def load() -> ctypes.CDLL | None:
     try:
         lib = ctypes.CDLL(str(_build()))
         lib.ioc_run_block.restype = ctypes.c_int64
-        lib.ioc_run_block.argtypes = [ctypes.POINTER(_Ctx), ctypes.c_int64, ctypes.c_int64,
-                                      P_INT64, P_INT64]  # fmt: skip
+        lib.ioc_run_block.argtypes = [
+            ctypes.POINTER(_Ctx),
+            ctypes.c_int64,
+            ctypes.c_int64,
+            P_INT64,
+            P_INT64,
+        ]
         lib.ioc_ekf_gain_path.restype = ctypes.c_int64
-        lib.ioc_ekf_gain_path.argtypes = [P_DOUBLE, ctypes.c_int64, *[ctypes.c_double] * 5,
-                                          P_DOUBLE, P_DOUBLE]  # fmt: skip
-        lib.mj_step_address, lib.mj_inverse_address, lib.mj_kinematics_address = (
-            _mujoco_addresses())  # fmt: skip
+        lib.ioc_ekf_gain_path.argtypes = [
+            P_DOUBLE,
+            ctypes.c_int64,
+            *[ctypes.c_double] * 5,
+            P_DOUBLE,
+            P_DOUBLE,
+        ]
+        lib.mj_step_address, lib.mj_inverse_address, lib.mj_kinematics_address = _mujoco_addresses()
         # lockstep.c: the context (kernel.arms.Lock) and the pool are passed by address
         for name in ("ioc_lock_observe", "ioc_lock_step"):
             getattr(lib, name).restype = ctypes.c_int64
             getattr(lib, name).argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
         lib.ioc_lock_outputs.restype = ctypes.c_int64
-        lib.ioc_lock_outputs.argtypes = ([ctypes.c_void_p] * 2 + [ctypes.c_double] * 2
-                                         + [ctypes.c_void_p, ctypes.c_int64]
-                                         + [ctypes.c_void_p] * 5)  # fmt: skip
+        lib.ioc_lock_outputs.argtypes = (
+            [ctypes.c_void_p] * 2
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p, ctypes.c_int64]
+            + [ctypes.c_void_p] * 5
+        )
         lib.ioc_lock_act.restype = ctypes.c_int64
         lib.ioc_lock_act.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64]
         lib.ioc_lock_step_all.restype = ctypes.c_int64
@@ -165,9 +215,18 @@ def load() -> ctypes.CDLL | None:
         lib.ioc_pool_free.restype = None
         lib.ioc_pool_free.argtypes = [ctypes.c_void_p]
         lib.ioc_poses.restype = None
-        lib.ioc_poses.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int64, ctypes.c_void_p,
-                                  ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p,
-                                  ctypes.c_int64] + [ctypes.c_void_p] * 4  # fmt: skip
+        lib.ioc_poses.argtypes = (
+            [ctypes.c_void_p] * 4
+            + [
+                ctypes.c_int64,
+                ctypes.c_void_p,
+                ctypes.c_int64,
+                ctypes.c_void_p,
+                ctypes.c_void_p,
+                ctypes.c_int64,
+            ]
+            + [ctypes.c_void_p] * 4
+        )
         _lib = lib
     except (OSError, RuntimeError) as exc:
         _why_not = str(exc)
@@ -200,9 +259,14 @@ def applies(plant, controller) -> bool:
     """The kernel runs the MuJoCo plant with the built-in controllers, up to 16 joints."""
     from ...plants.mujoco_arm import MujocoArm
 
-    return (type(plant) is MujocoArm and plant.layout.simple and type(controller).__name__ in KINDS
-            and type(controller).__module__.startswith("ioc_mujoco.")
-            and controller.n <= 16 and load() is not None)  # fmt: skip
+    return (
+        type(plant) is MujocoArm
+        and plant.layout.simple
+        and type(controller).__name__ in KINDS
+        and type(controller).__module__.startswith("ioc_mujoco.")
+        and controller.n <= 16
+        and load() is not None
+    )
 
 
 def _ptr(a: np.ndarray, kind=P_DOUBLE):
@@ -216,34 +280,59 @@ def _controller_arrays(controller, f64) -> tuple[dict, dict]:
     nan = np.full(n, np.nan)
     if kind == 0:
         arrays = {
-            "w_fixed": f64(controller.w_fixed), "eta": f64(controller.eta),
-            "pbar": f64(controller.pbar), "beta": f64(controller.beta), "p0": f64(controller.p0),
-            "qn": f64(controller.q), "rn": f64(controller.r),
-            "x": f64(controller.x), "w": f64(controller.w),
-            "P": f64(controller.P), "h_prev": np.zeros(2 * n),
-            "has_prev": np.zeros(1, np.int64), "resets": np.zeros(2 * n, np.int64),
-        }  # fmt: skip
-        scalars = dict(alpha=controller.alpha, gamma=controller.gamma,
-                       trace_max=controller.trace_max, gain=controller.gain)  # fmt: skip
+            "w_fixed": f64(controller.w_fixed),
+            "eta": f64(controller.eta),
+            "pbar": f64(controller.pbar),
+            "beta": f64(controller.beta),
+            "p0": f64(controller.p0),
+            "qn": f64(controller.q),
+            "rn": f64(controller.r),
+            "x": f64(controller.x),
+            "w": f64(controller.w),
+            "P": f64(controller.P),
+            "h_prev": np.zeros(2 * n),
+            "has_prev": np.zeros(1, np.int64),
+            "resets": np.zeros(2 * n, np.int64),
+        }
+        scalars = dict(
+            alpha=controller.alpha,
+            gamma=controller.gamma,
+            trace_max=controller.trace_max,
+            gain=controller.gain,
+        )
         return arrays, {"kind": kind, **scalars}
-    arrays = {"kp": f64(controller.kp), "kd": f64(controller.kd),
-              "ki": f64(getattr(controller, "ki", nan)), "integ": np.zeros(n)}  # fmt: skip
+    arrays = {
+        "kp": f64(controller.kp),
+        "kd": f64(controller.kd),
+        "ki": f64(getattr(controller, "ki", nan)),
+        "integ": np.zeros(n),
+    }
     scalars = {"kind": kind, "period": controller.period}
     if kind == 3:
         d = controller.data
-        arrays.update(ct_qpos=d.qpos, ct_qvel=d.qvel, ct_qacc=d.qacc,
-                      ct_qfrc_inverse=d.qfrc_inverse)  # fmt: skip
+        arrays.update(
+            ct_qpos=d.qpos, ct_qvel=d.qvel, ct_qacc=d.qacc, ct_qfrc_inverse=d.qfrc_inverse
+        )
         scalars.update(ct_model=controller.model._address, ct_data=d._address)
     if kind == 4:
-        arrays.update(lam=f64(controller.lam), theta=f64(controller.theta),
-                      adapt_gain=f64(controller.gain))  # fmt: skip
+        arrays.update(
+            lam=f64(controller.lam), theta=f64(controller.theta), adapt_gain=f64(controller.gain)
+        )
         scalars["fc_width"] = controller.fc_width
     return arrays, scalars
 
 
 def run(
-    plant, controller, inputs, steps, max_speed, observers=(), block=1000, stop=None, events=(),
-):  # fmt: skip
+    plant,
+    controller,
+    inputs,
+    steps,
+    max_speed,
+    observers=(),
+    block=1000,
+    stop=None,
+    events=(),
+):
     """``loop.run`` on the compiled kernel; same arguments, same Record, the same rows."""
     from ..loop import Record, columns, drive
 
@@ -259,13 +348,22 @@ def run(
     keep["limit"] = f64(controller.limit)
     d = plant.data
     ctx = _Ctx(
-        n=n, substeps=plant.n_substeps, steps=steps, max_speed=max_speed, **scalars,
+        n=n,
+        substeps=plant.n_substeps,
+        steps=steps,
+        max_speed=max_speed,
+        **scalars,
         **{k: _ptr(v, P_INT64 if v.dtype == np.int64 else P_DOUBLE) for k, v in keep.items()},
-        model=plant.model._address, data=d._address,
-        qpos=_ptr(d.qpos), qvel=_ptr(d.qvel), ctrl=_ptr(d.ctrl),
-        mj_step=lib.mj_step_address, mj_inverse=lib.mj_inverse_address,
-        rows=_ptr(buf), qfrc_applied=_ptr(d.qfrc_applied),
-    )  # fmt: skip
+        model=plant.model._address,
+        data=d._address,
+        qpos=_ptr(d.qpos),
+        qvel=_ptr(d.qvel),
+        ctrl=_ptr(d.ctrl),
+        mj_step=lib.mj_step_address,
+        mj_inverse=lib.mj_inverse_address,
+        rows=_ptr(buf),
+        qfrc_applied=_ptr(d.qfrc_applied),
+    )
     pending = dict(events)
     last, diverged = ctypes.c_int64(0), ctypes.c_int64(0)  # diverged: set only as a run ends
 
@@ -274,8 +372,11 @@ def run(
         if lo in pending:  # events apply before their step runs
             plant.apply_event(pending.pop(lo))
         # this block's inputs, indexed from its first step (ctx.k_base)
-        arrays = {"q_ref": f64(feed.q_ref), "dq_ref": f64(feed.dq_ref),
-                  "ddq_ref": f64(feed.ddq_ref)}  # fmt: skip
+        arrays = {
+            "q_ref": f64(feed.q_ref),
+            "dq_ref": f64(feed.dq_ref),
+            "ddq_ref": f64(feed.ddq_ref),
+        }
         if feed.noise is not None:
             arrays.update(noise_q=f64(feed.noise[0]), noise_dq=f64(feed.noise[1]))
         if feed.disturbance is not None:
@@ -283,8 +384,9 @@ def run(
         for name in ("q_ref", "dq_ref", "ddq_ref", "noise_q", "noise_dq", "dist"):
             setattr(ctx, name, _ptr(arrays[name]) if name in arrays else None)
         ctx.k_base = lo
-        ended = bool(lib.ioc_run_block(ctypes.byref(ctx), lo, hi,
-                                       ctypes.byref(last), ctypes.byref(diverged)))  # fmt: skip
+        ended = bool(
+            lib.ioc_run_block(ctypes.byref(ctx), lo, hi, ctypes.byref(last), ctypes.byref(diverged))
+        )
         progress.done = last.value + 1
         return ended
 

@@ -33,15 +33,41 @@ _P = ctypes.c_void_p
 
 class Lock(ctypes.Structure):
     _fields_ = [
-        ("B", ctypes.c_int64), ("n", ctypes.c_int64), ("cols", ctypes.c_int64),
-        ("substeps", ctypes.c_int64), ("n_extra", ctypes.c_int64), ("mj_step", _P),
-        ("model", _P), ("data", _P), ("qpos", _P), ("qvel", _P), ("ctrl", _P),
-        ("qfrc_applied", _P), ("simple", _P), ("qadr", _P), ("dadr", _P), ("act", _P),
-        ("inv_gear", _P), ("limit", _P), ("max_speed", _P), ("steps", _P), ("k", _P),
-        ("status", _P), ("lo", _P), ("hi", _P), ("rows", _P), ("q_ref", _P), ("dq_ref", _P),
-        ("noise_q", _P), ("noise_dq", _P), ("dist", _P), ("obs", _P), ("state", _P), ("u", _P),
+        ("B", ctypes.c_int64),
+        ("n", ctypes.c_int64),
+        ("cols", ctypes.c_int64),
+        ("substeps", ctypes.c_int64),
+        ("n_extra", ctypes.c_int64),
+        ("mj_step", _P),
+        ("model", _P),
+        ("data", _P),
+        ("qpos", _P),
+        ("qvel", _P),
+        ("ctrl", _P),
+        ("qfrc_applied", _P),
+        ("simple", _P),
+        ("qadr", _P),
+        ("dadr", _P),
+        ("act", _P),
+        ("inv_gear", _P),
+        ("limit", _P),
+        ("max_speed", _P),
+        ("steps", _P),
+        ("k", _P),
+        ("status", _P),
+        ("lo", _P),
+        ("hi", _P),
+        ("rows", _P),
+        ("q_ref", _P),
+        ("dq_ref", _P),
+        ("noise_q", _P),
+        ("noise_dq", _P),
+        ("dist", _P),
+        ("obs", _P),
+        ("state", _P),
+        ("u", _P),
         ("extra", _P),
-    ]  # fmt: skip
+    ]
 
 
 def address(a: np.ndarray) -> int:
@@ -56,8 +82,14 @@ def default_threads(arms: int) -> int:
 class Arms:
     """B arms (MuJoCo plants, same joint count and control period) and their C context."""
 
-    def __init__(self, plants: list, scenarios: list, n_extra: int = 0,
-                 threads: int | None = None, block: int = BLOCK):  # fmt: skip
+    def __init__(
+        self,
+        plants: list,
+        scenarios: list,
+        n_extra: int = 0,
+        threads: int | None = None,
+        block: int = BLOCK,
+    ):
         lib = load()
         if lib is None:
             raise RuntimeError("the compiled kernel is not available")
@@ -77,25 +109,38 @@ class Arms:
             "ctrl": np.array([address(p.data.ctrl) for p in plants], np.uintp),
             "qfrc_applied": np.array([address(p.data.qfrc_applied) for p in plants], np.uintp),
             "simple": i64([x.simple for x in lay]),
-            "qadr": i64([x.qpos_adr for x in lay]), "dadr": i64([x.dof_adr for x in lay]),
+            "qadr": i64([x.qpos_adr for x in lay]),
+            "dadr": i64([x.dof_adr for x in lay]),
             "act": i64([x.actuators for x in lay]),
             "inv_gear": f64([[1.0 / g for g in x.gear] for x in lay]),
             "limit": f64([p.torque_limit for p in plants]),
             "max_speed": f64([s.plant.max_speed for s in scenarios]),
             "steps": i64([s.steps for s in scenarios]),
-            "k": np.zeros(B, np.int64), "status": np.full(B, ENDED, np.int64),
-            "lo": np.zeros(B, np.int64), "hi": np.zeros(B, np.int64),
-            **{name: np.zeros(B, np.uintp) for name in ("rows", "q_ref", "dq_ref", "noise_q",
-                                                         "noise_dq", "dist")},
-            "obs": np.zeros((B, 4 * n)), "state": np.zeros((B, 2 * n)), "u": np.zeros((B, n)),
+            "k": np.zeros(B, np.int64),
+            "status": np.full(B, ENDED, np.int64),
+            "lo": np.zeros(B, np.int64),
+            "hi": np.zeros(B, np.int64),
+            **{
+                name: np.zeros(B, np.uintp)
+                for name in ("rows", "q_ref", "dq_ref", "noise_q", "noise_dq", "dist")
+            },
+            "obs": np.zeros((B, 4 * n)),
+            "state": np.zeros((B, 2 * n)),
+            "u": np.zeros((B, n)),
             "extra": np.zeros((B, max(n_extra, 1))),
-        }  # fmt: skip
+        }
         self.k, self.status, self.obs, self.u = a["k"], a["status"], a["obs"], a["u"]
         self.state = a["state"]
         self.extra = a["extra"]
-        self.ctx = Lock(B=B, n=n, cols=cols, substeps=plants[0].n_substeps, n_extra=n_extra,
-                        mj_step=lib.mj_step_address,
-                        **{name: address(v) for name, v in a.items()})  # fmt: skip
+        self.ctx = Lock(
+            B=B,
+            n=n,
+            cols=cols,
+            substeps=plants[0].n_substeps,
+            n_extra=n_extra,
+            mj_step=lib.mj_step_address,
+            **{name: address(v) for name, v in a.items()},
+        )
         self._ref = ctypes.addressof(self.ctx)
         self.buf = [np.full((block, cols), math.nan) for _ in range(B)]
         self.inputs = [StepInputs(s) for s in scenarios]
@@ -164,8 +209,14 @@ class Arms:
         ``step()``; returns what ``step()`` returns."""
         return self.lib.ioc_lock_act(self._ref, self._pool, address(actions), int(normalized))
 
-    def outputs(self, high: int, velocity_weight: float, failed: float, resetting: int,
-                rewards: np.ndarray | None = None) -> tuple:  # fmt: skip
+    def outputs(
+        self,
+        high: int,
+        velocity_weight: float,
+        failed: float,
+        resetting: int,
+        rewards: np.ndarray | None = None,
+    ) -> tuple:
         """The vector env's outputs of a period (``lockstep.c``), in new arrays: every arm's
         reward (B) as ``env.reward`` gives it (or ``rewards``), 0 for the arms in
         ``resetting`` and ``failed`` for torques that are not finite; its bounded observation
@@ -178,9 +229,19 @@ class Arms:
         reward = buf[B * m :]
         if rewards is not None:
             reward[:] = rewards
-        n_done = self.lib.ioc_lock_outputs(self._ref, high, velocity_weight, failed, resetting,
-                                           rewards is None, fa + 8 * B * m, fa, ba, ba + B,
-                                           ba + 2 * B)  # fmt: skip
+        n_done = self.lib.ioc_lock_outputs(
+            self._ref,
+            high,
+            velocity_weight,
+            failed,
+            resetting,
+            rewards is None,
+            fa + 8 * B * m,
+            fa,
+            ba,
+            ba + B,
+            ba + 2 * B,
+        )
         obs, (terminated, truncated, done) = buf[: B * m].reshape(B, m), flags.reshape(3, B)
         return reward, obs, terminated, truncated, done, n_done
 
