@@ -23,7 +23,7 @@ from ioc_mujoco import api
 from ioc_mujoco.arms.contacts import ContactPoints, ContactProbe
 from ioc_mujoco.logs import contacts
 from ioc_mujoco.plants import make_plant
-from ioc_mujoco.run import kernel
+from ioc_mujoco.run.kernel import engine as c_engine
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,7 +69,8 @@ def main() -> None:
                 duration=args.duration,
             )
             plant = make_plant(s)
-            engine = "c" if kernel.applies(plant, api.build_controller(s, plant)) else "python"
+            why = c_engine.why_not([plant], [api.build_controller(s, plant)])
+            engine = "c" if why is None else "python"
             contacts.ContactScanner.__call__ = off
             try:
                 runs = []

@@ -1,11 +1,11 @@
-"""The cost of the Python loop's per-step look at the stop flag, as a ratio of two runs taken
-side by side in one process: ``loop.run`` as shipped, and the same source with the look
-compiled out.
+"""The cost of the Python engine's per-step look at the stop flag, as a ratio of two runs taken
+side by side in one process: ``PyEngine.run_block`` as shipped, and the same source with the
+look compiled out.
 
     python scripts/stop_check_cost.py
     python scripts/stop_check_cost.py [--kind pd] [--duration 2] [--repeats 9]
 
-A built-in controller in the Python loop (``engine="python"``) is the cheapest step there is,
+A built-in controller in the Python engine (``engine="python"``) is the cheapest step there is,
 so the look's share of it is the largest. Printed: µs per step with and without, and the ratio
 of the fastest of each.
 """
@@ -19,32 +19,35 @@ import time
 
 
 def loops():
-    """``loop.run`` compiled from its source with, and without, the per-step look."""
-    from ioc_mujoco.run import loop
+    """``PyEngine`` subclasses whose ``run_block`` is compiled from its source with, and
+    without, the per-step look."""
+    from ioc_mujoco.run import engine
 
-    src = textwrap.dedent(inspect.getsource(loop.run))
+    src = textwrap.dedent(inspect.getsource(engine.PyEngine.run_block))
     if "if flag.set:" not in src:
-        raise RuntimeError("loop.run has no per-step look at the stop flag")
+        raise RuntimeError("PyEngine.run_block has no per-step look at the stop flag")
     out = []
     for text in (src, src.replace("if flag.set:", "if False:")):
-        ns = dict(vars(loop))
-        exec(compile(text, loop.__file__, "exec"), ns)
-        out.append(ns["run"])
+        ns = dict(vars(engine))
+        exec(compile(text, engine.__file__, "exec"), ns)
+        out.append(type("Engine", (engine.PyEngine,), {"run_block": ns["run_block"]}))
     return out
 
 
 def measure(kind: str = "pd", duration: float = 2.0, repeats: int = 9) -> dict:
     from ioc_mujoco import api
     from ioc_mujoco.plants import make_plant
-    from ioc_mujoco.run.inputs import StepInputs
+    from ioc_mujoco.run.engine import run_arm
+    from ioc_mujoco.run.rows import RowLayout
 
     s = api.resolve("default", duration=duration, overrides=[f"control.kind={kind}"])
 
-    def once(run) -> float:
+    def once(engine) -> float:
         plant = make_plant(s)
         ctl = api.build_controller(s, plant)
+        arms = engine([plant], [s], [ctl], RowLayout.of(s.n_joints, ctl.columns()))
         t = time.perf_counter()
-        run(plant, ctl, StepInputs(s), s.steps, s.plant.max_speed)
+        run_arm(arms, 0)
         return time.perf_counter() - t
 
     flagged, bare = loops()

@@ -84,8 +84,8 @@ MENAGERIE = ("panda", "xarm7", "wx250s", "ur5e", "iiwa14")
 
 
 def _h(a) -> str:
-    if isinstance(a, str):
-        return hashlib.sha256(a.encode()).hexdigest()[:16]
+    if isinstance(a, str):  # a path into the checkout (a model, a controller) names no checkout
+        return hashlib.sha256(a.replace(str(ROOT), "<repo>").encode()).hexdigest()[:16]
     a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
     return hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()[:16]
 
@@ -252,6 +252,12 @@ def _vector(mode, actions, model=None, sets=ENV_SETS):
     return case
 
 
+def _window(text: str) -> str:
+    """A study's text with the window its runs were scored on: trees up to 246c674 wrote
+    "[5, 20] s" whatever the window was (here [5, 6] s, duration 6 s); the numbers are kept."""
+    return text.replace("[5, 20] s", "[5, 6] s")
+
+
 def _study():
     from ioc_mujoco.tools import study, tuning
 
@@ -267,9 +273,9 @@ def _study():
         folder = report.parent
         return {
             "results.csv": _h((folder / "results.csv").read_text()),
-            "report.md": _h(report.read_text()),
+            "report.md": _h(_window(report.read_text())),
             **{
-                f"scenarios/{p.name}": _h(p.read_text())
+                f"scenarios/{p.name}": _h(_window(p.read_text()))
                 for p in sorted((folder / "scenarios").glob("*.toml"))
             },
         }
@@ -380,7 +386,21 @@ def versions() -> dict:
 
     import mujoco
 
-    return {"mujoco": mujoco.__version__, "machine": platform.machine(), "numpy": np.__version__}
+    return {
+        "mujoco": mujoco.__version__,
+        "machine": platform.machine(),
+        "numpy": np.__version__,
+        "cpu": cpu_features(),
+    }
+
+
+def cpu_features() -> list[str]:
+    """The instruction sets numpy dispatches to on this CPU: its sin, exp and sums (the
+    references, the logs' arrays) and glibc's libm round differently on AVX-512 than on AVX2,
+    so digests are bit-exact only between machines that share them."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    return sorted(k for k, on in __cpu_features__.items() if on)
 
 
 def main(argv: list[str]) -> int:
@@ -414,7 +434,8 @@ def main(argv: list[str]) -> int:
         diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
         if diff:
             bad += 1
-            print(f"DIFFERS {name}: {', '.join(diff)}", flush=True)
+            why = f" ({got['error']})" if "error" in got else ""
+            print(f"DIFFERS {name}{why}: {', '.join(diff)[:300]}", flush=True)
         else:
             print(f"ok {name}", flush=True)
     return 1 if bad else 0

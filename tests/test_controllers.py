@@ -92,8 +92,7 @@ def test_slotine_li_learns_the_coulomb_friction_it_was_not_told():
     """The nominal model has no Coulomb friction; the estimates converge to the plant's."""
     from ioc_mujoco import api
     from ioc_mujoco.plants import make_plant
-    from ioc_mujoco.run import loop
-    from ioc_mujoco.run.inputs import StepInputs
+    from ioc_mujoco.run.engine import run_one
 
     friction = [
         "plant.coulomb_friction=[7.17, 1.734]",
@@ -103,7 +102,7 @@ def test_slotine_li_learns_the_coulomb_friction_it_was_not_told():
     s = ioc_mujoco.load("default", friction + ["control.sl_gain=[0, 0, 0, 0, 0, 5000, 1000]"])
     plant = make_plant(s)
     ctl = api.build_controller(s, plant)
-    loop.run(plant, ctl, StepInputs(s), s.steps, s.plant.max_speed)
+    run_one(plant, s, ctl, engine="python")
     np.testing.assert_allclose(ctl.theta[5:], [7.17, 1.734], rtol=0.01)
     frozen = ioc_mujoco.simulate(s, overrides=["control.sl_gain=0.0"])
     adaptive = ioc_mujoco.simulate(s)

@@ -1,31 +1,63 @@
 """The numbers of the tree before the one stepping engine, kept: every case of
 ``tests/golden_cases.py`` (shipped scenarios on both engines, plant features, arms with
 grippers, tendons and gears, Menagerie arms, user controllers single and batched, both envs,
-logged runs read back, a tiny study) gives the digests that ``tests/data/golden.json``
-recorded on commit 246c674, bit for bit."""
+logged runs read back, a tiny study) gives the digests of commit 246c674, bit for bit.
+
+Digests are bit-exact only on one MuJoCo build and one set of CPU instructions
+(``golden_cases.cpu_features``). Where this machine matches ``tests/data/golden.json`` the test
+reads the file; elsewhere it computes 246c674's digests on this machine first, from the commit
+in this checkout's history (``git archive``, the cases run against its ``src``), which is what
+the file holds for its own machine."""
 
 import json
-import platform
+import os
+import subprocess
 import sys
+import tarfile
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import golden_cases  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+BASE = "246c674"
 GOLDEN = json.loads((Path(__file__).parent / "data" / "golden.json").read_text())
-SAME_BUILD = (GOLDEN["versions"]["mujoco"], GOLDEN["versions"]["machine"]) == (
-    mujoco.__version__,
-    platform.machine(),
-)
-pytestmark = pytest.mark.skipif(
-    not SAME_BUILD,
-    reason=f"digests recorded on MuJoCo {GOLDEN['versions']['mujoco']} / "
-    f"{GOLDEN['versions']['machine']}: bit-exact only there",
-)
+SAME_MACHINE = GOLDEN["versions"] == golden_cases.versions()
+
+
+def _record_on_this_machine(tmp: Path) -> dict:
+    """246c674's digests here: its tree from git, this file's cases run on its ``src``."""
+    tree = tmp / "base"
+    tree.mkdir()
+    try:
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", "--format=tar", BASE],
+            capture_output=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        pytest.skip(f"golden digests recorded on another machine, and no {BASE} here: {exc}")
+    (tmp / "base.tar").write_bytes(archive)
+    with tarfile.open(tmp / "base.tar") as tar:
+        tar.extractall(tree, filter="data")
+    script = tree / "tests" / "golden_cases.py"
+    script.write_text((Path(__file__).parent / "golden_cases.py").read_text())
+    env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+    out = tmp / "golden.json"
+    subprocess.run([sys.executable, str(script), "write", str(out)], cwd=tree, env=env, check=True)
+    recorded = json.loads(out.read_text())
+    assert recorded["versions"] == golden_cases.versions()
+    return recorded["cases"]
+
+
+@pytest.fixture(scope="module")
+def golden(tmp_path_factory) -> dict:
+    if SAME_MACHINE:
+        return GOLDEN["cases"]
+    return _record_on_this_machine(tmp_path_factory.mktemp("golden"))
 
 
 @pytest.fixture(scope="module")
@@ -33,15 +65,12 @@ def all_cases():
     return golden_cases.cases(golden_cases.menagerie_arms())
 
 
-def _names():
-    return sorted(GOLDEN["cases"])
-
-
-@pytest.mark.parametrize("name", _names())
-def test_digests_equal_the_tree_before_the_engine(all_cases, name):
-    if name not in all_cases:
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(GOLDEN["cases"]))
+def test_digests_equal_the_tree_before_the_engine(golden, all_cases, name):
+    if name not in all_cases or name not in golden:
         pytest.skip(f"{name}: its arm is not on this machine")
-    want = GOLDEN["cases"][name]
+    want = golden[name]
     got = all_cases[name]()
     diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
     assert not diff, f"{name}: {', '.join(diff)} differ"

@@ -18,6 +18,7 @@ ROOT = Path(ioc_mujoco.__file__).parent
 LAYERS = {
     "errors": 0,
     "resources": 0,
+    "columns": 0,
     "paper": 1,
     "scenario": 1,
     "arms": 2,

@@ -19,7 +19,8 @@ ARRAYS = ("q", "dq", "u", "q_ref", "dq_ref", "t", "signals")
 
 
 class BatchPD:
-    """PD on (B, n) arrays, the built-in PD's formula (baselines.PD, loop.c); optional signals."""
+    """PD on (B, n) arrays, the built-in PD's formula (baselines.PD, kernel/controllers.c);
+    optional signals."""
 
     batched = True
 
@@ -96,7 +97,7 @@ def test_batched_pd_equals_single_runs_and_the_builtin_pd(threads):
     assert [r.steps for r in batch] == [s.steps for s in ss]
     for s, r in zip(ss, batch, strict=True):
         _same(r, ioc_mujoco.simulate(s, controller=pd))  # the same object, on one arm
-        builtin = ioc_mujoco.simulate(s, engine="c")  # loop.c's PD: an independent transcription
+        builtin = ioc_mujoco.simulate(s, engine="c")  # controllers.c's PD: an independent one
         for name in ("q", "dq", "u"):
             np.testing.assert_array_equal(getattr(r, name), getattr(builtin, name), err_msg=name)
         assert r.summary["controller"].endswith(":BatchPD")
@@ -108,9 +109,9 @@ def test_block_boundaries_change_nothing(monkeypatch):
     next block is given, and its rows still equal its single run."""
     import functools
 
-    from ioc_mujoco.run import lockstep
+    from ioc_mujoco import batch
 
-    monkeypatch.setattr(lockstep, "Arms", functools.partial(lockstep.Arms, block=7))
+    monkeypatch.setattr(batch, "make_engine", functools.partial(batch.make_engine, block=7))
     ss = _scenarios()
     pd = BatchPD(ss[0].control.kp, ss[0].control.kd)
     for s, r in zip(ss, ioc_mujoco.simulate_batch(ss, controller=pd, threads=2), strict=True):
@@ -201,12 +202,12 @@ def test_the_batched_example_equals_the_single_one_row_by_row():
 def test_sweeps_and_tune_run_a_batched_class_in_lockstep(tmp_path, monkeypatch):
     import csv
 
-    from ioc_mujoco.run import lockstep
+    from ioc_mujoco import batch
     from ioc_mujoco.tools.sweep import sweep
 
     calls = []
-    real = lockstep.run
-    monkeypatch.setattr(lockstep, "run", lambda *a, **k: calls.append(len(a[0])) or real(*a, **k))
+    real = batch.run_batched
+    monkeypatch.setattr(batch, "run_batched", lambda *a, **k: calls.append(a[0].B) or real(*a, **k))
     spec = tmp_path / "spec.toml"
     spec.write_text(f"""
 duration = 1.0

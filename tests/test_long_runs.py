@@ -15,32 +15,24 @@ from ioc_mujoco.api import build_controller
 from ioc_mujoco.errors import UserError
 from ioc_mujoco.logs.mcap_read import read_log
 from ioc_mujoco.plants import make_plant
-from ioc_mujoco.run import loop, result
-from ioc_mujoco.run.inputs import StepInputs
+from ioc_mujoco.run import result
+from ioc_mujoco.run.engine import run_one
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
 RERUN = str(Path(sys.executable).with_name("rerun"))
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "screenshot.py"
 
 
-def _rows(s, block: int) -> np.ndarray:
+def _rows(s, block: int, engine: str) -> np.ndarray:
     plant = make_plant(s)
     ctl = build_controller(s, plant)
     parts = []
-    loop.run(
-        plant,
-        ctl,
-        StepInputs(s),
-        s.steps,
-        s.plant.max_speed,
-        observers=(lambda b: parts.append(b.rows),),
-        block=block,
-    )
+    run_one(plant, s, ctl, engine, observers=(lambda b: parts.append(b.rows),), block=block)
     return np.concatenate(parts)
 
 
 @pytest.mark.parametrize("engine", ["python", "c"])
-def test_any_block_partition_gives_the_same_run(engine, monkeypatch):
+def test_any_block_partition_gives_the_same_run(engine):
     from ioc_mujoco.run import kernel
 
     if engine == "c" and kernel.load() is None:
@@ -53,9 +45,7 @@ def test_any_block_partition_gives_the_same_run(engine, monkeypatch):
             'event=[{kind = "payload", t = 1.5, mass = 2.0}]',
         ],
     )
-    if engine == "c":
-        monkeypatch.setattr(loop, "run", kernel.run)
-    a, b = _rows(s, 1000), _rows(s, 337)
+    a, b = _rows(s, 1000, engine), _rows(s, 337, engine)
     assert a.shape == (3001, 34)
     np.testing.assert_array_equal(a, b)
 

@@ -91,11 +91,17 @@ def test_actions_that_are_not_finite_end_the_episode_alike(actions):
 def test_block_boundaries_change_nothing(monkeypatch):
     """Blocks of 5 steps (each env is observed after its next block is given): still equal to
     SyncVectorEnv, through episodes that end at a block's first step and elsewhere."""
-    import functools
+    from ioc_mujoco import env
+    from ioc_mujoco.run.engine import make_engine
+    from ioc_mujoco.run.rows import RowLayout
 
-    from ioc_mujoco.run.kernel import arms
+    def engine(s, plants, threads=None):  # the vector env's (three arms) only
+        block = 5 if len(plants) > 1 else 1000
+        return make_engine(
+            plants, [s] * len(plants), None, RowLayout.of(s.n_joints), threads=threads, block=block
+        )
 
-    monkeypatch.setattr(arms, "Arms", functools.partial(arms.Arms, block=5))
+    monkeypatch.setattr(env, "_engine", engine)
     vec, sync = _pair(AutoresetMode.NEXT_STEP, NOISY, actions="torque")
     steps = _lockstep(vec, sync, 150, action_seed=3, reset_seed=2)
     assert sum(int(a[2].sum() + a[3].sum()) for a in steps) > 0  # episodes ended on the way
@@ -103,12 +109,13 @@ def test_block_boundaries_change_nothing(monkeypatch):
 
 @pytest.mark.parametrize("model", [None, "seven_joint_arm"])
 def test_rewards_observations_and_flags_in_c_equal_numpy(model):
-    """The C outputs of a period (ioc_lock_outputs) bit for bit against env.reward and
+    """The C outputs of a period (ioc_env_outputs) bit for bit against env.reward and
     env.clip_observation, on states and observations with NaN, infinities and values beyond
     the bounds, for 2 and 7 joints (numpy sums fewer than 8 terms in index order); the flags
     and the rewards of resetting envs and of torques that are not finite."""
     from ioc_mujoco.env import FAILED_REWARD, clip_observation, reward
-    from ioc_mujoco.run.kernel.arms import DIVERGED, ENDED, RUNNING, address
+    from ioc_mujoco.run.engine import DIVERGED, ENDED, RUNNING
+    from ioc_mujoco.run.kernel.engine import address
 
     vec = TrackingVectorEnv(num_envs=9, model=model, overrides=["duration=0.01"])
     vec.reset(seed=0)
@@ -135,10 +142,10 @@ def test_rewards_observations_and_flags_in_c_equal_numpy(model):
     expected[[4, 5]], expected[7] = 0.0, FAILED_REWARD
     for given in (None, numpy_rewards):  # given: numpy's sums (n >= 8)
         rewards, obs, terminated, truncated, done, n_done = arms.outputs(
-            address(vec._high), 0.01, FAILED_REWARD, address(resetting), given
+            address(vec._period.high), 0.01, FAILED_REWARD, address(resetting), given
         )
         np.testing.assert_array_equal(rewards, expected)
-        np.testing.assert_array_equal(obs, clip_observation(arms.obs, vec._high))
+        np.testing.assert_array_equal(obs, clip_observation(arms.obs, vec._period.high))
         assert np.flatnonzero(terminated).tolist() == [1, 2, 7]
         assert np.flatnonzero(truncated).tolist() == [3]
         assert (done == terminated | truncated).all() and n_done == 4
@@ -148,7 +155,7 @@ def test_rewards_observations_and_flags_in_c_equal_numpy(model):
 
 @pytest.mark.parametrize("actions", ["normalized", "torque"])
 def test_torques_in_c_equal_numpy(actions):
-    """The C torques of the vector env's actions (ioc_lock_act) bit for bit against
+    """The C torques of the vector env's actions (ioc_env_act) bit for bit against
     env.torques, on NaN, infinities, signed zeros and values beyond the bounds, with finite,
     zero and infinite limits."""
     from ioc_mujoco.env import torques
@@ -156,8 +163,9 @@ def test_torques_in_c_equal_numpy(actions):
     vec = TrackingVectorEnv(num_envs=64, overrides=["duration=0.01"], actions=actions)
     vec.reset(seed=0)
     arms, rng = vec.arms, np.random.default_rng(5)
-    limit = arms._a["limit"]  # the context's own array
-    limit[:] = rng.choice([0.0, 0.5, 15.0, 150.0, np.inf], size=limit.shape)
+    limit = rng.choice([0.0, 0.5, 15.0, 150.0, np.inf], size=(64, 2))
+    for b in range(64):  # each arm's own array, which its ioc_arm points into
+        arms._keep[b]["limit"][:] = limit[b]
     a = rng.normal(size=(64, 2)) * 10.0 ** rng.integers(-3, 4, (64, 2))
     a.flat[rng.choice(a.size, 40, replace=False)] = rng.choice(
         [np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 150.0, -150.0], 40

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 import json
 import math
-import sys
 import threading
 import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +23,15 @@ from .logs.contacts import ContactScanner
 from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .plants import make_plant, nominal_model
-from .run import kernel, loop
+from .run import kernel
+from .run.engine import Record, StopFlag, make_engine, run_arm
 from .run.inputs import StepInputs
 from .run.metrics import RunningSummary, json_safe
 from .run.result import ARRAY_NAMES, Keeper, Result, keep_rule
+from .run.rows import RowLayout
 
 OVERWRITE_HINT = "--overwrite (overwrite=True) replaces it"
 MAX_LAG = 8  # blocks the writer thread may be behind the loop (a SIGKILL loses at most these)
-SWITCH_INTERVAL_S = 0.0005  # measured: the logged run's median time falls 11 % from 5 ms
 
 
 def resolve(
@@ -77,123 +78,142 @@ def resolve(
     return scn.with_changes(s, **changes) if changes else s
 
 
+@dataclass(frozen=True)
+class LogOptions:
+    """Where and how a run is logged: ``out=None`` writes no file.
+
+    ``mcap``, ``rrd``: write DIR/run.mcap, DIR/run.rrd. ``mcap_rate`` (Hz) decimates the MCAP
+    log (default: every step); ``rrd_rate`` (Hz) sets the rate of the Rerun recording's min/max
+    envelopes (default: every step up to ``rerun_log.FULL_RATE_S`` of simulated time, then
+    ``rerun_log.ENVELOPE_HZ``). ``spawn`` (True, or a port) opens a Rerun viewer and
+    ``connect`` (its address) reaches one; either streams the run to it, and a viewer that is
+    not there is a warning, the run going on. ``background`` writes the logs on a second
+    thread (``logs.worker``), overlapping the simulation; False writes them inline, between
+    blocks.
+    """
+
+    out: Path | None = None
+    mcap: bool = True
+    rrd: bool = True
+    mcap_rate: float | None = None
+    rrd_rate: float | None = None
+    spawn: bool | int = False
+    connect: str | None = None
+    background: bool = True
+
+
+LOG_KEYWORDS = {"mcap", "rrd", "mcap_rate", "rrd_rate", "spawn", "connect"}
+
+
+@dataclass
+class RunPlan:
+    """One run, ready: the scenario, its plant and controller, and what observes it."""
+
+    s: scn.Scenario
+    plant: object
+    controller: object
+    user: type | None  # the user's class that runs (the summary names it), None: a built-in
+    signals: list  # a user's controller's (name, size) signals
+    every: int  # rows kept: every K-th, 0 none
+    logs: LogOptions
+    observers: tuple = ()
+    stop: StopFlag | None = None
+    engine: str = "auto"
+
+    @property
+    def layout(self) -> RowLayout:
+        return RowLayout.of(self.s.n_joints, self.controller.columns())
+
+
 def simulate(
     scenario: str | Path | dict | scn.Scenario = "default",
     duration: float | None = None,
     seed: int | None = None,
     out: str | Path | None = None,
+    *,
     overrides: list[str] | dict | None = None,
-    observers: tuple[Callable, ...] = (),
-    mcap: bool = True,
-    rrd: bool = True,
-    spawn: bool | int = False,
-    connect: str | None = None,
-    stop: loop.StopFlag | None = None,
-    engine: str = "auto",
-    background_sinks: bool = True,
-    keep: str | int | None = None,
-    mcap_rate: float | None = None,
-    rrd_rate: float | None = None,
-    controller=None,
     model: str | Path | None = None,
+    controller=None,
+    keep: str | int | None = None,
+    logs: LogOptions | None = None,
+    engine: str = "auto",
+    stop: StopFlag | None = None,
+    observers: tuple[Callable, ...] = (),
     overwrite: bool = False,
+    background_sinks: bool = True,
+    **log_options,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
     DIR/run.mcap and DIR/run.rrd, under a lock on DIR (``logs.outdir``); a DIR that holds a
-    run already is refused unless ``overwrite`` (its old files are removed first).
-    ``spawn`` (True, or a port) opens a Rerun viewer and ``connect`` (its address) reaches one;
-    either streams the run to it, and a viewer that is not there is a warning, the run going
-    on. Sinks are passive: they read the loop's rows and change no number of the run.
+    run already is refused unless ``overwrite`` (its old files are removed first). How the
+    logs are written is ``logs`` (``LogOptions``), or its fields as keywords (``mcap=False``,
+    ``rrd_rate=50.0``, ``spawn=True`` ...). Sinks are passive: they read the engine's rows and
+    change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
-    The summary always covers every step, in constant memory. ``mcap_rate`` (Hz) decimates the
-    MCAP log (default: every step); ``rrd_rate`` (Hz) sets the rate of the Rerun recording's
-    min/max envelopes (default: every step up to ``rerun_log.FULL_RATE_S`` of simulated time,
-    then ``rerun_log.ENVELOPE_HZ``).
+    The summary always covers every step, in constant memory.
 
-    ``engine``: "c" the compiled loop (``kernel``), "python" the reference loop, "auto" the
-    compiled one where it applies (MuJoCo plant, built-in controllers) and builds. Both give
-    bit-identical numbers. ``controller``: any object following ``control.protocol`` (it
-    replaces ``control.kind``). ``model``: derive the scenario for that MJCF arm (``derive``),
-    ``scenario`` being its base. ``background_sinks`` writes the logs on a second thread
-    (``logs.worker``), overlapping the simulation; False writes them inline, between blocks.
+    ``engine``: "c" the C engine (``run.kernel.engine``), "python" the reference engine
+    (``run.engine.PyEngine``), "auto" the C one where it runs the arm (MuJoCo plant, a
+    built-in controller) and builds. Both give bit-identical numbers. ``controller``: any
+    object following ``control.protocol`` (it replaces ``control.kind``). ``model``: derive the
+    scenario for that MJCF arm (``derive``), ``scenario`` being its base. ``observers``: called
+    with each block of rows (``run.engine.Block``); ``stop``: a ``StopFlag`` that ends the run
+    between steps.
     """
-    if connect is not None:  # a malformed address is refused before anything is written
-        rerun_log.viewer_url(connect)
+    unknown = set(log_options) - LOG_KEYWORDS
+    if unknown:
+        raise TypeError(f"simulate() got unexpected keyword arguments {sorted(unknown)}")
+    logs = dataclasses.replace(logs or LogOptions(), background=background_sinks, **log_options)
+    if out is not None:
+        logs = dataclasses.replace(logs, out=Path(out))
+    if logs.connect is not None:  # a malformed address is refused before anything is written
+        rerun_log.viewer_url(logs.connect)
     s = resolve(scenario, duration, seed, overrides, model)
-    every = keep_rule(keep, s.steps + 1, s.n_joints)
     plant = make_plant(s)
     given = controller is not None
     controller = build_controller(s, plant, controller)
     signals = []
     if isinstance(controller, Adapter):  # its signals' names and sizes, before the sinks open
         signals = controller.learn_signals(*start_inputs(s, plant))
-    out = Path(out) if out is not None else None
-    run = functools.partial(
-        _run,
+    plan = RunPlan(
         s,
         plant,
         controller,
-        given,
+        user_class(controller.inner) if given else None,
         signals,
-        every,
-        out,
-        observers,
-        mcap,
-        rrd,
-        spawn,
-        connect,
+        0,
+        logs,
+        tuple(observers),
         stop,
         engine,
-        background_sinks,
-        mcap_rate,
-        rrd_rate,
     )
-    if out is None:
-        return run()
+    plan.every = keep_rule(keep, s.steps + 1, plan.layout.width + 2 * s.n_joints)
+    if logs.out is None:
+        return _run(plan)
     # one writer at a time, and an old run's files never left beside (or under) the new ones
-    with outdir.claim(out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
-        return run()
+    with outdir.claim(logs.out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
+        return _run(plan)
 
 
-def _run(
-    s,
-    plant,
-    controller,
-    given,
-    signals,
-    every,
-    out,
-    observers,
-    mcap,
-    rrd,
-    spawn,
-    connect,
-    stop,
-    engine,
-    background_sinks,
-    mcap_rate,
-    rrd_rate,
-) -> Result:
-    """The run of ``simulate`` once its folder is claimed: sinks, loop, summary."""
-    if out is not None:
-        check_disk(s, out, mcap, rrd, mcap_rate, rrd_rate)
-    sinks = _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals)
+def _run(plan: RunPlan) -> Result:
+    """The run of ``simulate`` once its folder is claimed: sinks, engine, summary."""
+    s, plant, controller, logs = plan.s, plan.plant, plan.controller, plan.logs
+    layout = plan.layout
+    if logs.out is not None:
+        check_disk(s, logs.out, logs.mcap, logs.rrd, logs.mcap_rate, logs.rrd_rate)
+    sinks = open_sinks(s, plant, logs, layout, plan.signals)
     workers = []
-    switch = sys.getswitchinterval()
-    running, keeper = RunningSummary(s), Keeper(every)
+    running, keeper = RunningSummary(s), Keeper(plan.every)
     # first: it hands each block's contact points on to the sinks (block.contacts)
     contacts = ContactScanner(plant.model, plant.joint_names)
-    if background_sinks and sinks:  # one writer thread, at most MAX_LAG blocks behind the loop
+    if logs.background and sinks:  # one writer thread, at most MAX_LAG blocks behind the loop
         # The summary and the kept rows are folded there too, so that between blocks the loop
         # does as little as it can while holding the GIL.
         workers = [SinkWorker([contacts, running, keeper, *sinks], max_pending=MAX_LAG)]
-        # Between blocks the loop needs the GIL back from the writers at once, not after
-        # Python's default 5 ms switch interval (a whole block of simulation).
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
     feeds = tuple(workers) if workers else (contacts, running, keeper, *sinks)
     diagnosis: list = []
     aside = None
@@ -208,16 +228,8 @@ def _run(
             aside.start()
     summary, failure = None, None
     try:
-        rec = _engine(engine, plant, controller)(
-            plant,
-            controller,
-            StepInputs(s),
-            s.steps,
-            s.plant.max_speed,
-            (*observers, *feeds),
-            stop=stop,
-            events=tuple(s.event_steps()),
-        )
+        arms = make_engine([plant], [s], [controller], layout, plan.engine)
+        rec = run_arm(arms, 0, (*plan.observers, *feeds), plan.stop)
         for worker in workers:  # the Rerun file is finished on the writer thread, meanwhile
             for sink in worker.sinks:
                 if isinstance(sink, rerun_log.RerunSink):
@@ -232,10 +244,10 @@ def _run(
             rec,
             running,
             keeper,
-            every,
+            plan.every,
             controller.resets,
             diagnosis or diagnose(s, plant),
-            user_class(controller.inner) if given else None,
+            plan.user,
             contacts,
         )
         summary = result.summary
@@ -249,7 +261,6 @@ def _run(
                 worker.drain()
             except BaseException as exc:
                 closing.append(exc)
-        sys.setswitchinterval(switch)
         for sink in sinks:  # even after an exception: the files stay readable up to it
             try:
                 sink.close(summary) if isinstance(sink, McapSink) else sink.close()  # idempotent
@@ -257,15 +268,15 @@ def _run(
                 closing.append(exc)
         if closing and failure is None:
             raise closing[0]
-    if out is not None:
-        write_summary(result, out)
+    if logs.out is not None:
+        write_summary(result, logs.out)
     return result
 
 
 def finish_run(
     s: scn.Scenario,
     plant,
-    rec: loop.Record,
+    rec: Record,
     running: RunningSummary,
     keeper: Keeper,
     every: int,
@@ -325,15 +336,14 @@ def check_disk(s: scn.Scenario, out: Path, mcap: bool, rrd: bool, mcap_rate, rrd
 
 
 def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
-    n = s.n_joints
     arrays = dict.fromkeys(ARRAY_NAMES)
     step_index = None
     if every:
-        arrays.update(keeper.arrays(n, len(rec.columns)))
+        arrays.update(keeper.arrays(rec.layout))
         step_index = arrays.pop("step_index")
         arrays["t"] = step_index * s.control.period
     kept = {0: "none", 1: "all"}.get(every, f"every {every}")
-    signal_names = tuple(rec.columns[17 * n :])
+    signals = rec.layout.group("signals").names if rec.layout.has("signals") else ()
     return Result(
         scenario=s,
         joint_names=joint_names,
@@ -346,7 +356,7 @@ def _result(s, joint_names, rec, keeper, every, resets, summary) -> Result:
         steps=max(rec.steps_done - 1, 0),
         kept=kept,
         step_index=step_index,
-        signal_names=signal_names,
+        signal_names=tuple(signals),
     )
 
 
@@ -384,24 +394,17 @@ def build_controller(s: scn.Scenario, plant, controller=None):
     return make_controller(s, plant.torque_limit, nominal, plant.joint_names, controller)
 
 
-def _engine(engine: str, plant, controller):
-    if engine not in ("auto", "c", "python"):
-        raise UserError(f"engine: must be auto, c or python, not {engine!r}")
-    if engine == "python":
-        return loop.run
-    if kernel.applies(plant, controller):
-        return kernel.run
-    if engine == "c":
-        why = kernel.why_not() or "it runs only the MuJoCo plant with the built-in controllers"
-        raise UserError(f"engine 'c' unavailable: {why}")
-    return loop.run
-
-
-def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, signals) -> list:
+def open_sinks(
+    s: scn.Scenario, plant, logs: LogOptions, layout: RowLayout, signals: list | None = None
+) -> list:
+    """The sinks of a run's logs (``logs``): the MCAP file, the Rerun recording or viewer;
+    their topics and panels follow the rows' ``layout`` (a controller's own columns)."""
     sinks: list = []
     recording_id = str(uuid.uuid4())
+    out, signals = logs.out, signals or []
+    neural = layout.has("neural")
     try:
-        if out is not None and mcap:
+        if out is not None and logs.mcap:
             sinks.append(
                 McapSink(
                     out / "run.mcap",
@@ -411,14 +414,15 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
                     plant.xml,
                     measured=s.sensor.noise_std != (0.0, 0.0),
                     recording_id=recording_id,
-                    rate=mcap_rate,
+                    rate=logs.mcap_rate,
                     assets=plant.assets,
                     passive=passive_parts(plant),
                     signals=signals,
+                    neural=neural,
                 )
             )
-        rrd_path = out / "run.rrd" if out is not None and rrd else None
-        viewers, problems = rerun_log.viewer_sinks(spawn, connect)
+        rrd_path = out / "run.rrd" if out is not None and logs.rrd else None
+        viewers, problems = rerun_log.viewer_sinks(logs.spawn, logs.connect)
         if problems:
             rest = "the run goes on" + (", writing its files" if out is not None else "")
             rerun_log.warn_viewers(problems, rest)
@@ -432,6 +436,7 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
                     viewers=viewers,
                     signals=bool(signals),
                     model=plant.model,
+                    neural=neural,
                 )
 
             sinks.append(
@@ -440,9 +445,10 @@ def _open_sinks(s, plant, out, mcap, rrd, spawn, connect, mcap_rate, rrd_rate, s
                     plant.model,
                     plant.joint_names,
                     s.control.period,
-                    rerun_log.envelope_every(s, rrd_rate),
+                    rerun_log.envelope_every(s, logs.rrd_rate),
                     signals=tuple(signal_columns(signals)),
                     rrd=rrd_path,
+                    neural=neural,
                 )
             )
     except BaseException:

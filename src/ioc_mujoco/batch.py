@@ -1,15 +1,15 @@
 """Many independent closed-loop runs at once: ``simulate_batch``.
 
-Each run is the compiled loop (``kernel``) on its own MjData; ctypes releases the GIL while a
+Each run is the engine (``run.engine``) on its own MjData; the C engine releases the GIL while a
 block runs, so a pool of threads keeps every core stepping physics. Every arm's identifier and
-controller run inside the same C loop as its physics, which is what vectorization across the
+controller run inside the same C period as its physics, which is what vectorization across the
 batch would buy in numpy, without the per-step Python overhead of a lockstep batch. Results are
 those of single runs, bit for bit (tests/test_kernel.py).
 
 With ``controller=obj``, a batched controller (``control.protocol``: ``batched = True``), the B
-arms run in lockstep instead (``run.lockstep``): the C side steps every arm one period on a
-pool of threads, then Python calls the controller once for all of them. Each result equals
-``simulate(scenario, controller=obj)`` bit for bit (tests/test_lockstep.py).
+arms run in lockstep instead (``run.engine.run_batched``): the engine steps every arm one
+period (in C, on a pool of threads), then Python calls the controller once for all of them.
+Each result equals ``simulate(scenario, controller=obj)`` bit for bit (tests/test_lockstep.py).
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from .control.registry import arm_of, instantiate, is_builtin
 from .errors import UserError
 from .logs.contacts import ContactScanner
 from .plants import make_plants
-from .run import kernel, lockstep
+from .run.engine import make_engine, run_batched
 from .run.metrics import RunningSummary
 from .run.result import Keeper, Result, keep_rule
+from .run.rows import RowLayout
 from .scenario import with_changes
 
 
@@ -77,10 +78,6 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
         )
     if not items:
         return []
-    if kernel.load() is None:
-        raise UserError(
-            f"simulate_batch: a batched controller needs the compiled kernel: {kernel.why_not()}"
-        )
     ss = [api.resolve(x) for x in items]
     for s in ss:
         if s.plant.kind != "mujoco":
@@ -96,13 +93,17 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
             )
     plants = make_plants(ss)
     arms = [arm_of(s, p.joint_names, p.torque_limit) for s, p in zip(ss, plants, strict=True)]
-    every = [keep_rule(None if keep_arrays else "none", s.steps + 1, s.n_joints) for s in ss]
+    adapter = BatchAdapter(controller, arms)
+    adapter.reset()  # its signals' names and sizes: the rows' columns
+    layout = RowLayout.of(ss[0].n_joints, adapter.columns())
+    width = layout.width + 2 * layout.n
+    every = [keep_rule(None if keep_arrays else "none", s.steps + 1, width) for s in ss]
     running = [RunningSummary(s) for s in ss]
     keepers = [Keeper(e) for e in every]
     contacts = [ContactScanner(p.model, p.joint_names) for p in plants]
-    adapter = BatchAdapter(controller, arms)
     observers = [(c, r, k) for c, r, k in zip(contacts, running, keepers, strict=True)]
-    records = lockstep.run(plants, ss, adapter, observers, threads=threads)
+    engine = make_engine(plants, ss, None, layout, threads=threads)
+    records = run_batched(engine, adapter, observers)
     cls = type(controller)
     out, diagnoses = [], []  # the diagnosis depends on the scenario, not on its seed
     for i, (s, plant, rec) in enumerate(zip(ss, plants, records, strict=True)):
@@ -151,7 +152,7 @@ def simulate_many(
     for i, item in enumerate(items):
         try:
             s = api.resolve(item)
-            cls = batched_class(s) if kernel.load() is not None else None
+            cls = batched_class(s)
         except Exception as exc:
             out[i] = exc
             continue

@@ -187,7 +187,7 @@ class _Signals:
 
 def cmd_run(args) -> int:
     from . import api
-    from .run.loop import StopFlag
+    from .run.engine import StopFlag
 
     notes: list[str] = []
     if args.bandwidth is not None and args.model is None:
@@ -708,9 +708,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Between blocks the engine needs the GIL back from the log writer thread at once, not after
+# Python's default 5 ms switch interval (a whole block of simulation): the logged run's median
+# time falls 11 % (docs: performance). The command line owns its interpreter; the library
+# sets no interpreter state.
+SWITCH_INTERVAL_S = 0.0005
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         return args.func(args)
     except UserError as exc:

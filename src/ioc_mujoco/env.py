@@ -40,13 +40,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import ENV_ID, api, register_gymnasium
-from .control.protocol import N_DIAGNOSTICS
 from .errors import UserError
 from .plants import make_plant, make_plants
-from .run.inputs import StepInputs
-from .run.kernel.arms import NEEDS_BLOCK as NEEDS_BLOCK_STATUS
-from .run.kernel.arms import address as _address
-from .run.loop import BLOCK, columns, hand_over
+from .run.engine import DIVERGED, ENDED, NEEDS_BLOCK, RUNNING, make_engine
+from .run.engine import hand_over as _hand_over
+from .run.kernel.engine import CEngine, address
+from .run.rows import RowLayout
 from .scenario import with_changes
 
 __all__ = ["ENV_ID", "TrackingEnv", "TrackingVectorEnv", "observation_bounds", "reward"]
@@ -119,6 +118,114 @@ def clip_observation(obs: np.ndarray, high: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(obs, -high), high)
 
 
+class _Period:
+    """The envs' side of a period on the engine's arms: the actions made torques and stepped,
+    then every arm's reward, bounded observation and flags. On the C engine one call each
+    (``kernel/env.c``, the same operations as the numpy code here, bit for bit); on the
+    Python engine, the numpy code itself."""
+
+    def __init__(self, arms, actions: str, limit: np.ndarray, high: np.ndarray, weight: float):
+        self.arms, self.normalized, self.limit = arms, actions == "normalized", limit
+        self.mode, self.weight = actions, weight
+        self.high = np.ascontiguousarray(high, dtype=np.float64)
+        self._high_address = address(self.high)
+        self.compiled = isinstance(arms, CEngine)
+
+    def act(self, actions: np.ndarray) -> int:
+        """Hold the actions' torques over one period on every running arm; returns how many
+        ended or used up their block."""
+        if self.compiled:
+            return self.arms.act(actions, self.normalized)
+        self.arms.u[:] = torques(actions, self.mode, self.limit)
+        return self.arms.period()
+
+    def outputs(self, resetting: np.ndarray) -> tuple:
+        """reward (B), observation (B, 4n), terminated, truncated, done (B bools), number done;
+        an arm in ``resetting`` gets reward 0 and no flags (it resets instead of stepping)."""
+        arms, n = self.arms, self.arms.n
+        rewards = None  # the same sums in C below NUMPY_PAIRWISE_SUM, in the same order
+        if not self.compiled or n >= NUMPY_PAIRWISE_SUM:
+            rewards = reward(arms.state, arms.obs[:, 2 * n :], self.weight)
+        if self.compiled:
+            return arms.outputs(
+                self._high_address, self.weight, FAILED_REWARD, address(resetting), rewards
+            )
+        terminated = ~resetting & (arms.status == DIVERGED)
+        truncated = ~resetting & (arms.status == ENDED)
+        done = terminated | truncated
+        rewards = np.where(resetting, 0.0, rewards)
+        failed = terminated & ~np.isfinite(arms.u).all(axis=1)
+        rewards = np.where(failed, FAILED_REWARD, rewards)
+        obs = clip_observation(arms.obs, self.high)
+        return rewards, obs, terminated, truncated, done, int(done.sum())
+
+
+class _Episodes:
+    """What both envs do around the engine: its arms driven by the caller (``controllers``
+    None), their blocks, and each arm's logs (one folder per episode)."""
+
+    def __init__(self, arms, out, mcap: bool, rrd: bool, folder):
+        self.arms, self.out, self._mcap, self._rrd, self._folder = arms, out, mcap, rrd, folder
+        B = arms.B
+        self._episodes = [0] * B
+        self._sinks: list[list] = [[] for _ in range(B)]
+        self._handed = np.zeros(B, bool)  # the episode's last rows handed over
+
+    def restart(self, b: int, seed: int | None = None) -> None:
+        """Arm b's next episode, from step 0 (``seed``: its new sensor noise seed)."""
+        self.finish_logs(b)
+        s = self.arms.scenarios[b]
+        changed = with_changes(s, seed=int(seed)) if seed is not None and seed != s.seed else None
+        self.arms.restart(b, changed)
+        self._handed[b] = False
+        self._open_logs(b)
+        self.arms.sense(b, b + 1)
+        if self.arms.status[b] != RUNNING:  # an episode that ends at its start (a zero duration)
+            self.settle()
+
+    def settle(self) -> None:
+        """Hand over the rows of arms that ended or used up their block; next blocks."""
+        arms = self.arms
+        for b in np.flatnonzero((arms.status != RUNNING) & ~self._handed):
+            while True:
+                if self._sinks[b]:
+                    _hand_over(
+                        self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b), arms.layout
+                    )
+                    arms.buf[b][:] = math.nan
+                if arms.status[b] != NEEDS_BLOCK:
+                    self._handed[b] = True
+                    break
+                arms.next_block(b)
+                if not arms.sense(b, b + 1):  # its block's first step, observed
+                    break
+
+    def _open_logs(self, b: int) -> None:
+        if self.out is None:
+            return
+        folder = self._folder(b, self._episodes[b])
+        self._episodes[b] += 1
+        s, plant = self.arms.scenarios[b], self.arms.plants[b]
+        api.check_disk(s, folder, self._mcap, self._rrd, None, None)
+        logs = api.LogOptions(out=folder, mcap=self._mcap, rrd=self._rrd)
+        self._sinks[b] = api.open_sinks(s, plant, logs, self.arms.layout)
+
+    def finish_logs(self, b: int) -> None:
+        """An episode cut short (reset or close before its end) keeps its complete rows."""
+        arms = self.arms
+        if self._sinks[b] and arms.feed[b] is not None and not self._handed[b]:
+            _hand_over(self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b), arms.layout)
+        for sink in self._sinks[b]:
+            sink.close()
+        self._sinks[b] = []
+
+
+def _engine(scenario, plants: list, threads: int | None = None):
+    """The engine of an env's arms: the C one where it builds, else the Python one."""
+    layout = RowLayout.of(scenario.n_joints)
+    return make_engine(plants, [scenario] * len(plants), None, layout, threads=threads)
+
+
 class TrackingEnv(gym.Env):
     """Track the scenario's references with torques chosen step by step (see the module)."""
 
@@ -144,126 +251,52 @@ class TrackingEnv(gym.Env):
         self.action_space, self.observation_space, self._limit = spaces_of(
             self.scenario, self.plant.torque_limit, actions
         )
-        self._high = self.observation_space.high
         self.out = Path(out) if out is not None else None
-        self._mcap, self._rrd = mcap, rrd
-        self._episode = 0
-        self._sinks: list = []
-        self._cols = columns(n)
-        self._pad = [math.nan] * (N_DIAGNOSTICS * n)
-        self._k = 0
-        self._feed = None  # the current block's inputs; None until reset()
+        self.arms = _engine(self.scenario, [self.plant], threads=1)
+        self._period = _Period(
+            self.arms, actions, self._limit, self.observation_space.high, self.velocity_weight
+        )
+        folder = lambda b, e: self.out if e == 0 else self.out / f"episode-{e}"  # noqa: E731
+        self._episodes = _Episodes(self.arms, self.out, mcap, rrd, folder)
+        self._not_resetting = np.zeros(1, bool)
+        self._started = False
 
     # ------------------------------------------------------------------ Gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._finish_logs()
-        s = self.scenario
-        if seed is not None and seed != s.seed:  # the sensor noise follows the episode's seed
-            s = self.scenario = with_changes(s, seed=int(seed))
-        self._inputs = StepInputs(s)
-        self._events = dict(s.event_steps())
-        self.plant.reset()
-        self._k = 0
-        self._buf = np.full((BLOCK, len(self._cols)), math.nan)
-        self._feed = self._inputs.block(0, min(BLOCK, s.steps + 1))
-        self._ended = False
-        self._open_logs()
-        return self._observe(), {"t": 0.0, "step": 0}
+        self._episodes.restart(0, seed)
+        self.scenario = self.arms.scenarios[0]
+        self._started = True
+        obs = clip_observation(self.arms.obs, self._period.high)[0]
+        return obs, {"t": 0.0, "step": 0}
 
     def step(self, action):
-        if self._feed is None:
+        if not self._started:
             raise RuntimeError("TrackingEnv: call reset() before step()")
-        s, k = self.scenario, self._k
-        u = torques(np.asarray(action, dtype=np.float64).reshape(self.n), self.actions, self._limit)
-        q, dq = self.plant.state()
-        u = u.tolist()
-        self._row(k, q + dq + self._pad + u)
-        if not all(map(math.isfinite, u)):  # diverged, as in simulate: the arm is not stepped
-            self._flush(k + 1)
-            self._ended = True
-            return (
-                self._observe(),
-                FAILED_REWARD,
-                True,
-                False,
-                {"t": k * s.control.period, "step": k},
+        arms = self.arms
+        if arms.status[0] != RUNNING:
+            raise RuntimeError(
+                "TrackingEnv: the episode has ended (terminated or truncated); "
+                "call reset() before step()"
             )
-        i = k - self._feed.lo
-        if self._feed.disturbance is not None:
-            self.plant.external_torque(self._feed.disturbance[i].tolist())
-        self.plant.step(u)
-        self._k = k = k + 1
-        if k in self._events:
-            self.plant.apply_event(self._events.pop(k))
-        if k >= self._feed.hi and k <= s.steps:
-            self._next_block()
-        q, dq = (np.array(v) for v in self.plant.state())
-        qr, dqr = self._feed.q_ref[k - self._feed.lo], self._feed.dq_ref[k - self._feed.lo]
-        r = float(reward(np.concatenate([q, dq]), np.concatenate([qr, dqr]), self.velocity_weight))
-        diverged = not (np.all(np.isfinite(q)) and np.all(np.abs(dq) <= s.plant.max_speed))
-        truncated = k >= s.steps and not diverged
-        if diverged or truncated:  # the final state, with no torque, as the loop logs it
-            self._row(k, q.tolist() + dq.tolist() + self._pad + [math.nan] * self.n)
-            self._flush(k + 1)
-            self._ended = True
-        return self._observe(), r, diverged, truncated, {"t": k * s.control.period, "step": k}
+        a = np.ascontiguousarray(action, dtype=np.float64).reshape(1, self.n)
+        if self._period.act(a):
+            self._episodes.settle()
+        r, obs, terminated, truncated, _, _ = self._period.outputs(self._not_resetting)
+        k = int(arms.k[0])
+        info = {"t": k * self.scenario.control.period, "step": k}
+        return obs[0], float(r[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def close(self) -> None:
-        self._finish_logs()
+        self._episodes.finish_logs(0)
+        self.arms.close()
         super().close()
-
-    # ------------------------------------------------------------------ internals
-
-    def _observe(self) -> np.ndarray:
-        q, dq = (np.array(v) for v in self.plant.state())
-        i = self._k - self._feed.lo
-        if self._feed.noise is not None and i < len(self._feed.noise[0]):
-            q, dq = q + self._feed.noise[0][i], dq + self._feed.noise[1][i]
-        obs = np.concatenate([q, dq, self._feed.q_ref[i], self._feed.dq_ref[i]])
-        return clip_observation(obs, self._high)
-
-    def _row(self, k: int, row: list[float]) -> None:
-        i = k - self._feed.lo
-        if 0 <= i < len(self._buf):
-            self._buf[i] = row
-
-    def _next_block(self) -> None:
-        lo = self._feed.hi
-        self._flush(lo)
-        hi = min(lo + BLOCK, self.scenario.steps + 1)
-        self._feed = self._inputs.block(lo, max(hi, lo + 1))
-
-    def _flush(self, done: int) -> None:
-        if self._sinks and self._feed is not None:
-            hand_over(self._sinks, self._buf, self._feed, done)
-            self._buf[:] = math.nan
-
-    def _open_logs(self) -> None:
-        if self.out is None:
-            return
-        folder = self.out if self._episode == 0 else self.out / f"episode-{self._episode}"
-        self._episode += 1
-        s = self.scenario
-        api.check_disk(s, folder, self._mcap, self._rrd, None, None)
-        self._sinks = api._open_sinks(
-            s, self.plant, folder, self._mcap, self._rrd, False, None, None, None, []
-        )
-
-    def _finish_logs(self) -> None:
-        """An episode cut short (reset or close before its end) keeps its complete rows."""
-        if self._sinks and self._feed is not None and not self._ended:
-            hand_over(self._sinks, self._buf, self._feed, self._k)
-        for sink in self._sinks:
-            sink.close()
-        self._sinks = []
-        self._feed = None
 
 
 class TrackingVectorEnv(VectorEnv):
-    """B copies of ``TrackingEnv`` stepped together in C (``run.kernel.arms``): one call into
-    the compiled side per step for all of them, the physics on a pool of threads.
+    """B copies of ``TrackingEnv`` stepped together by the engine (in C where it builds): one
+    call into the compiled side per step for all of them, the physics on a pool of threads.
 
     Autoreset follows Gymnasium's ``AutoresetMode`` (``metadata["autoreset_mode"]``): NEXT_STEP
     by default (the step after an episode ends resets that env, ignoring its action, with
@@ -290,36 +323,34 @@ class TrackingVectorEnv(VectorEnv):
         threads: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ):
-        from .run.kernel import load, why_not
-        from .run.kernel.arms import Arms
-
         if not isinstance(num_envs, int) or num_envs < 1:
             raise UserError(f"env: num_envs must be a positive integer, not {num_envs!r}")
-        if load() is None:
-            raise UserError(f"env: TrackingVectorEnv needs the compiled kernel: {why_not()}")
         s = api.resolve(scenario, overrides=overrides, model=model)
         if s.plant.kind != "mujoco":
             raise UserError("env: TrackingVectorEnv runs the MuJoCo plant only")
         self.scenario, self.num_envs, self.n = s, num_envs, s.n_joints
         plants = make_plants([s] * num_envs)
-        self.arms = Arms(plants, [s] * num_envs, threads=threads)
+        self.arms = _engine(s, plants, threads)
         self.single_action_space, self.single_observation_space, self._limit = spaces_of(
             s, plants[0].torque_limit, actions
         )
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._high = np.ascontiguousarray(self.single_observation_space.high, dtype=np.float64)
         self.actions, self.velocity_weight = actions, float(velocity_weight)
+        self._period = _Period(
+            self.arms,
+            actions,
+            self._limit,
+            self.single_observation_space.high,
+            self.velocity_weight,
+        )
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.out = Path(out) if out is not None else None
-        self._mcap, self._rrd = mcap, rrd
-        self._episodes = [0] * num_envs
-        self._sinks: list[list] = [[] for _ in range(num_envs)]
-        self._handed = np.zeros(num_envs, bool)  # the episode's last rows handed over
+        folder = lambda b, e: self.out / f"env-{b}" / (f"episode-{e}" if e else "")  # noqa: E731
+        self._episodes = _Episodes(self.arms, self.out, mcap, rrd, folder)
         self._autoreset = np.zeros(num_envs, bool)
         self._resetting = 0  # how many envs _autoreset holds
-        self._high_address = _address(self._high)
         self._started = False
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -338,7 +369,7 @@ class TrackingVectorEnv(VectorEnv):
         if options and "reset_mask" in options:
             mask = np.asarray(options["reset_mask"], dtype=bool).reshape(B)
         for b in np.flatnonzero(mask):
-            self._restart(int(b), seeds[b])
+            self._episodes.restart(int(b), seeds[b])
         self._autoreset[mask] = False
         self._resetting = int(self._autoreset.sum())
         self._started = True
@@ -347,20 +378,15 @@ class TrackingVectorEnv(VectorEnv):
     def step(self, actions):
         if not self._started:
             raise RuntimeError("TrackingVectorEnv: call reset() before step()")
-        arms, B = self.arms, self.num_envs
+        B = self.num_envs
         a = np.ascontiguousarray(actions, dtype=np.float64).reshape(B, self.n)
         resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping
-        if arms.act(a, self.actions == "normalized"):  # torques as env.torques gives them
-            self._settle()
+        if self._period.act(a):  # torques as env.torques gives them
+            self._episodes.settle()
         if self._resetting:
             for b in np.flatnonzero(resetting):
-                self._restart(int(b))
-        rewards = None  # the same sums in C below NUMPY_PAIRWISE_SUM, in the same order
-        if self.n >= NUMPY_PAIRWISE_SUM:
-            rewards = reward(arms.state, arms.obs[:, 2 * self.n :], self.velocity_weight)
-        rewards, obs, terminated, truncated, done, n_done = arms.outputs(
-            self._high_address, self.velocity_weight, FAILED_REWARD, _address(resetting), rewards
-        )
+                self._episodes.restart(int(b))
+        rewards, obs, terminated, truncated, done, n_done = self._period.outputs(resetting)
         infos = self._infos()
         if self.autoreset_mode == AutoresetMode.SAME_STEP and n_done:
             final_obs = obs
@@ -368,7 +394,7 @@ class TrackingVectorEnv(VectorEnv):
                 infos = self._add_info(
                     infos, {"final_obs": final_obs[b], "final_info": self._info(b)}, int(b)
                 )
-                self._restart(int(b))
+                self._episodes.restart(int(b))
             infos.update(self._infos())
             obs = self._observations()
         elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
@@ -377,13 +403,13 @@ class TrackingVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs) -> None:
         for b in range(self.num_envs):
-            self._finish_logs(b)
+            self._episodes.finish_logs(b)
         self.arms.close()
 
     # ------------------------------------------------------------------ internals
 
     def _observations(self) -> np.ndarray:
-        return clip_observation(self.arms.obs, self._high)
+        return clip_observation(self.arms.obs, self._period.high)
 
     def _infos(self) -> dict:
         k, ones = self.arms.k.copy(), np.ones(self.num_envs, bool)
@@ -392,55 +418,6 @@ class TrackingVectorEnv(VectorEnv):
     def _info(self, b: int) -> dict:
         k = int(self.arms.k[b])
         return {"t": k * self.scenario.control.period, "step": k}
-
-    def _restart(self, b: int, seed: int | None = None) -> None:
-        """Env b's next episode, from step 0 (``seed``: its new sensor noise seed)."""
-        self._finish_logs(b)
-        s = self.arms.scenarios[b]
-        changed = with_changes(s, seed=int(seed)) if seed is not None and seed != s.seed else None
-        self.arms.restart(b, changed)
-        self._handed[b] = False
-        self._open_logs(b)
-        self.arms.observe(b, b + 1)
-        if self.arms.status[b] != 0:  # an episode that ends at its start (a zero duration)
-            self._settle()
-
-    def _settle(self) -> None:
-        """Hand over the rows of envs that ended or used up their block; next blocks."""
-        arms = self.arms
-        for b in np.flatnonzero((arms.status != 0) & ~self._handed):
-            while True:
-                if self._sinks[b]:
-                    hand_over(self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b))
-                    arms.buf[b][:] = math.nan
-                if arms.status[b] != NEEDS_BLOCK_STATUS:
-                    self._handed[b] = True
-                    break
-                arms.next_block(b)
-                if not arms.observe(b, b + 1):  # its block's first step, observed
-                    break
-
-    def _open_logs(self, b: int) -> None:
-        if self.out is None:
-            return
-        folder = self.out / f"env-{b}"
-        if self._episodes[b]:
-            folder = folder / f"episode-{self._episodes[b]}"
-        self._episodes[b] += 1
-        s, plant = self.arms.scenarios[b], self.arms.plants[b]
-        api.check_disk(s, folder, self._mcap, self._rrd, None, None)
-        self._sinks[b] = api._open_sinks(
-            s, plant, folder, self._mcap, self._rrd, False, None, None, None, []
-        )
-
-    def _finish_logs(self, b: int) -> None:
-        """An episode cut short (reset or close before its end) keeps its complete rows."""
-        arms = self.arms
-        if self._sinks[b] and arms.feed[b] is not None and not self._handed[b]:
-            hand_over(self._sinks[b], arms.buf[b], arms.feed[b], arms.rows_done(b))
-        for sink in self._sinks[b]:
-            sink.close()
-        self._sinks[b] = []
 
 
 register_gymnasium()  # (done by ``import ioc_mujoco`` already, unless it failed there)

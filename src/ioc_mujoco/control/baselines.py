@@ -8,10 +8,10 @@
   analytic regressor; its parameter estimates start at the nominal model's values and adapt
   on-line.
 
-All of them fill the identifier and cost columns of a row with NaN (they have neither) and clip
+None of them writes columns of its own into a run's rows (``columns()`` is empty); all clip
 their torque to the actuator limits. Model-based baselines receive their nominal model when built
 (``nominal``, a compiled ``mujoco.MjModel`` without the scenario's perturbations), so that they
-suffer from the perturbations as a real model-based controller would. ``kernel/loop.c``
+suffer from the perturbations as a real model-based controller would. ``kernel/controllers.c``
 transcribes each ``step`` operation by operation (the tests compare them bit for bit).
 """
 
@@ -36,7 +36,7 @@ def _clip(u: float, lim: float) -> float:
 
 
 class _Baseline(Builtin):
-    """What the baselines share: torque limits, and NaN in the identifier and cost columns."""
+    """What the baselines share: torque limits, and no columns of their own."""
 
     needs_nominal = False
 
@@ -45,7 +45,6 @@ class _Baseline(Builtin):
         self.period = scenario.control.period
         self.limit = [float(x) for x in torque_limit]
         self.resets = [0] * (2 * self.n)  # no EKF, so never a covariance reset
-        self._pad = [math.nan] * (14 * self.n)
         self.kp = list(scenario.control.kp)
         self.kd = list(scenario.control.kd)
 
@@ -53,7 +52,7 @@ class _Baseline(Builtin):
         pass
 
     def observe(self, q, dq, row) -> None:
-        row += self._pad
+        """The last state of a run: nothing to learn from it, no columns of its own."""
 
 
 class PD(_Baseline):
@@ -65,7 +64,6 @@ class PD(_Baseline):
             _clip(self.kp[i] * (rq[i] - q[i]) + self.kd[i] * (rdq[i] - dq[i]), self.limit[i])
             for i in range(self.n)
         ]
-        row += self._pad
         return u
 
 
@@ -94,7 +92,6 @@ class PID(_Baseline):
             if raw == v or (raw > v and e < 0.0) or (raw < v and e > 0.0):
                 self.integ[i] = self.integ[i] + self.period * e
             u.append(v)
-        row += self._pad
         return u
 
 
@@ -143,7 +140,6 @@ class ComputedTorque(_Baseline):
             mujoco.mj_inverse(self.model, d)
             tau = d.qfrc_inverse[list(lay.dof_adr)]
         u = [_clip(float(v), lim) for v, lim in zip(tau, self.limit, strict=True)]
-        row += self._pad
         return u
 
 
@@ -203,7 +199,6 @@ class SlotineLi(_Baseline):
         t2 = t2 - self.kd[1] * s2
         T, g = self.period, self.gain
         self.theta = [th[j] - T * g[j] * (y1[j] * s1 + y2[j] * s2) for j in range(N_THETA)]
-        row += self._pad
         return [_clip(t1, self.limit[0]), _clip(t2, self.limit[1])]
 
 

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from ..columns import Columns
 from ..paper.ekf import bound_trace, ekf_update
 from ..paper.inverse_optimal import LAW_GAINS, control, cost_terms, pbar
 from ..paper.rhonn import sigmoid
@@ -30,8 +31,6 @@ COLUMNS = DIAGNOSTICS
 
 class InverseOptimalNeural(Builtin):
     """RHONN + EKF identifier feeding the inverse optimal tracking law, one subsystem per joint."""
-
-    columns = COLUMNS
 
     def __init__(self, scenario: Scenario, torque_limit: tuple[float, ...]):
         idf, ctl = scenario.identifier, scenario.control
@@ -153,9 +152,36 @@ class InverseOptimalNeural(Builtin):
         self._identify(q, dq, row)
         row += [math.nan] * (4 * self.n)
 
+    def columns(self) -> Columns:
+        """Its diagnostics in each row: ``column_names``, read back by ``split_columns``."""
+        return neural_columns(self.n)
+
 
 def column_names(n: int) -> list[str]:
     """Names of the controller's row columns, in the order ``step`` appends them."""
     ident = [f"{c}[{i}]" for i in range(n) for c in COLUMNS[:10]]
     cost = [f"{c}[{i}]" for i in range(n) for c in COLUMNS[10:]]
     return ident + cost
+
+
+def split_columns(part: np.ndarray) -> dict[str, np.ndarray]:
+    """The controller's columns of S rows (S, 14 n) as a Result's arrays: per joint the
+    identifier's x̂, error and trace P per neuron (S, n, 2), its weights (S, n, 2, 2) and
+    Theorem 1's terms V, dV, y'u, l (S, n)."""
+    s, n = len(part), part.shape[1] // len(COLUMNS)
+    ident = part[:, : 10 * n].reshape(s, n, 10)
+    cost = part[:, 10 * n :].reshape(s, n, 4)
+    return {
+        "xhat": ident[:, :, 0:2],
+        "ident_error": ident[:, :, 2:4],
+        "weights": ident[:, :, 4:8].reshape(s, n, 2, 2),
+        "ptrace": ident[:, :, 8:10],
+        "V": cost[:, :, 0],
+        "dV": cost[:, :, 1],
+        "yu": cost[:, :, 2],
+        "l": cost[:, :, 3],
+    }
+
+
+def neural_columns(n: int) -> Columns:
+    return Columns("neural", tuple(column_names(n)), split_columns)

@@ -42,6 +42,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..columns import Columns
 from ..errors import UserError
 
 # The neural controller's diagnostic columns per joint (NaN in every other controller's rows)
@@ -117,6 +118,10 @@ class Builtin:
     def _restart(self) -> None:  # the controller's own state; see each class
         pass
 
+    def columns(self) -> Columns:
+        """The columns it writes into each row after the torques (none by default)."""
+        return Columns("controller")
+
     def __call__(self, t, q, dq, q_ref, dq_ref) -> list[float]:
         q, dq = [float(x) for x in q], [float(x) for x in dq]
         rq, rdq = [float(x) for x in q_ref], [float(x) for x in dq_ref]
@@ -171,9 +176,8 @@ def signal_columns(layout: list[tuple[str, int]]) -> list[str]:
 class Adapter:
     """A protocol controller in the loop's internal interface.
 
-    Its rows carry NaN in the neural diagnostics and, after the torques, its signals
-    (``extra_columns``, known after ``learn_signals``). The torques are clipped to the limits,
-    as the built-ins clip theirs.
+    Its rows carry, after the torques, its signals (``extra_columns``, known after
+    ``learn_signals``). The torques are clipped to the limits, as the built-ins clip theirs.
     """
 
     def __init__(self, controller, arm: Arm):
@@ -181,7 +185,6 @@ class Adapter:
         self.n, self.period = arm.n_joints, arm.period
         self.limit = [float(x) for x in arm.torque_limit]
         self.resets = [0] * (2 * self.n)
-        self._pad = [math.nan] * (N_DIAGNOSTICS * self.n)
         self._name = user_class(controller).__name__
         self._signals = callable(getattr(controller, "signals", None))
         # None until the first call's signals() fixes the names and sizes
@@ -256,15 +259,19 @@ class Adapter:
         if self._signals:
             self.extra = self._read_signals(t)
         self.k += 1
-        row += self._pad
+        row += self.extra
         return [
             -lim if v < -lim else (lim if v > lim else v)
             for v, lim in zip(torques, self.limit, strict=True)
         ]
 
     def observe(self, q, dq, row) -> None:
-        row += self._pad
         self.extra = [math.nan] * len(self.extra_columns)
+        row += self.extra
+
+    def columns(self) -> Columns:
+        """Its signals, one column each (``extra_columns``), read back as ``signals``."""
+        return Columns("signals", tuple(self.extra_columns))
 
 
 def user_class(controller) -> type:
@@ -337,6 +344,10 @@ class BatchAdapter:
         except Exception as exc:
             raise self._fail(f"reset raised {type(exc).__name__}: {exc}") from exc
         self.extra_columns = signal_columns(self.signal_layout)
+
+    def columns(self) -> Columns:
+        """Its signals, one column each (``extra_columns``), read back as ``signals``."""
+        return Columns("signals", tuple(self.extra_columns))
 
     def __call__(
         self, k: int, t: float, obs: np.ndarray, u_out: np.ndarray, extra_out: np.ndarray

@@ -41,7 +41,7 @@ from .mcap_sink import (
     SUMMARY_METADATA,
 )
 from .mcap_writer import METADATA_CRC, message_dtype, metadata_crc
-from .topics import CONTACTS_TOPIC, MEASUREMENT, TF_TOPIC, TOPICS, Topic
+from .topics import ARM_TOPICS, CONTACTS_TOPIC, MEASUREMENT, NEURAL_TOPICS, TF_TOPIC, TOPICS, Topic
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -540,14 +540,20 @@ def _signals(meta: dict, channels, steps: np.ndarray, arrays: dict, counts: dict
 
 
 def require_topics(log: RunLog) -> RunLog:
-    """The log, if it has every topic a replay or a figure draws; a LogError otherwise.
+    """The log, if it has every topic a replay or a figure draws; a LogError otherwise: the
+    arm's, and the neural controller's all or none (a run of another controller has none).
 
     A topic registered without messages (a file torn after its first chunks) reads as NaN
     rows and passes: replay and plot recover such a file alike.
     """
-    missing = [
-        t.name for t in TOPICS if any(name not in log.arrays for name, _ in t.fields.values())
-    ]
+
+    def absent(topics):
+        return [
+            t.name for t in topics if any(name not in log.arrays for name, _ in t.fields.values())
+        ]
+
+    neural = absent(NEURAL_TOPICS)
+    missing = absent(ARM_TOPICS) + (neural if len(neural) < len(NEURAL_TOPICS) else [])
     if missing:
         raise LogError(f"{log.path}: ioc-mujoco log without topics {', '.join(missing)}")
     return log

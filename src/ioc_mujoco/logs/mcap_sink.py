@@ -16,11 +16,12 @@ from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
 from .outdir import LogWriteError, commit, partial
 from .topics import (
+    ARM_TOPICS,
     CONTACTS_TOPIC,
     MEASUREMENT,
+    NEURAL_TOPICS,
     TF_EVERY,
     TF_TOPIC,
-    TOPICS,
     Topic,
     field_values,
     steps_per_sample,
@@ -51,7 +52,8 @@ def versions() -> dict[str, str]:
 
 
 class McapSink:
-    """Writes every topic of ``topics.TOPICS`` plus /tf, the scenario and the simulated MJCF.
+    """Writes the run's topics (``topics.ARM_TOPICS``; the neural controller's
+    ``NEURAL_TOPICS`` where it ran, ``neural``), /tf, the scenario and the simulated MJCF.
 
     Called with each block of steps (``loop.Block``); ``close`` writes the summary metadata
     and the file's index. The plant is never touched: poses come from a private MjData.
@@ -72,8 +74,10 @@ class McapSink:
         assets: dict[str, bytes] | None = None,
         passive: dict[str, list[str]] | None = None,
         signals: list[tuple[str, int]] | None = None,
+        neural: bool = True,
     ):
         self.path = Path(path)
+        self.neural = neural
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # written as run.mcap.partial, renamed by close(): the name appears once it is whole
         self._file = open(partial(self.path), "wb")  # noqa: SIM115 - closed in close()
@@ -123,7 +127,8 @@ class McapSink:
             m: self.w.register_schema(f"{schema.PACKAGE}.{m}", ioc_schema) for m in schema.MESSAGES
         }
         self.topics: list[tuple[Topic, int, schema.TopicLayout]] = []
-        for topic in TOPICS + ((MEASUREMENT,) if measured else ()):
+        topics = ARM_TOPICS + (NEURAL_TOPICS if self.neural else ())
+        for topic in topics + ((MEASUREMENT,) if measured else ()):
             names = joint_names if topic.message == "JointState" else ()
             layout = schema.TopicLayout(topic.message, self.n, names)
             self.topics.append(
@@ -215,7 +220,8 @@ class McapSink:
             self.w.write_block(self.contacts_channel, records, times, flush=False)
 
     def _write(self, arrays: dict, steps: np.ndarray) -> None:
-        arrays["held"] = arrays["l"] >= 0
+        if self.neural:
+            arrays["held"] = arrays["l"] >= 0
         controlled = ~np.isnan(arrays["u"][:, 0])
         for topic, channel, layout in self.topics:
             mask = controlled if topic.controlled_only else slice(None)

@@ -132,10 +132,29 @@ def view_of(model: mujoco.MjModel | None) -> tuple[list[float], list[float]]:
 
 
 def blueprint(
-    joint_names: tuple[str, ...], signals: bool = False, eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0))
+    joint_names: tuple[str, ...],
+    signals: bool = False,
+    eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0)),
+    neural: bool = True,
 ) -> rrb.Blueprint:
-    """3D arm and torques on the left, Fig. 1 per joint in the middle, identifier on the right."""
+    """3D arm and torques on the left, Fig. 1 per joint in the middle, the controller's own
+    signals on the right: the neural identifier's and Theorem 1's where it ran (``neural``),
+    a user's controller's signals."""
     eye = rrb.EyeControls3D(position=list(eye[0]), look_target=list(eye[1]), eye_up=[0, 0, 1])
+    title = "q_ref, q, neural x̂ (Fig. 1)" if neural else "q_ref, q"
+    right = []
+    if neural:
+        right = [
+            rrb.Tabs(
+                _series("identification error", "/identifier/error"),
+                _series("weights", "/identifier/weights"),
+                *([_series("controller signals", "/controller/signals")] if signals else []),
+            ),
+            _series("V (control Lyapunov function)", "/controller/V"),
+            _series("l(x): (10) holds where ≥ 0", "/controller/l"),
+        ]
+    elif signals:
+        right = [_series("controller signals", "/controller/signals")]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -144,22 +163,11 @@ def blueprint(
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                *[
-                    _series(f"{j}: q_ref, q, neural x̂ (Fig. 1)", f"/tracking/{j}")
-                    for j in joint_names
-                ],
+                *[_series(f"{j}: {title}", f"/tracking/{j}") for j in joint_names],
                 _series("tracking error q - q_ref (rad)", "/tracking_error"),
             ),
-            rrb.Vertical(
-                rrb.Tabs(
-                    _series("identification error", "/identifier/error"),
-                    _series("weights", "/identifier/weights"),
-                    *([_series("controller signals", "/controller/signals")] if signals else []),
-                ),
-                _series("V (control Lyapunov function)", "/controller/V"),
-                _series("l(x): (10) holds where ≥ 0", "/controller/l"),
-            ),
-            column_shares=[2, 2, 1.5],
+            *([rrb.Vertical(*right)] if right else []),
+            column_shares=[2, 2, 1.5] if right else [2, 2],
         ),
         rrb.TimePanel(timeline="sim_time", state="collapsed"),
         collapse_panels=True,
@@ -291,6 +299,7 @@ def open_stream(
     viewers: list | tuple = (),
     signals: bool = False,
     model: mujoco.MjModel | None = None,
+    neural: bool = True,
 ) -> rr.RecordingStream:
     """A recording stream to an .rrd file and/or viewers (``viewer_sinks``), with the default
     blueprint.
@@ -308,7 +317,7 @@ def open_stream(
             raise LogWriteError(f"cannot write {rrd}: {exc.strerror or exc}") from None
         sinks.insert(0, rr.FileSink(str(partial(rrd))))
     if sinks:
-        view = blueprint(joint_names, signals, view_of(model))
+        view = blueprint(joint_names, signals, view_of(model), neural)
         bounded(lambda: stream.set_sinks(*sinks, default_blueprint=view), rrd)
     return stream
 
@@ -438,9 +447,11 @@ class RerunLogger:
         period: float,
         every: int = 1,
         signals: tuple[str, ...] = (),
+        neural: bool = True,
     ):
         self.stream = stream
         self.signals = tuple(signals)  # a protocol controller's signal columns
+        self.neural = neural  # the neural controller's identifier and cost terms are logged
         self.joints = tuple(joints)
         self.period_ns = int(round(period * 1e9))
         self.every = every  # > 1: per-bucket min/max envelopes of that many steps
@@ -493,17 +504,16 @@ class RerunLogger:
         """
         joints, colours = self.joints, [PALETTE[i % len(PALETTE)] for i in range(len(self.joints))]
         out = []
+        tracked = TRACKING if self.neural else TRACKING[:2]
         for i, j in enumerate(joints):  # Fig. 1: one entity per joint, three series
-            out.append(
-                (
-                    f"tracking/{j}",
-                    list(TRACKING),
-                    TRACKING_COLOURS,
-                    lambda a, i=i: np.stack(
-                        [a["q_ref"][:, i], a["q"][:, i], a["xhat"][:, i, 0]], axis=1
-                    ),
-                    False,
+            if self.neural:
+                values = lambda a, i=i: np.stack(  # noqa: E731
+                    [a["q_ref"][:, i], a["q"][:, i], a["xhat"][:, i, 0]], axis=1
                 )
+            else:
+                values = lambda a, i=i: np.stack([a["q_ref"][:, i], a["q"][:, i]], axis=1)  # noqa: E731
+            out.append(
+                (f"tracking/{j}", list(tracked), TRACKING_COLOURS[: len(tracked)], values, False)
             )
         flat = lambda key: lambda a: a[key].reshape(len(a[key]), -1)  # noqa: E731
         out += [
@@ -515,6 +525,12 @@ class RerunLogger:
                 False,
             ),
             ("torque", [f"u {j}" for j in joints], colours, flat("u"), True),
+        ]
+        if not self.neural:
+            if self.signals:
+                out.append(("controller/signals", list(self.signals), None, flat("signals"), True))
+            return out
+        out += [
             (
                 "identifier/error",
                 [f"{j} e{k}" for j in joints for k in (1, 2)],
@@ -662,9 +678,12 @@ class RerunSink:
         flush_steps: int | None = None,
         signals: tuple[str, ...] = (),
         rrd: Path | None = None,
+        neural: bool = True,
     ):
         self.rrd = rrd  # the file the stream writes, checked and named by close()
-        self._open = lambda: RerunLogger(open_stream(), model, joint_names, period, every, signals)
+        self._open = lambda: RerunLogger(
+            open_stream(), model, joint_names, period, every, signals, neural
+        )
         self.logger: RerunLogger | None = None
         self._failed: LogWriteError | None = None  # an open that failed is not tried again
         self.every = every

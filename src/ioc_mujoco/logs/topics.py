@@ -36,13 +36,17 @@ class Topic:
     controlled_only: bool = False  # only rows where a torque was applied (not the final state)
 
 
-TOPICS: tuple[Topic, ...] = (
+# Every run's topics: the plant's state with the commanded torque, and the reference
+ARM_TOPICS: tuple[Topic, ...] = (
     Topic(
         "/arm/joint_state",
         "JointState",
         {"position": ("q", ()), "velocity": ("dq", ()), "effort": ("u", ())},
     ),
     Topic("/arm/reference", "JointPair", {"position": ("q_ref", ()), "velocity": ("dq_ref", ())}),
+)
+# The neural controller's own columns (control.neural): its identifier and Theorem 1's terms
+NEURAL_TOPICS: tuple[Topic, ...] = (
     Topic(
         "/identifier/prediction",
         "JointPair",
@@ -76,6 +80,7 @@ TOPICS: tuple[Topic, ...] = (
         controlled_only=True,
     ),
 )
+TOPICS = ARM_TOPICS + NEURAL_TOPICS
 
 MEASUREMENT = Topic(
     "/arm/measurement", "JointPair", {"position": ("q_meas", ()), "velocity": ("dq_meas", ())}

@@ -45,9 +45,11 @@ class RunningSummary:
         self.rows = 0
 
     def __call__(self, block) -> None:
-        n, rows = self.n, block.rows
+        n, rows, lay = self.n, block.rows, block.layout
         count = block.hi - block.lo
         err = rows[:, :n] - block.inputs.q_ref[:count]
+        # the neural controller's columns (an identifier, and Theorem 1's l), where it ran
+        c0 = lay.start("neural") if lay.has("neural") else None
         # the window as a slice of the block (it is one interval of steps)
         first = max(0, int(np.ceil(self.start / self.period - 1e-9)) - block.lo)
         last = min(count, int(np.floor(self.end / self.period + 1e-9)) - block.lo + 1)
@@ -55,20 +57,22 @@ class RunningSummary:
             e = err[first:last]
             self.err_sq += np.einsum("ij,ij->j", e, e)
             self.err_max = np.maximum(self.err_max, np.abs(e).max(axis=0))
-            ie = rows[first:last, 2 * n + 2 : 12 * n : 10]  # each joint's position-neuron error
-            self.ident_sq += np.einsum("ij,ij->j", ie, ie)
+            if c0 is not None:  # each joint's position-neuron error
+                ie = rows[first:last, c0 + 2 : c0 + 10 * n : 10]
+                self.ident_sq += np.einsum("ij,ij->j", ie, ie)
+            else:  # no identifier: no identification error
+                self.ident_sq[:] = np.nan
             self.count += last - first
-        u = rows[:, 16 * n : 17 * n]
+        cu = lay.start("u")
+        u = rows[:, cu : cu + n]
         controlled = ~np.isnan(u[:, 0])
         if controlled.all():
             self.u_max = np.maximum(self.u_max, np.abs(u).max(axis=0))
-            bad = rows[:, 12 * n + 3 : 16 * n : 4] < 0  # l of each joint
         elif controlled.any():
             self.u_max = np.maximum(self.u_max, np.abs(u[controlled]).max(axis=0))
-            bad = rows[controlled, 12 * n + 3 : 16 * n : 4] < 0
-        else:
-            bad = None
-        if bad is not None:
+        if c0 is not None and controlled.any():  # l of each joint
+            ell = rows[:, c0 + 10 * n + 3 : c0 + 14 * n : 4]
+            bad = (ell if controlled.all() else ell[controlled]) < 0
             self.violated_steps += int(bad.any(axis=1).sum())
             self.violated += bad.sum(axis=0)
         outside = ~(np.abs(err) <= SETTLE_TOL)

@@ -14,6 +14,9 @@ from ..scenario import Scenario
 class Result:
     """Arrays share the first axis with ``t``; u and the cost terms are NaN on the last row.
 
+    The neural controller's arrays (xhat .. l) are None for every other controller, whose
+    rows carry no such columns; a user's controller's signals are ``signals``.
+
     Which rows they hold is ``kept`` (``simulate(keep=...)``): every step by default, every
     K-th, or none (then the arrays are None and only ``summary`` remains).
 
@@ -32,18 +35,18 @@ class Result:
     q_ref: np.ndarray
     dq_ref: np.ndarray
     u: np.ndarray
-    xhat: np.ndarray
-    ident_error: np.ndarray
-    weights: np.ndarray
-    ptrace: np.ndarray
-    V: np.ndarray
-    dV: np.ndarray
-    yu: np.ndarray
-    l: np.ndarray  # noqa: E741 - the paper's name
     diverged_at: int | None
     interrupted: bool
     wall_time_s: float
     ekf_resets: np.ndarray
+    xhat: np.ndarray | None = None
+    ident_error: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    ptrace: np.ndarray | None = None
+    V: np.ndarray | None = None
+    dV: np.ndarray | None = None
+    yu: np.ndarray | None = None
+    l: np.ndarray | None = None  # noqa: E741 - the paper's name
     summary: dict = field(default_factory=dict)
 
     steps: int = 0  # control periods completed (rows of the run minus its final state)
@@ -80,10 +83,11 @@ ARRAY_NAMES = (
 KEEP_LIMIT_BYTES = 256 * 2**20  # simulate() keeps every row by default up to this much
 
 
-def keep_rule(keep: str | int | None, rows: int, n: int) -> int:
-    """Rows kept: every K-th step (K >= 1), or 0 for none. ``None``: all, up to the limit."""
+def keep_rule(keep: str | int | None, rows: int, width: int) -> int:
+    """Rows kept: every K-th step (K >= 1), or 0 for none. ``None``: all, up to the limit.
+    ``width``: the floats a kept row holds (its columns and both references)."""
     if keep is None:
-        size = rows * (17 * n + 2 * n) * 8  # the rows (loop.columns) and both references
+        size = rows * width * 8
         if size > KEEP_LIMIT_BYTES:
             raise UserError(
                 f"simulate: {rows} steps would keep {size / 2**20:.0f} MiB of per-step arrays "
@@ -132,7 +136,9 @@ class Keeper:
             )
         )
 
-    def arrays(self, n: int, columns: int) -> dict[str, np.ndarray]:
+    def arrays(self, layout) -> dict[str, np.ndarray]:
+        """The kept rows as a Result's arrays (``layout``: the run's ``run.rows.RowLayout``)."""
+        n = layout.n
         parts = list(self._parts)
         if self._last is not None and (
             not parts or parts[-1][0].size == 0 or parts[-1][0][-1] != self._last[0][0]
@@ -140,30 +146,9 @@ class Keeper:
             parts.append(self._last)
         if not parts:
             empty = np.zeros((0, n))
-            parts = [(np.zeros(0, np.int64), np.zeros((0, columns)), empty, empty)]
+            parts = [(np.zeros(0, np.int64), np.zeros((0, layout.width)), empty, empty)]
         steps, rows, q_ref, dq_ref = (np.concatenate(x) for x in zip(*parts, strict=True))
-        out = split_rows(rows, n)
+        out = layout.arrays(rows)
         out["q_ref"], out["dq_ref"] = q_ref, dq_ref
         out["step_index"] = steps
         return out
-
-
-def split_rows(rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
-    """Views of the loop's rows (see ``loop.run``) as the named arrays of a Result."""
-    s = len(rows)
-    ident = rows[:, 2 * n : 12 * n].reshape(s, n, 10)
-    cost = rows[:, 12 * n : 16 * n].reshape(s, n, 4)
-    return {
-        "q": rows[:, :n],
-        "dq": rows[:, n : 2 * n],
-        "u": rows[:, 16 * n : 17 * n],
-        "xhat": ident[:, :, 0:2],
-        "ident_error": ident[:, :, 2:4],
-        "weights": ident[:, :, 4:8].reshape(s, n, 2, 2),
-        "ptrace": ident[:, :, 8:10],
-        "V": cost[:, :, 0],
-        "dV": cost[:, :, 1],
-        "yu": cost[:, :, 2],
-        "l": cost[:, :, 3],
-        **({"signals": rows[:, 17 * n :]} if rows.shape[1] > 17 * n else {}),
-    }

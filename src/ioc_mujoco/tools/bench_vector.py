@@ -3,7 +3,7 @@
 On B copies of the scenario with the PD law (``control.kind = pd``), in env-steps per second
 (arms x control steps / wall time):
 - ``batched_numpy_pd``: a three-line numpy PD in the batched protocol, ``simulate_batch``
-  stepping the arms in lockstep (``run.lockstep``);
+  stepping the arms in lockstep (``run.engine.run_batched``);
 - ``builtin_pd``: the built-in PD inside the compiled loop, ``simulate_batch`` of single runs
   on a pool of threads;
 - ``vector_env``: ``TrackingVectorEnv`` with the same numpy PD as its policy;

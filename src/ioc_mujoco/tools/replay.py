@@ -78,6 +78,7 @@ def replay(
             if logger is None:
                 require_topics(part)
                 model = compile_model(part)
+                neural = "xhat" in part.arrays  # the log of a neural controller's run
                 stream = rerun_log.open_stream(
                     part.metadata.get("rerun_recording_id") or None,
                     part.joint_names,
@@ -85,9 +86,16 @@ def replay(
                     viewers,
                     signals=bool(part.signal_names),
                     model=model,
+                    neural=neural,
                 )
                 logger = rerun_log.RerunLogger(
-                    stream, model, part.joint_names, part.period, every, part.signal_names
+                    stream,
+                    model,
+                    part.joint_names,
+                    part.period,
+                    every,
+                    part.signal_names,
+                    neural,
                 )
                 logger.log_static()
                 probe = ContactProbe(model, part.joint_names)  # for a log without contacts
