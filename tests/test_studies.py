@@ -168,7 +168,7 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     assert broken["error"].startswith("ControllerError: controller Bad: raised ArithmeticError")
     # resume: a second call runs nothing and gives the same file
     before = (out / "results.csv").read_text()
-    from ioc_mujoco.tools import sweep as sweep_mod
+    from ioc_mujoco.tools.sweep import executors as sweep_mod  # where the runs are made
 
     calls = []
     original = sweep_mod.run_one

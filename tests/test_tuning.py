@@ -55,7 +55,7 @@ def test_training_plants_are_not_test_cases():
 
 
 def test_written_scenario_is_the_best_trial(tmp_path, monkeypatch):
-    monkeypatch.setattr(tuning, "scenarios_dir", lambda: tmp_path)
+    monkeypatch.setattr(tuning.report, "scenarios_dir", lambda: tmp_path)
     study = tuning.tune("computed_torque", robust=False, trials=4, batch=4, progress=False)
     path = tuning.write_scenario("computed_torque", False, study, 4, 0, "cmaes")
     written = ioc_mujoco.load(str(path))

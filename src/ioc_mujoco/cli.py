@@ -326,21 +326,9 @@ def cmd_plot(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .tools.sweep import sweep
+    from .tools.sweep import main_sweep
 
-    start = time.perf_counter()
-    results = sweep(
-        args.spec,
-        args.out,
-        executor=args.executor,
-        workers=args.workers,
-        logs=args.logs,
-        progress=True,
-        overwrite=args.overwrite,
-        resume=args.resume,
-    )
-    print(f"wrote {results} in {time.perf_counter() - start:.1f} s")
-    return EXIT_OK
+    return main_sweep(args)
 
 
 def cmd_check(args) -> int:

@@ -1,51 +1,19 @@
-"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N]``.
-
-The fair study on one arm: every controller kind tuned nominally and robustly with the same
-budget (``tuning.tune``, one journal for all of them, so an interrupted study goes on), the
-starting design and the winners run on the test set neither tuning saw, an ablation of the
-neural controller (its winner's law with the starting design's identifier), and:
-
-- ``DIR/report.md``: the tables and a verdict in plain words generated from the numbers, the
-  budgets, seeds and search dimensions;
-- ``DIR/results.csv``: one row per test run;
-- ``DIR/test_set.png``: the worst joint's RMS error per case and controller;
-- ``DIR/scenarios/*.toml``: the winners, as scenarios ``run --scenario`` takes;
-- ``DIR/timings.json``: wall times, kept apart so that the same seed gives the same
-  report.md, results.csv and scenarios, byte for byte.
-"""
+"""What a study writes of its runs: results.csv, the tables and verdict of report.md, the
+figure."""
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import statistics
-import sys
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
-from .. import api
-from ..errors import UserError
-from ..logs.mcap_sink import versions
-from . import tuning
+from ...logs.mcap_sink import versions
 
-# trials per kind: (nominal, robust); batch: trials asked at once
-BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
 # a tracking error within this factor of the identification error: identification limits it
 IDENTIFICATION_BOUND = 1.5
 METRICS = ("worst_rms_mrad", "mean_rms_mrad", "worst_identification_mrad", "max_torque_share")
-
-
-@dataclass(frozen=True)
-class Entry:
-    """One controller of the test set: a name, its kind and tuning, its overrides."""
-
-    name: str
-    kind: str
-    tuning: str  # "nominal", "robust", or "start" (the untuned starting design)
-    overrides: tuple[str, ...]
 
 
 SHORT_NAMES = {
@@ -57,34 +25,8 @@ SHORT_NAMES = {
 }
 
 
-def _kind_name(kind: str) -> str:
+def kind_name(kind: str) -> str:
     return SHORT_NAMES.get(kind, kind.rpartition(":")[2])
-
-
-def row_of(summary: dict, limits) -> dict:
-    """The figures of one run, in mrad (None where it diverged or failed)."""
-    if "error" in summary:
-        return {"status": "error", **dict.fromkeys(METRICS)}
-    if summary["diverged"]:
-        return {"status": "diverged", **dict.fromkeys(METRICS)}
-    rms = [v for v in summary["rms_error_rad"] if v is not None]
-    ide = [v for v in summary.get("rms_identification_error") or [] if v is not None]
-    torque = summary["max_abs_torque_nm"]
-    share = max(
-        (
-            t / lim
-            for t, lim in zip(torque, limits, strict=True)
-            if t is not None and math.isfinite(lim)
-        ),
-        default=None,
-    )
-    return {
-        "status": "ok",
-        "worst_rms_mrad": max(rms) * 1e3,
-        "mean_rms_mrad": sum(rms) / len(rms) * 1e3,
-        "worst_identification_mrad": max(ide) * 1e3 if ide else None,
-        "max_torque_share": share,
-    }
 
 
 def _fmt(v) -> str:
@@ -100,177 +42,7 @@ def _cell(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
-def run_study(
-    proto: tuning.Protocol,
-    out: Path,
-    budget: str = "small",
-    seed: int = 0,
-    kinds=None,
-    executor: str = "local",
-    workers: int | None = None,
-    progress: bool = True,
-    resume: bool = False,
-    overwrite: bool = False,
-) -> Path:
-    """Run the study into ``out``; returns the path of report.md."""
-    if budget not in BUDGETS:
-        raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
-    trials, robust_trials, batch = BUDGETS[budget]
-    kinds = list(kinds or tuning.KINDS)
-    tuning.check_kinds(kinds)
-    skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
-    kinds = [k for k in kinds if k not in skipped]
-    if not kinds:
-        raise UserError(
-            f"study: no controller kind to tune on {proto.label} ("
-            + "; ".join(f"{k}: {why}" for k, why in skipped.items())
-            + ")"
-        )
-    with tuning.claimed(out, resume, overwrite, "study"):
-        cases = proto.test_set()
-        runs_per_ctl = sum(len(c.seeds) for c in cases)
-        todo = [(k, r) for k in kinds for r in (False, True)]
-        entries_n = 2 * len(kinds) + 1
-        show = tuning.Progress(
-            tuning.runs_of(proto, todo, trials, robust_trials) + runs_per_ctl * entries_n + 4,
-            progress,
-        )
-        if progress:
-            print(
-                f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
-                f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
-                f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
-                file=sys.stderr,
-            )
-        times: dict[str, float] = {}
-        evaluator = tuning.Evaluator(executor, workers)
-        studies = {}
-        t_all = time.perf_counter()
-        try:
-            for kind, robust in todo:
-                t0 = time.perf_counter()
-                n = robust_trials if robust else trials
-                st = tuning.tune(
-                    kind,
-                    robust,
-                    n,
-                    seed,
-                    batch,
-                    progress=show,
-                    proto=proto,
-                    journal=out / tuning.JOURNAL,
-                    evaluator=evaluator,
-                )
-                studies[kind, robust] = st
-                tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
-                times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
-            entries = [
-                Entry(
-                    f"neural ({'paper box, default' if proto.pelican else 'start'})",
-                    "inverse_optimal",
-                    "start",
-                    (),
-                )
-            ]
-            for kind in kinds:
-                for robust in (False, True):
-                    best = studies[kind, robust].best_trial.user_attrs["overrides"]
-                    tag = "robust" if robust else "nominal"
-                    entries.append(Entry(f"{_kind_name(kind)} ({tag})", kind, tag, tuple(best)))
-            t0 = time.perf_counter()
-            rows = _test(proto, entries, cases, evaluator, show)
-            ablation = (
-                _ablation(proto, studies, evaluator, show) if "inverse_optimal" in kinds else []
-            )
-            times["test set and ablation"] = time.perf_counter() - t0
-        finally:
-            evaluator.close()
-        times["total"] = time.perf_counter() - t_all
-        _write_csv(out / "results.csv", rows)
-        figure = _figure(out / "test_set.png", rows, entries, cases, proto.label)
-        text = report(
-            proto,
-            studies,
-            entries,
-            rows,
-            cases,
-            ablation,
-            skipped,
-            budget,
-            seed,
-            (trials, robust_trials, batch),
-            figure.name,
-        )
-        (out / "report.md").write_text(text)
-        (out / "timings.json").write_text(
-            json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
-        )
-    return out / "report.md"
-
-
-def _test(proto, entries, cases, evaluator, show) -> list[dict]:
-    jobs, meta = [], []
-    for e in entries:
-        for c in cases:
-            for s in c.seeds:
-                seed = [f"seed={s}"] if len(c.seeds) > 1 else []
-                jobs.append(list(e.overrides) + list(c.overrides) + seed)
-                meta.append((e, c.name, s))
-    python = any(":" in e.kind for e in entries)
-    summaries = evaluator(proto.base, jobs, python)
-    show.runs(f"test set: {len(jobs)} runs", len(jobs))
-    limits = proto.base.plant.torque_limit
-    return [
-        {
-            "arm": proto.label,
-            "controller": e.name,
-            "kind": e.kind,
-            "tuning": e.tuning,
-            "case": case,
-            "seed": s,
-            **row_of(summ, limits),
-        }
-        for (e, case, s), summ in zip(meta, summaries, strict=True)
-    ]
-
-
-def _ablation(proto, studies, evaluator, show) -> list[dict]:
-    """The nominal neural winner's law with the starting design's identifier (its EKF's P(0),
-    Q, R, eta and beta), and the starting design's law with the winner's identifier, on the
-    nominal plant: which of the two limits the tracking."""
-    best = studies["inverse_optimal", False].best_trial.user_attrs["overrides"]
-    start = api.resolve(proto.base)
-    won = api.resolve(proto.base, overrides=best)
-    variants = [
-        ("the nominal winner", best),
-        ("its law, the start's identifier", best + identifier_of(start)),
-        ("the start's law, its identifier", identifier_of(won)),
-        ("the start (derived design)", []),
-    ]
-    summaries = evaluator(proto.base, [v for _, v in variants])
-    show.runs("ablation: 4 runs", len(variants))
-    limits = proto.base.plant.torque_limit
-    return [
-        {"variant": name, **row_of(s, limits)}
-        for (name, _), s in zip(variants, summaries, strict=True)
-    ]
-
-
-IDENTIFIER_FIELDS = ("P0", "Q", "R", "eta", "beta")  # what the ablation swaps
-
-
-def identifier_of(s) -> list[str]:
-    """The overrides that give another scenario ``s``'s identifier (its EKF and sigmoid)."""
-    return [
-        f"identifier.{k}={json.dumps(_plain(getattr(s.identifier, k)))}" for k in IDENTIFIER_FIELDS
-    ]
-
-
-def _plain(v):
-    return [_plain(x) for x in v] if isinstance(v, tuple | list) else float(v)
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict]) -> None:
     cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
@@ -309,7 +81,7 @@ def _median(values) -> float:
     return statistics.median(values) if values else math.nan
 
 
-def report(
+def report_md(
     proto, studies, entries, rows, cases, ablation, skipped, budget, seed, sizes, figure
 ) -> str:
     """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
@@ -326,7 +98,7 @@ def report(
         f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
         "of the worst joint's RMS error over [5, 20] s.",
         "- Search dimensions: "
-        + ", ".join(f"{_kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
+        + ", ".join(f"{kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
         + ".",
         "- Training plants: " + "; ".join(proto.training()) + ".",
         f"- Test set ({len(cases)} cases, seen by neither tuning): " + "; ".join(names) + ".",
@@ -336,7 +108,7 @@ def report(
         + ".",
     ]
     for kind, why in skipped.items():
-        lines.append(f"- {_kind_name(kind)} is left out: {why}.")
+        lines.append(f"- {kind_name(kind)} is left out: {why}.")
     lines += [
         "",
         "## Tuning",
@@ -346,7 +118,7 @@ def report(
     ]
     for kind in dict.fromkeys(k for k, _ in studies):
         nom, rob = studies[kind, False].best_value, studies[kind, True].best_value
-        lines.append(f"| {_kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
+        lines.append(f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
     lines += [
         "",
         "(geometric mean over the plants of the worst joint's RMS error over [5, 20] "
@@ -504,7 +276,7 @@ def _ratio(a, b) -> float:
     return a / b if b else math.inf
 
 
-def _figure(path: Path, rows, entries, cases, label) -> Path:
+def figure(path: Path, rows, entries, cases, label) -> Path:
     """The worst joint's RMS error per case, one line per controller (log scale)."""
     import matplotlib
 
@@ -543,26 +315,3 @@ def _figure(path: Path, rows, entries, cases, label) -> Path:
     fig.savefig(path, dpi=100, metadata={"Software": None})
     plt.close(fig)
     return path
-
-
-def main_study(args) -> int:
-    proto = tuning.protocol(args.scenario, args.model, args.set or (), bandwidth=args.bandwidth)
-    out = (
-        Path(args.out)
-        if args.out
-        else (Path("studies_out") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}")
-    )
-    path = run_study(
-        proto,
-        out,
-        args.budget,
-        args.seed,
-        args.kinds,
-        args.executor,
-        args.workers,
-        True,
-        args.resume,
-        args.overwrite,
-    )
-    print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
-    return 0

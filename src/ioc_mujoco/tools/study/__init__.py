@@ -1,0 +1,55 @@
+"""The fair study on one arm (``ioc-mujoco study --model ARM --out DIR``).
+
+Every controller kind tuned nominally and robustly with the same budget (``tuning.tune``, one
+journal for all of them, so an interrupted study goes on), the starting design and the winners
+run on the test set neither tuning saw, an ablation of the neural controller (its winner's law
+with the starting design's identifier), and:
+
+- ``DIR/report.md``: the tables and a verdict in plain words generated from the numbers, the
+  budgets, seeds and search dimensions;
+- ``DIR/results.csv``: one row per test run;
+- ``DIR/test_set.png``: the worst joint's RMS error per case and controller;
+- ``DIR/scenarios/*.toml``: the winners, as scenarios ``run --scenario`` takes;
+- ``DIR/timings.json``: wall times, kept apart so that the same seed gives the same
+  report.md, results.csv and scenarios, byte for byte.
+
+``protocol`` holds what is run, ``report`` what is written of it (report.md, results.csv, the
+figure), ``cli`` ``ioc-mujoco study``. Their public names are gathered here.
+"""
+
+from .cli import main_study
+from .protocol import BUDGETS, IDENTIFIER_FIELDS, Entry, identifier_of, row_of, run_study
+from .report import (
+    IDENTIFICATION_BOUND,
+    METRICS,
+    SHORT_NAMES,
+    _fmt,
+    figure,
+    kind_name,
+    read_rows,
+    report_md,
+    table,
+    verdict,
+    write_csv,
+)
+
+__all__ = [
+    "BUDGETS",
+    "IDENTIFICATION_BOUND",
+    "IDENTIFIER_FIELDS",
+    "METRICS",
+    "SHORT_NAMES",
+    "Entry",
+    "_fmt",
+    "figure",
+    "identifier_of",
+    "kind_name",
+    "main_study",
+    "read_rows",
+    "report_md",
+    "row_of",
+    "run_study",
+    "table",
+    "verdict",
+    "write_csv",
+]

@@ -1,0 +1,113 @@
+"""Where a tune's runs go: a batch of override lists on one base scenario, on every core."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+from ... import api
+from ...errors import UserError
+
+
+def _summary(base, overrides: list[str]) -> dict:
+    try:
+        r = api.simulate(api.resolve(base, overrides=overrides), out=None, keep="none")
+        return r.summary
+    except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
+        return {"error": str(exc).splitlines()[0]}
+
+
+def _many(base, overrides: list[list[str]], threads: int) -> list[dict]:
+    """Summaries of a batch on threads in this process; runs of one batched user's class run in
+    lockstep under one object of it (``batch.simulate_many``)."""
+    from ...batch import simulate_many
+
+    out: list = [None] * len(overrides)
+    items = []
+    for i, ov in enumerate(overrides):
+        try:
+            items.append((i, api.resolve(base, overrides=ov)))
+        except Exception as exc:  # a trial's invalid combination is a bad score, not a crash
+            out[i] = {"error": str(exc).splitlines()[0]}
+    results = simulate_many([sc for _, sc in items], threads)
+    for (i, _), r in zip(items, results, strict=True):
+        failed = isinstance(r, Exception)
+        out[i] = {"error": (str(r).splitlines() or [type(r).__name__])[0]} if failed else r.summary
+    return out
+
+
+def _batched(base, overrides: list[list[str]]) -> bool:
+    """Whether the batch's controller is a batched user's class (then lockstep beats processes)."""
+    from ...batch import batched_class
+
+    try:
+        return (
+            bool(overrides) and batched_class(api.resolve(base, overrides=overrides[0])) is not None
+        )
+    except Exception:
+        return False
+
+
+def _summaries(base, overrides: list[list[str]]) -> list[dict]:
+    """One process's share of a batch (runs in a worker process: base is plain data)."""
+    return [_summary(base, ov) for ov in overrides]
+
+
+class Evaluator:
+    """Runs a batch of override lists on one base scenario, on every core: threads for the
+    compiled loop (it releases the GIL), processes for a user's Python class, or Dask."""
+
+    def __init__(self, executor: str = "local", workers: int | None = None):
+        self.executor, self.workers = executor, workers or os.cpu_count() or 1
+        self._client = self._cluster = self._procs = None
+        if executor not in ("local", "dask") and not executor.startswith(("dask://", "tcp://")):
+            raise UserError(
+                f"tune: --executor must be local, dask or dask://HOST:PORT, not {executor}"
+            )
+
+    def __call__(self, base, overrides: list[list[str]], python: bool = False) -> list[dict]:
+        if self.executor != "local":
+            return self._dask(base, overrides)
+        if not python or self.workers == 1 or _batched(base, overrides):
+            return _many(base, overrides, self.workers)
+        if self._procs is None:
+            self._procs = ProcessPoolExecutor(max_workers=self.workers)
+        chunks = [overrides[i :: self.workers] for i in range(self.workers)]
+        data = base.to_dict()
+        parts = list(self._procs.map(_summaries, [data] * len(chunks), chunks))
+        out = [None] * len(overrides)
+        for i, part in enumerate(parts):
+            out[i :: self.workers] = part
+        return out
+
+    def _dask(self, base, overrides):
+        if self._client is None:
+            try:
+                from distributed import Client, LocalCluster
+            except ImportError:
+                raise UserError(
+                    "tune: --executor dask needs dask distributed (pip install 'ioc-mujoco[dask]')"
+                ) from None
+            if self.executor == "dask":
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                )
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(self.executor.replace("dask://", "tcp://"))
+        data = base.to_dict()
+        futures = self._client.map(_summary, [data] * len(overrides), overrides, pure=False)
+        return self._client.gather(futures)
+
+    def close(self) -> None:
+        if self._procs is not None:
+            self._procs.shutdown()
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = self._procs = None

@@ -1,0 +1,300 @@
+"""The tuning protocol: what a fair gain search runs and how a trial is scored.
+
+- Objective, the same for every kind: the mean over a set of plants of log10 of the worst
+  joint's RMS position error over [5 s, 20 s] (a diverged or failed run counts as 10 rad).
+  Nominal tuning uses the set {nominal plant}; robust tuning the training plants of
+  ``plant_sets.training`` (the Pelican's own, or any arm's, stated relative to the arm).
+  Neither includes a case of the test set (``plant_sets.test_set``).
+- Budget: the same number of trials for every kind and tuning, from the same seed, each
+  starting with the kind's starting design as its first trial (on the Pelican the shipped
+  configuration; on any other arm the design ``derive.py`` makes for it).
+- Sampler: Optuna's CMA-ES, seeded (``--sampler tpe`` for TPE). CMA-ES because the objective
+  is a smooth-ish, rugged function of a dozen continuous, strongly correlated log-scaled
+  parameters (the neural controller's w'2, x and EKF values trade off against each other):
+  CMA-ES learns that correlation; TPE models each parameter separately and stalled on both
+  arms (docs/study_arms.md). Trials are asked in batches, run on every core (threads for the
+  compiled loop, processes for a user's Python class, or a Dask cluster), then told in order;
+  the sampler is re-seeded from (seed, trials done) before each batch, so a rerun, and a
+  resumed run, give the same trials.
+- Resumable: with an output folder, each search is an Optuna study in DIR/journal.log
+  (``JournalStorage``); an interrupted tune goes on from it, first finishing the batch it was in.
+- Spaces: ``spaces.py`` (shared across joints and scaled by the measured b_i on any arm).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ... import api
+from ...errors import UserError
+from ...logs import outdir
+from .. import plant_sets
+from ..spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
+from ..spaces import user_space as user_space
+from .evaluator import Evaluator
+from .progress import Progress
+
+BASE = "default"
+FAILED_RMS = 10.0  # rad: what a diverged or failed run scores
+JOURNAL = "journal.log"
+
+# The Pelican's instance, under the names the project has always used
+TRAINING = plant_sets.PELICAN_TRAINING
+START = PELICAN_START
+space = pelican_space
+SHORT = {
+    "inverse_optimal": "neural",
+    "pd": "pd",
+    "pid": "pid",
+    "computed_torque": "ct",
+    "slotine_li": "sl",
+}
+
+
+@dataclass
+class Protocol:
+    """One arm's tuning protocol: the nominal scenario every trial overrides, what was measured
+    on the arm, and whether the spaces carry per-joint factors."""
+
+    base: object  # a Scenario
+    facts: plant_sets.ArmFacts
+    per_joint: bool = False
+    label: str = "two_link_planar"
+    _training: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def pelican(self) -> bool:
+        return self.facts.pelican
+
+    def space(self, kind: str, trial) -> list[str]:
+        if self.pelican:
+            return pelican_space(kind, trial)
+        w1 = [row[0] for row in self.base.identifier.w_fixed]
+        return arm_space(kind, trial, self.facts.b, self.base.control.period, self.per_joint, w1)
+
+    def start(self, kind: str) -> dict:
+        if ":" in kind:
+            return user_space(kind)[1]
+        if self.pelican:
+            return dict(PELICAN_START[kind])
+        return arm_start(kind, self.base, self.facts.b, self.per_joint)
+
+    def training(self) -> dict[str, list[str]]:
+        if not self._training:
+            self._training = plant_sets.training(self.facts)
+        return self._training
+
+    def test_set(self) -> list[plant_sets.TestCase]:
+        return plant_sets.test_set(self.facts)
+
+    def dimensions(self, kind: str) -> int | None:
+        return dimensions(kind, self.facts.n, self.per_joint, self.pelican)
+
+    def supports(self, kind: str) -> str | None:
+        """None if ``kind`` can be tuned on this arm, else why not (one line)."""
+        if kind == "slotine_li" and not self.pelican:
+            return (
+                "its regressor is the two-link planar arm's; one from MuJoCo's inverse "
+                "dynamics is not built (docs/study_arms.md)"
+            )
+        return None
+
+
+_PROTOCOLS: dict = {}
+
+
+def protocol(
+    scenario: str | None = None,
+    model: str | None = None,
+    sets=(),
+    per_joint: bool = False,
+    bandwidth: float | None = None,
+) -> Protocol:
+    """The protocol for an arm: ``model`` (an MJCF path or shipped name; derived as ``run
+    --model`` does, ``bandwidth`` selecting derive.py's bandwidth design), ``scenario`` (the
+    base; default ``default``) and ``--set`` overrides. The two-link planar arm without a
+    model of another arm is the Pelican's protocol."""
+    key = (scenario, model, tuple(sets), per_joint, bandwidth)
+    if key in _PROTOCOLS:
+        return _PROTOCOLS[key]
+    from ...plants.mujoco_arm import model_file
+    from ...resources import models_dir
+
+    pelican_file = (models_dir() / "two_link_planar.xml").resolve()
+    derive = model is not None and model_file(str(model)).resolve() != pelican_file
+    if bandwidth is not None and not derive:
+        raise UserError("--bandwidth: only with --model of an arm other than the Pelican")
+    base = api.resolve(
+        scenario or BASE, overrides=list(sets), model=model if derive else None, bandwidth=bandwidth
+    )
+    facts = plant_sets.arm_facts(base)
+    label = facts.name if not facts.pelican else "two_link_planar"
+    p = Protocol(base, facts, per_joint, label)
+    _PROTOCOLS[key] = p
+    return p
+
+
+def score(summary: dict) -> float:
+    """log10 of the worst joint's RMS error (rad); FAILED_RMS for a diverged or failed run."""
+    if "error" in summary or summary["diverged"] or summary["interrupted"]:
+        return math.log10(FAILED_RMS)
+    worst = max(summary["rms_error_rad"])
+    return math.log10(worst) if math.isfinite(worst) and worst > 0 else math.log10(FAILED_RMS)
+
+
+def _sampler(name: str, seed: int, trials: int, start: dict):
+    import optuna
+
+    if name == "tpe":
+        startup = min(20, max(trials // 5, 1))
+        return optuna.samplers.TPESampler(
+            seed=seed, multivariate=True, constant_liar=True, n_startup_trials=startup
+        )
+    if name == "cmaes":  # needs the cmaes package; starts from the kind's starting design
+        with warnings.catch_warnings():  # x0 is deprecated in Optuna 4.9 but works until v6
+            warnings.simplefilter("ignore", FutureWarning)
+            return optuna.samplers.CmaEsSampler(x0=start, seed=seed)
+    raise UserError(f"tune: --sampler must be tpe or cmaes, not {name!r}")
+
+
+def study_name(kind: str, robust: bool) -> str:
+    return f"{kind}-{'robust' if robust else 'nominal'}"
+
+
+def tune(
+    kind: str,
+    robust: bool,
+    trials: int,
+    seed: int = 0,
+    batch: int = 16,
+    threads: int | None = None,
+    progress: bool | Progress = True,
+    sampler: str = "cmaes",
+    proto: Protocol | None = None,
+    journal: Path | None = None,
+    evaluator: Evaluator | None = None,
+):
+    """Run one search (or go on with it, from ``journal``); returns the Optuna study (values:
+    the objective, lower is better). Each trial's overrides are its ``overrides`` user attr."""
+    try:
+        import optuna
+    except ImportError:
+        raise UserError("tune: needs optuna (pip install 'ioc-mujoco[studies]')") from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    proto = proto or protocol()
+    why = proto.supports(kind)
+    if why:
+        raise UserError(f"tune: {kind} on {proto.label}: {why}")
+    plants = list(proto.training().values()) if robust else [[]]
+    first = proto.start(kind)
+    storage = None
+    if journal is not None:
+        from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        storage = JournalStorage(JournalFileBackend(str(journal)))
+    config = {
+        "kind": kind,
+        "robust": robust,
+        "trials": trials,
+        "seed": seed,
+        "batch": batch,
+        "sampler": sampler,
+        "arm": proto.label,
+        "per_joint": proto.per_joint,
+    }
+    study = optuna.create_study(
+        study_name=study_name(kind, robust),
+        storage=storage,
+        direction="minimize",
+        load_if_exists=True,
+        sampler=_sampler(sampler, seed, trials, first),
+    )
+    if not study.trials:
+        study.set_user_attr("config", config)
+        study.enqueue_trial(first)
+    elif study.user_attrs.get("config") != config:
+        raise UserError(
+            f"tune: {journal} holds a search with other settings "
+            f"({study.user_attrs.get('config')}); use --overwrite or another "
+            "--out"
+        )
+    show = (
+        progress
+        if isinstance(progress, Progress)
+        else Progress(trials * len(plants), bool(progress))
+    )
+    own = evaluator is None
+    evaluator = evaluator or Evaluator("local", threads)
+    python = ":" in kind
+    label = f"{SHORT.get(kind, kind.rpartition(':')[2])}{' robust' if robust else ''}"
+    state = optuna.trial.TrialState
+    show.skip(finished(study) * len(plants))
+    try:
+        while True:
+            everything = study.get_trials(deepcopy=False)
+            running = [t for t in everything if t.state == state.RUNNING]
+            done = sum(t.state in (state.COMPLETE, state.FAIL) for t in everything)
+            if running:  # a batch an interruption left asked but not told: finish it
+                asked = [optuna.Trial(study, t._trial_id) for t in running]
+            elif done >= trials:
+                break
+            else:
+                study.sampler = _sampler(sampler, seed * 1_000_003 + done, trials, first)
+                asked = [study.ask() for _ in range(min(batch, trials - done))]
+            sets = [proto.space(kind, t) for t in asked]
+            runs = evaluator(proto.base, [ov + plant for ov in sets for plant in plants], python)
+            for k, trial in enumerate(asked):
+                mine = runs[k * len(plants) : (k + 1) * len(plants)]
+                trial.set_user_attr("overrides", sets[k])
+                study.tell(trial, sum(score(r) for r in mine) / len(mine))
+            show(
+                label,
+                done + len(asked),
+                trials,
+                study.best_value,
+                len(asked) * len(plants),
+                len(plants),
+            )
+    finally:
+        if own:
+            evaluator.close()
+    return study
+
+
+def runs_of(proto: Protocol, todo, trials: int, robust_trials: int) -> int:
+    """The runs a list of (kind, robust) searches costs."""
+    plants = len(proto.training())
+    return sum(robust_trials * plants if r else trials for _, r in todo)
+
+
+def finished(study) -> int:
+    import optuna
+
+    ok = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    return sum(t.state in ok for t in study.get_trials(deepcopy=False))
+
+
+@contextmanager
+def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Iterator[None]:
+    """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); a folder that already
+    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first)."""
+    names = [JOURNAL, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
+    flags = "--resume to go on with it, --overwrite to start again"
+    with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags):
+        yield
+
+
+def check_kinds(kinds: list[str]) -> None:
+    for kind in kinds:
+        if kind not in KINDS and ":" not in kind:
+            raise UserError(
+                f"tune: --kinds: {kind!r} is not one of {', '.join(KINDS)} nor "
+                "'package.module:Class' or 'file.py:Class'"
+            )
+        if ":" in kind:
+            user_space(kind)  # a bad class or space is refused before any trial
