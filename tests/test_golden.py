@@ -2,7 +2,9 @@
 ``tests/golden_cases.py`` (shipped scenarios on both engines, plant features, arms with
 grippers, tendons and gears, Menagerie arms, user controllers single and batched, both envs,
 logged runs read back, a tiny study) gives the digests that ``tests/data/golden.json``
-recorded on commit 246c674, bit for bit."""
+recorded on commit 246c674, bit for bit. The tiny study's report.md and the comment line of its
+winners' scenario files were recorded again when they began to name the run's own window
+([5, 6] s, not [5, 20] s); its results.csv and the scenarios' values are 246c674's."""
 
 import json
 import platform

@@ -163,11 +163,21 @@ def test_tune_a_users_class_on_any_arm_writes_its_winner(tmp_path, capsys):
     assert s.plant.model == VERTICAL and s.n_joints == 2
 
 
-def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
+TINY_KINDS = ["inverse_optimal", "pd", "slotine_li"]
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory) -> Path:
+    """The tiny study on the vertical arm, 6 s runs: its report.md."""
     proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
-    kinds = ["inverse_optimal", "pd", "slotine_li"]
-    a = study.run_study(proto, tmp_path / "a", "tiny", kinds=kinds, progress=False)
-    b = study.run_study(proto, tmp_path / "b", "tiny", kinds=kinds, progress=False)
+    out = tmp_path_factory.mktemp("study") / "a"
+    return study.run_study(proto, out, "tiny", kinds=TINY_KINDS, progress=False)
+
+
+def test_a_tiny_study_writes_its_files_and_repeats_them(tiny_study, tmp_path):
+    proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
+    a = tiny_study
+    b = study.run_study(proto, tmp_path / "b", "tiny", kinds=TINY_KINDS, progress=False)
     names = [
         "report.md",
         "results.csv",
@@ -190,6 +200,18 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
     # the report's figures are the CSV's: the nominal PD's nominal case
     table = study.table(study.read_rows(a.parent / "results.csv"))
     assert f"| nominal | {study._fmt(table['neural (start)', 'nominal'])} |" in text
+
+
+def test_a_tiny_study_reports_the_window_of_its_runs(tiny_study):
+    """duration=6.0 clips the evaluation window [5, 20] s to [5, 6] s: the report, the figure's
+    axis and the winners' headers say so."""
+    text = tiny_study.read_text()
+    assert "[5, 20]" not in text
+    assert text.count("over [5, 6] s") == 4  # objective, tuning note, both test-set tables
+    for path in sorted((tiny_study.parent / "scenarios").glob("*.toml")):
+        head = path.read_text().splitlines()[1]
+        assert "RMS error over [5, 6] s =" in head, path.name
+    assert tuning.protocol().window == "[5, 20] s"  # the default run's own window
 
 
 def test_run_model_starts_from_the_searched_design():

@@ -141,7 +141,7 @@ def run_study(
             evaluator.close()
         times["total"] = time.perf_counter() - t_all
         write_csv(out / "results.csv", rows)
-        png = figure(out / "test_set.png", rows, entries, cases, proto.label)
+        png = figure(out / "test_set.png", rows, entries, cases, proto.label, proto.window)
         text = report_md(
             proto,
             studies,

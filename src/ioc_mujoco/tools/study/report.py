@@ -10,6 +10,7 @@ import statistics
 from pathlib import Path
 
 from ...logs.mcap_sink import versions
+from ..tuning import Protocol
 
 # a tracking error within this factor of the identification error: identification limits it
 IDENTIFICATION_BOUND = 1.5
@@ -82,7 +83,17 @@ def _median(values) -> float:
 
 
 def report_md(
-    proto, studies, entries, rows, cases, ablation, skipped, budget, seed, sizes, figure
+    proto: Protocol,
+    studies: dict,
+    entries: list,
+    rows: list[dict],
+    cases: list,
+    ablation: list[dict],
+    skipped: dict[str, str],
+    budget: str,
+    seed: int,
+    sizes: tuple[int, int, int],
+    figure: str,
 ) -> str:
     """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
     trials, robust_trials, batch = sizes
@@ -96,7 +107,7 @@ def report_md(
         f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
         f"robust trials per kind (each on the {len(proto.training())} training plants); "
         f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
-        "of the worst joint's RMS error over [5, 20] s.",
+        f"of the worst joint's RMS error over {proto.window}.",
         "- Search dimensions: "
         + ", ".join(f"{kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
         + ".",
@@ -121,8 +132,8 @@ def report_md(
         lines.append(f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
     lines += [
         "",
-        "(geometric mean over the plants of the worst joint's RMS error over [5, 20] "
-        "s: 10^objective)",
+        "(geometric mean over the plants of the worst joint's RMS error over "
+        f"{proto.window}: 10^objective)",
         "",
     ]
     for tag in ("robust", "nominal"):
@@ -130,7 +141,8 @@ def report_md(
         lines += [
             f"## Test set, {tag} tunings",
             "",
-            "Worst joint's RMS error over [5, 20] s, mrad (median over seeds); **D**: diverged.",
+            f"Worst joint's RMS error over {proto.window}, mrad (median over seeds); **D**: "
+            "diverged.",
             "",
             "| case | " + " | ".join(e.name for e in group) + " |",
             "|---|" + "---|" * len(group),
@@ -276,8 +288,11 @@ def _ratio(a, b) -> float:
     return a / b if b else math.inf
 
 
-def figure(path: Path, rows, entries, cases, label) -> Path:
-    """The worst joint's RMS error per case, one line per controller (log scale)."""
+def figure(
+    path: Path, rows: list[dict], entries: list, cases: list, label: str, window: str
+) -> Path:
+    """The worst joint's RMS error over ``window`` per case, one line per controller (log
+    scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -303,7 +318,7 @@ def figure(path: Path, rows, entries, cases, label) -> Path:
         bad = [k for k, y in enumerate(ys) if not math.isfinite(y)]
         ax.plot(bad, [top] * len(bad), "x", color=color, ms=8)
     ax.set_yscale("log")
-    ax.set_ylabel("worst joint's RMS error over [5, 20] s (mrad)")
+    ax.set_ylabel(f"worst joint's RMS error over {window} (mrad)")
     ax.set_xticks(range(len(names)))
     ax.set_xticklabels(names, rotation=30, ha="right", fontsize=7)
     ax.grid(alpha=0.3)

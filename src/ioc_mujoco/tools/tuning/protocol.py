@@ -1,7 +1,8 @@
 """The tuning protocol: what a fair gain search runs and how a trial is scored.
 
 - Objective, the same for every kind: the mean over a set of plants of log10 of the worst
-  joint's RMS position error over [5 s, 20 s] (a diverged or failed run counts as 10 rad).
+  joint's RMS position error over the scenario's evaluation window, clipped to the run
+  ([5 s, 20 s] by default; a diverged or failed run counts as 10 rad).
   Nominal tuning uses the set {nominal plant}; robust tuning the training plants of
   ``plant_sets.training`` (the Pelican's own, or any arm's, stated relative to the arm).
   Neither includes a case of the test set (``plant_sets.test_set``).
@@ -33,6 +34,7 @@ from pathlib import Path
 from ... import api
 from ...errors import UserError
 from ...logs import outdir
+from ...run.metrics import evaluation_window
 from .. import plant_sets
 from ..spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
 from ..spaces import user_space as user_space
@@ -71,6 +73,10 @@ class Protocol:
     def pelican(self) -> bool:
         return self.facts.pelican
 
+    @property
+    def window(self) -> str:
+        return window(self.base)
+
     def space(self, kind: str, trial) -> list[str]:
         if self.pelican:
             return pelican_space(kind, trial)
@@ -103,6 +109,13 @@ class Protocol:
                 "dynamics is not built (docs/study_arms.md)"
             )
         return None
+
+
+def window(s) -> str:
+    """The window the objective is taken over, as reports print it: the scenario's evaluation
+    window clipped to the run (``run.metrics.evaluation_window``), e.g. "[5, 20] s"."""
+    start, end, _ = evaluation_window(s)
+    return f"[{start:g}, {end:g}] s"
 
 
 _PROTOCOLS: dict = {}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ... import api
 from ...resources import scenarios_dir
-from .protocol import BASE, SHORT, TRAINING, Protocol
+from .protocol import BASE, SHORT, TRAINING, Protocol, window
 
 
 def scenario_name(kind: str, robust: bool) -> str:
@@ -45,7 +45,7 @@ def write_scenario(kind: str, robust: bool, study, trials: int, seed: int, sampl
     head = (
         f"# Written by `ioc-mujoco tune --write` (tuning.py; {trials} {sampler} trials, "
         f"seed {seed}): {kind}, tuned {how}.\n"
-        f"# Objective: mean log10 of the larger joint's RMS error over [5, 20] s = "
+        f"# Objective: mean log10 of the larger joint's RMS error over {window(s)} = "
         f"{study.best_value:.4f} ({10**study.best_value * 1e3:.4g} mrad).\n"
     )
     path = (Path.cwd() if ":" in kind else scenarios_dir()) / f"{name}.toml"
@@ -83,7 +83,7 @@ def write_winner(
     head = (
         f"# Written by ioc-mujoco tune ({trials} {sampler} trials, seed {seed}): {kind} on "
         f"{proto.label}, tuned {_how(proto, robust)}.\n"
-        f"# Objective: mean log10 of the worst joint's RMS error over [5, 20] s = "
+        f"# Objective: mean log10 of the worst joint's RMS error over {window(s)} = "
         f"{study.best_value:.4f} ({10**study.best_value * 1e3:.4g} mrad).\n"
     )
     folder.mkdir(parents=True, exist_ok=True)
