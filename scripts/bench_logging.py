@@ -7,7 +7,7 @@
 Variants of (d), each the default 20 s run to a temporary folder: MCAP only, Rerun only, no
 /tf (to price it: the real sinks always write it), zstd level 1 instead of -3, the poses
 computed by the Python loop of mj_kinematics instead of kernel/kinematics.c, both of these,
-the Rerun columns sent once per 20,000 steps instead of every 6000 (``rerun_log.FLUSH_STEPS``),
+the Rerun columns sent once per 20,000 steps instead of every 6000 (``rerun_sink.FLUSH_STEPS``),
 and the sinks on the loop's thread instead of a writer thread. The
 machine's load average is printed with the figures: on a shared machine, the ratios taken side
 by side are what count.
@@ -32,7 +32,7 @@ import zstandard
 from mujoco import rollout
 
 from ioc_mujoco import api
-from ioc_mujoco.logs import kinematics, mcap_sink, mcap_writer, rerun_log
+from ioc_mujoco.logs import kinematics, mcap_sink, mcap_writer, rerun_sink
 from ioc_mujoco.plants.mujoco_arm import MujocoArm
 from ioc_mujoco.tools.bench import WINDOW
 
@@ -82,7 +82,9 @@ def breakdown(repeats: int) -> None:
         "(d) both: zstd 1, Python": _patched(
             mcap_sink, "ZSTD_LEVEL", 1, _patched(kinematics, "compiled", lambda: None, logged("b"))
         ),
-        "(d) Rerun sent every 20,000 steps": _patched(rerun_log, "FLUSH_STEPS", 20000, logged("f")),
+        "(d) Rerun sent every 20,000 steps": _patched(
+            rerun_sink, "FLUSH_STEPS", 20000, logged("f")
+        ),
         "(d) sinks inline": logged("i", background_sinks=False),
     }
     times: dict[str, list[float]] = {k: [] for k in cases}

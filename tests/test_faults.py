@@ -28,7 +28,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 
 import ioc_mujoco
 from ioc_mujoco.errors import LogError
-from ioc_mujoco.logs import outdir, rerun_log
+from ioc_mujoco.logs import outdir, rerun_log, rerun_wait
 from ioc_mujoco.logs.mcap_read import read_log
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
@@ -271,7 +271,7 @@ def test_a_rerun_writer_that_stops_answering_ends_the_run_in_one_line(tmp_path, 
         def disconnect(self):
             self.disconnected = True
 
-    monkeypatch.setattr(rerun_log, "RERUN_WAIT_S", 0.2)
+    monkeypatch.setattr(rerun_wait, "RERUN_WAIT_S", 0.2)
     rrd = tmp_path / "run.rrd"
     outdir.partial(rrd).write_bytes(b"RRF2 part of a recording")
     start = time.monotonic()
@@ -281,9 +281,9 @@ def test_a_rerun_writer_that_stops_answering_ends_the_run_in_one_line(tmp_path, 
     assert str(caught.value).startswith(f"cannot write {rrd}: Rerun's writer stopped answering")
     assert rrd.read_bytes() == b"RRF2 part of a recording"  # kept, under its name
     assert not outdir.partial(rrd).exists()
-    assert rerun_log.bounded(lambda: 7, rrd) == 7
+    assert rerun_wait.bounded(lambda: 7, rrd) == 7
     with pytest.raises(ZeroDivisionError):  # a call's own error is its own
-        rerun_log.bounded(lambda: 1 / 0, rrd)
+        rerun_wait.bounded(lambda: 1 / 0, rrd)
 
 
 def read_only(target: Path):

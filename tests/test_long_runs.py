@@ -130,10 +130,11 @@ def test_mcap_rate_decimates_and_says_so(tmp_path):
 
 
 def test_envelopes_hold_each_buckets_min_and_max(monkeypatch):
+    import rerun as rr
+
     from ioc_mujoco.logs import rerun_log
 
     sent = {}  # what would be sent, as plain arrays
-    rr = rerun_log.rr
     monkeypatch.setattr(rr.Scalars, "columns", lambda scalars: np.asarray(scalars))
     monkeypatch.setattr(rr, "TimeColumn", lambda name, **kw: (name, next(iter(kw.values()))))
 
