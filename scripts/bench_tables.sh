@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ioc-mujoco bench --vector --arms 64 --duration 5 --repeats 3
-python scripts/bench_vector_parts.py --repeats 3
-python scripts/bench_vector_parts.py --repeats 3
-python scripts/bench_logging.py --repeats 9
-python scripts/bench_logging.py --five
+python experiments/bench_vector_parts.py --repeats 3
+python experiments/bench_vector_parts.py --repeats 3
+python experiments/bench_logging.py --repeats 9
+python experiments/bench_logging.py --five

@@ -12,5 +12,5 @@ PY
 # docs/study.md: the fair study on the paper's arm
 ioc-mujoco tune --write
 ioc-mujoco sweep studies/test_set.toml --out runs/test_set
-python scripts/robustness_table.py runs/test_set/results.csv --figure docs/test_set.png
-python scripts/robustness_table.py --startup runs/test_set/results.csv
+ioc-mujoco table runs/test_set/results.csv --figure docs/test_set.png
+ioc-mujoco table --startup runs/test_set/results.csv

@@ -38,9 +38,9 @@ COMMANDS = {
 }
 # the other published figures (docs/study_arms.md), printed after the studies
 FIGURES = [
-    "python scripts/derived_design.py --menagerie MENAGERIE",
-    "python scripts/sl_regressor.py",
-    "python scripts/sl_regressor.py --model MENAGERIE/franka_emika_panda/panda_nohand.xml",
+    "python experiments/derived_design.py --menagerie MENAGERIE",
+    "python experiments/sl_regressor.py",
+    "python experiments/sl_regressor.py --model MENAGERIE/franka_emika_panda/panda_nohand.xml",
 ]
 SAME = ("report.md", "results.csv")
 

@@ -237,9 +237,9 @@ def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
 
 def test_the_per_step_stop_check_costs_little():
     """The Python loop with its per-step look at the flag against the same loop without it,
-    side by side in this process (scripts/stop_check_cost.py)."""
+    side by side in this process (experiments/stop_check_cost.py)."""
     spec = importlib.util.spec_from_file_location(
-        "stop_check_cost", ROOT / "scripts" / "stop_check_cost.py"
+        "stop_check_cost", ROOT / "experiments" / "stop_check_cost.py"
     )
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)

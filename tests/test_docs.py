@@ -1,8 +1,8 @@
 """Every code block of the README and of docs/ runs, so that the docs cannot drift from the code.
 
 Blocks are read page by page and run in order in one scratch folder per page, which holds links to
-the repository's examples, models, studies, scripts and test data (never to docs/, so that a
-command writing a figure cannot overwrite the shipped one):
+the repository's examples, experiments, models, studies, scripts and test data (never to docs/,
+so that a command writing a figure cannot overwrite the shipped one):
 - ``python`` blocks are executed in one namespace per page;
 - ``bash``, ``sh`` and ``console`` blocks are run command by command in bash; a trailing
   comment that says ``exit N`` gives the expected exit code (0 otherwise); in ``console``
@@ -25,7 +25,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-LINKED = ("examples", "models", "studies", "scripts", "tests")
+LINKED = ("examples", "experiments", "models", "studies", "scripts", "tests")
 SHELLS = {"bash", "sh", "console", "shell"}
 FENCE = re.compile(
     r"(?:<!--\s*run by (?P<by>\S+)\s*-->\s*\n)?^```(?P<lang>[\w-]*)\n(?P<body>.*?)^```", re.M | re.S

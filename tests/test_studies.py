@@ -221,3 +221,43 @@ def test_sweep_keeps_each_runs_logs_on_request(tmp_path):
     for r in rows:
         assert (tmp_path / "out" / "runs" / r["run_id"] / "run.mcap").exists()
     assert float(rows[1]["rms_error_rad_2"]) != float(rows[0]["rms_error_rad_2"])
+
+
+RESULTS = """\
+index,run_id,controller,case,seed,overrides,status,error,rms_error_rad_1,rms_error_rad_2,max_abs_torque_nm_1,max_abs_torque_nm_2,settling_time_s_1,settling_time_s_2
+0,a,pd,nominal,0,,ok,,0.001,0.002,10.0,1.0,0.5,
+1,b,pd,nominal,1,,ok,,0.003,0.002,12.0,1.5,0.4,0.6
+2,c,pd robust,nominal,0,,ok,,0.0005,0.0001,9.0,1.0,0.3,0.3
+3,d,pd robust,nominal,1,,diverged,,,,,,,
+4,e,pd,noise,0,,ok,,0.004,0.005,11.0,1.2,,
+5,f,pd robust,noise,0,,ok,,0.0006,0.0002,9.5,1.1,1.0,1.1
+"""  # noqa: E501
+
+
+def test_table_prints_a_sweeps_results(tmp_path, capsys):
+    from ioc_mujoco import cli
+
+    path = tmp_path / "results.csv"
+    path.write_text(RESULTS)
+    assert cli.main(["table", str(path), "--figure", str(tmp_path / "fig.png")]) == 0
+    out = capsys.readouterr().out
+    assert "| nominal | pd | 2 (1–3) | 2 | 11 (10–12) / 1.25 (1–1.5) | no |" in out
+    assert "| nominal | pd robust | 0.5 | 0.1 | 9 / 1 | **yes, 1 of 2** |" in out
+    assert (tmp_path / "fig.png").stat().st_size > 0
+    assert cli.main(["table", "--startup", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "| pd | 0.50 / never s; 10 / 1 N m |" in out
+    assert cli.main(["table", "--matrix", "robust", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "| nominal | **D 1/2** |" in out and "| noise | 0.6 / 0.2 |" in out
+
+
+def test_table_refuses_what_is_not_a_sweeps_results_in_one_line(tmp_path, capsys):
+    from ioc_mujoco import cli
+
+    study = tmp_path / "study.csv"
+    study.write_text("arm,controller,kind,tuning,case,seed,status,worst_rms_mrad\n")
+    for argv in (["table", str(tmp_path / "none.csv")], ["table", str(study)]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("ioc-mujoco: table: ") and len(err.strip().splitlines()) == 1

@@ -1,4 +1,4 @@
-"""The ``ioc-mujoco`` command: run, replay, plot, sweep, check, tune and bench.
+"""The ``ioc-mujoco`` command: run, replay, plot, sweep, table, check, tune, study and bench.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -331,6 +331,12 @@ def cmd_sweep(args) -> int:
     return main_sweep(args)
 
 
+def cmd_table(args) -> int:
+    from .tools.sweep import main_table
+
+    return main_table(args)
+
+
 def cmd_check(args) -> int:
     from . import api
     from .plants import make_plant
@@ -568,6 +574,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace the sweep in --out (old files removed)"
     )
     sw.set_defaults(func=cmd_sweep)
+
+    tab = sub.add_parser(
+        "table",
+        help="Markdown tables and a figure of a sweep's results.csv",
+        description="Markdown tables of a sweep's results.csv: by default one row per case and "
+        "controller (each joint's RMS error, median over seeds with their range, the largest "
+        "torques, how many runs diverged).",
+    )
+    tab.add_argument("results", metavar="RESULTS.csv", help="a sweep's DIR/results.csv")
+    pick = tab.add_mutually_exclusive_group()
+    pick.add_argument(
+        "--startup",
+        action="store_true",
+        help="instead: settling time to 1 mrad and peak torque in the cases named nominal*",
+    )
+    pick.add_argument(
+        "--matrix",
+        metavar="NAME_PART",
+        help="instead: cases x the controllers whose name contains NAME_PART, RMS per joint",
+    )
+    tab.add_argument(
+        "--figure", metavar="FIG.png", help="also draw each joint's errors per case (log scale)"
+    )
+    tab.set_defaults(func=cmd_table)
 
     chk = sub.add_parser(
         "check",

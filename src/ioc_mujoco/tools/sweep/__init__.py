@@ -6,7 +6,7 @@ where the runs go, ``protocol`` is a sweep's course into its folder, ``report`` 
 results.csv, and ``cli`` the commands. Their public names are gathered here.
 """
 
-from .cli import main_sweep
+from .cli import main_sweep, main_table
 from .executors import die_with_parent
 from .protocol import SWEEP_FILES, sweep
 from .report import META, TIMING, plot_results
@@ -22,6 +22,7 @@ __all__ = [
     "die_with_parent",
     "load_spec",
     "main_sweep",
+    "main_table",
     "plot_results",
     "row_of",
     "run_one",

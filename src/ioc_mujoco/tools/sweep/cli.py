@@ -1,9 +1,11 @@
-"""``ioc-mujoco sweep SPEC.toml --out DIR``."""
+"""``ioc-mujoco sweep SPEC.toml --out DIR`` and ``ioc-mujoco table DIR/results.csv``."""
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
+from . import tables
 from .protocol import sweep
 
 
@@ -21,4 +23,19 @@ def main_sweep(args) -> int:
         resume=args.resume,
     )
     print(f"wrote {results} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def main_table(args) -> int:
+    """Print the table ``args`` ask for of a sweep's results.csv; draw the figure if asked."""
+    results = Path(args.results)
+    rows = tables.read(results)
+    if args.startup:
+        print(tables.startup(rows))
+    elif args.matrix:
+        print(tables.matrix(rows, args.matrix))
+    else:
+        print(tables.robustness(rows))
+    if args.figure:
+        print(f"wrote {tables.figure(rows, Path(args.figure), results.parent.name)}")
     return 0

@@ -1,7 +1,7 @@
 """Peak memory (RSS) of CLI runs of several durations, both logs on, each in its own process,
 and of the replay and the plot of each run's log.
 
-    python scripts/peak_rss.py [--durations 60 600 3600] [--scenario default] [--out runs/rss]
+    python experiments/peak_rss.py [--durations 60 600 3600] [--scenario default] [--out runs/rss]
 
 Each run is ``ioc-mujoco run --scenario S --duration D --out OUT/D --overwrite``, then
 ``ioc-mujoco replay OUT/D/run.mcap`` and ``ioc-mujoco plot OUT/D/run.mcap``; a peak resident

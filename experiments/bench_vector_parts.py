@@ -2,7 +2,7 @@
 rest (numpy on the caller's thread), beside Gymnasium's ``SyncVectorEnv`` over ``TrackingEnv``,
 the cases of ``ioc-mujoco bench --vector`` (docs/vector.md).
 
-    python scripts/bench_vector_parts.py [--arms 64] [--repeats 3]
+    python experiments/bench_vector_parts.py [--arms 64] [--repeats 3]
 """
 
 from __future__ import annotations

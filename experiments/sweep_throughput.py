@@ -1,6 +1,6 @@
 """Per controller kind: the compiled loop's cost per step, and the sweep's throughput.
 
-    python scripts/sweep_throughput.py [--runs 192] [--duration 20]
+    python experiments/sweep_throughput.py [--runs 192] [--duration 20]
 
 First, one run of each kind's tuned scenario without logs (median of 3), in us per step and as
 a ratio to the neural controller's. Then, for each kind, the same runs (the kind's tuned

@@ -1,6 +1,6 @@
 """What the integrity checks of a run's files cost, against the run itself, in one process.
 
-    python scripts/log_integrity_cost.py --duration 60
+    python experiments/log_integrity_cost.py --duration 60
 
 Runs the default scenario once with both logs, then times (best of 5):
 - the CRC-32 of every byte of run.mcap: the data-section CRC (DataEnd) hashes each byte the

@@ -1,6 +1,6 @@
 """What the contact search costs a run, per step, timed in one process.
 
-    python scripts/contact_cost.py --duration 5 --repeats 5
+    python experiments/contact_cost.py --duration 5 --repeats 5
 
 Per arm: a run without logs (``simulate(keep="all")``) with the contact search turned off
 (every block handed on without contacts), and the search alone (``ContactProbe.at``) over the

@@ -1,6 +1,6 @@
 """The results table of docs/reproduction.md: paper vs default scenario, on both plants.
 
-    python scripts/results_table.py
+    python experiments/results_table.py
 
 Each row is also one CLI command, printed in the last column.
 """

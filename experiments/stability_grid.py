@@ -2,9 +2,9 @@
 
 The grids are studies/stability_grid.toml; the commands:
 
-    python scripts/stability_grid.py --arm two_link --seed 3
-    python scripts/stability_grid.py --arm seven_joint --seed 3
-    python scripts/stability_grid.py --arm seven_joint_design --seed 3
+    python experiments/stability_grid.py --arm two_link --seed 3
+    python experiments/stability_grid.py --arm seven_joint --seed 3
+    python experiments/stability_grid.py --arm seven_joint_design --seed 3
 
 Each run draws every joint at once (the study's [draw] table): w'2 log-uniform or b times a
 log-uniform factor, both laws, x = w'2^2 Pbar22, P's shape, K, P(0), Q, R, eta and beta. Every

@@ -5,7 +5,7 @@ excitation is the one that matters), from Table I's initial state, for the run's
 reference is RK4 at 10 us (100 substeps per period, torque held). Prints a markdown table:
 max and RMS joint-angle error over the run, and the cost per 1 ms step relative to RK4.
 
-    python scripts/integrator_accuracy.py
+    python experiments/integrator_accuracy.py
 """
 
 from __future__ import annotations

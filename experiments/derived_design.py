@@ -1,6 +1,6 @@
 """The neural controller's two derived starting designs on every arm, and their ablation.
 
-    python scripts/derived_design.py [--menagerie DIR]
+    python experiments/derived_design.py [--menagerie DIR]
 
 For each arm, ``run --model ARM`` as derived (the searched design: deadbeat eq. 9, w'2 = 2 b,
 fast EKF) and with ``--bandwidth 20`` (the bandwidth design: w'2 = b, a correction of 2wT per
@@ -14,14 +14,24 @@ copies (``python ../shared/menagerie/prepare.py DIR``) or is a Menagerie checkou
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from pathlib import Path
-
-from arm_study import ARMS as _ARMS  # the repository's arms, beside this script
 
 from ioc_mujoco import api
 from ioc_mujoco.tools.study import identifier_of
 
-ARMS = {label.split(" ")[0]: model for label, model in _ARMS.items()}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _arm_study():
+    """scripts/arm_study.py, whose arms these are."""
+    spec = importlib.util.spec_from_file_location("arm_study", ROOT / "scripts" / "arm_study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+ARMS = {label.split(" ")[0]: model for label, model in _arm_study().ARMS.items()}
 MENAGERIE = {
     "panda_nohand": "franka_emika_panda/panda_nohand.xml",
     "ur5e": "universal_robots_ur5e/ur5e.xml",

@@ -2,8 +2,8 @@
 side by side in one process: ``loop.run`` as shipped, and the same source with the look
 compiled out.
 
-    python scripts/stop_check_cost.py
-    python scripts/stop_check_cost.py [--kind pd] [--duration 2] [--repeats 9]
+    python experiments/stop_check_cost.py
+    python experiments/stop_check_cost.py [--kind pd] [--duration 2] [--repeats 9]
 
 A built-in controller in the Python loop (``engine="python"``) is the cheapest step there is,
 so the look's share of it is the largest. Printed: µs per step with and without, and the ratio

@@ -3,7 +3,7 @@
 Setup: the paper scenario (K1 = diag(90, 1), fast EKF), P1 = p [[1, 0.5], [0.5, 1]] so that
 x1 = 64 p, no torque limits, 10 s, RMS error over [5, 10] s, on both plants.
 
-    python scripts/stability_boundary.py
+    python experiments/stability_boundary.py
 """
 
 from __future__ import annotations

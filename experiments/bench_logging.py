@@ -1,8 +1,8 @@
 """Where the logged run's time goes: ``ioc-mujoco bench``'s (a), (c) and (d) beside variants of
 (d), side by side in one process, and the MCAP compressors on the run's own chunks.
 
-    python scripts/bench_logging.py [--repeats 9]
-    python scripts/bench_logging.py --five   # a/d of five `ioc-mujoco bench` invocations
+    python experiments/bench_logging.py [--repeats 9]
+    python experiments/bench_logging.py --five   # a/d of five `ioc-mujoco bench` invocations
 
 Variants of (d), each the default 20 s run to a temporary folder: MCAP only, Rerun only, no
 /tf (to price it: the real sinks always write it), zstd level 1 instead of -3, the poses

@@ -1,6 +1,6 @@
 """What a Slotine-Li regressor from MuJoCo's inverse dynamics would cost per control period.
 
-    python scripts/sl_regressor.py [--model seven_joint_arm] [--repeats 2000]
+    python experiments/sl_regressor.py [--model seven_joint_arm] [--repeats 2000]
 
 MuJoCo's inverse dynamics are linear in each moving body's ten inertial parameters (m, m c, and
 the inertia about the body's origin), tau = Y(q, dq, ddq) theta + tau_0. MuJoCo exposes no Y:

@@ -1,7 +1,7 @@
 """A run streamed to a real Rerun viewer process, headless, and the viewer's copy checked
 against the run's own recording; then the same run with the viewer gone.
 
-    python scripts/viewer_links.py
+    python experiments/viewer_links.py
 
 In a temporary folder it runs, in order (the viewer in the background):
 

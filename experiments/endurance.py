@@ -1,7 +1,7 @@
 """Endurance: long runs in windows of 10 minutes: tracking, weights, EKF covariance, resets.
 
-    python scripts/endurance.py --scenario default --hours 1 --csv runs/endurance/default-1h.csv
-    python scripts/endurance.py --plot runs/endurance/*.csv -o docs/endurance.png
+    python experiments/endurance.py --scenario default --hours 1 --csv runs/endurance/default-1h.csv
+    python experiments/endurance.py --plot runs/endurance/*.csv -o docs/endurance.png
 
 Each run keeps no arrays and writes no logs (the summary and these windows are streamed), so
 its memory does not grow with its length. Per window and joint: the RMS position error, the
