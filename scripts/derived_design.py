@@ -8,7 +8,7 @@ period, the base's EKF values): the worst joint's RMS tracking and identificatio
 [5, 20] s, in mrad (D: diverged); then each design's law with the other's identifier (its
 EKF's P(0), Q, R, eta and beta): which of the two sets the error. DIR holds prepared Menagerie
 copies (``python ../shared/menagerie/prepare.py DIR``) or is a Menagerie checkout
-(docs/study_arms.md).
+(docs/results/study_arms.md).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Endurance: long runs in windows of 10 minutes: tracking, weights, EKF covariance, resets.
 
     python scripts/endurance.py --scenario default --hours 1 --csv runs/endurance/default-1h.csv
-    python scripts/endurance.py --plot runs/endurance/*.csv -o docs/endurance.png
+    python scripts/endurance.py --plot runs/endurance/*.csv -o docs/results/endurance.png
 
 Each run keeps no arrays and writes no logs (the summary and these windows are streamed), so
 its memory does not grow with its length. Per window and joint: the RMS position error, the
@@ -153,7 +153,7 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--csv", type=Path)
     ap.add_argument("--plot", type=Path, nargs="+")
-    ap.add_argument("-o", "--output", type=Path, default=Path("docs/endurance.png"))
+    ap.add_argument("-o", "--output", type=Path, default=Path("docs/results/endurance.png"))
     args = ap.parse_args()
     if args.plot:
         plot(args.plot, args.output)

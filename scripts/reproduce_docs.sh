@@ -9,8 +9,8 @@ import sys, mujoco, numpy, rerun
 print(f"python {sys.version.split()[0]}, mujoco {mujoco.__version__}, numpy {numpy.__version__}, rerun-sdk {rerun.__version__}")
 PY
 
-# docs/study.md: the fair study on the paper's arm
+# docs/results/study.md: the fair study on the paper's arm
 ioc-mujoco tune --write
 ioc-mujoco sweep studies/test_set.toml --out runs/test_set
-python scripts/robustness_table.py runs/test_set/results.csv --figure docs/test_set.png
+python scripts/robustness_table.py runs/test_set/results.csv --figure docs/results/test_set.png
 python scripts/robustness_table.py --startup runs/test_set/results.csv

@@ -1,4 +1,4 @@
-"""The results table of docs/reproduction.md: paper vs default scenario, on both plants.
+"""The results table of docs/results/reproduction.md: paper vs default scenario, on both plants.
 
     python scripts/results_table.py
 

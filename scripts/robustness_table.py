@@ -1,6 +1,6 @@
 """Markdown tables and a figure of a sweep's results.csv.
 
-    python scripts/robustness_table.py runs/test_set/results.csv [--figure docs/test_set.png]
+    python scripts/robustness_table.py runs/test_set/results.csv --figure docs/results/test_set.png
     python scripts/robustness_table.py --startup runs/test_set/results.csv
     python scripts/robustness_table.py --matrix robust runs/test_set/results.csv
 

@@ -1,5 +1,5 @@
-"""The published studies of docs/study_arms.md: ``ioc-mujoco study`` on every arm, a rerun of the
-seven-joint arm's compared byte for byte, and the summary table of all of them.
+"""The published studies of docs/results/study_arms.md: ``ioc-mujoco study`` on every arm, a
+rerun of the seven-joint arm's compared byte for byte, and the summary table of all of them.
 
     python scripts/study_all.py [--menagerie DIR] [--arms LABEL ...] [--summary-only]
 
@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# label -> the command, run from the repository's root (docs/study_arms.md quotes them);
+# label -> the command, run from the repository's root (docs/results/study_arms.md quotes them);
 # MENAGERIE stands for --menagerie DIR
 COMMANDS = {
     "seven_joint_arm": "ioc-mujoco study --model seven_joint_arm --budget small --out studies_out/seven_joint_arm",  # noqa: E501
@@ -36,7 +36,7 @@ COMMANDS = {
     "ur5e": "ioc-mujoco study --model MENAGERIE/universal_robots_ur5e/ur5e.xml --budget small --out studies_out/ur5e",  # noqa: E501
     "iiwa14": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget small --out studies_out/iiwa14",  # noqa: E501
 }
-# the other published figures (docs/study_arms.md), printed after the studies
+# the other published figures (docs/results/study_arms.md), printed after the studies
 FIGURES = [
     "python scripts/derived_design.py --menagerie MENAGERIE",
     "python scripts/sl_regressor.py",

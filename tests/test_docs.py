@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 LINKED = ("examples", "models", "studies", "scripts", "tests")
 SHELLS = {"bash", "sh", "console", "shell"}
 FENCE = re.compile(
@@ -80,7 +80,8 @@ def expected_exit(command: str) -> int:
 def _scratch(tmp_path: Path) -> Path:
     for name in LINKED:
         (tmp_path / name).symlink_to(ROOT / name)
-    (tmp_path / "docs").mkdir()
+    for folder in sorted((ROOT / "docs").glob("**/")):  # docs/ and its folders, empty
+        (tmp_path / folder.relative_to(ROOT)).mkdir(exist_ok=True)
     return tmp_path
 
 
@@ -90,9 +91,17 @@ def _env() -> dict[str, str]:
     return env
 
 
+INSTALL = re.compile(r"^(?:[^#]*?&&\s*)?pip install [^&#]*&&\s*")
+
+
+def installed(command: str) -> str:
+    """A command without the steps that make and fill its environment (venv, activate, pip
+    install): the tests run in one already."""
+    return INSTALL.sub("", command, count=1)
+
+
 def _run_shell(command: str, cwd: Path, where: str) -> None:
-    if command.startswith("pip install") and "&&" in command:
-        command = command.split("&&", 1)[1].strip()  # the environment is installed already
+    command = installed(command)
     want = expected_exit(command)
     p = subprocess.run(
         ["bash", "-c", command], cwd=cwd, env=_env(), capture_output=True, text=True, timeout=600
@@ -103,7 +112,7 @@ def _run_shell(command: str, cwd: Path, where: str) -> None:
     )
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_page_code_runs(page: Path, tmp_path: Path, monkeypatch) -> None:
     cwd = _scratch(tmp_path)
     monkeypatch.chdir(cwd)
@@ -125,16 +134,31 @@ def test_page_code_runs(page: Path, tmp_path: Path, monkeypatch) -> None:
 def test_every_page_is_linked_from_the_readme() -> None:
     readme = (ROOT / "README.md").read_text()
     for page in PAGES[1:]:
-        assert f"docs/{page.name}" in readme, f"README does not link docs/{page.name}"
+        name = page.relative_to(ROOT).as_posix()
+        assert f"({name})" in readme, f"README does not link {name}"
 
 
-LINK = re.compile(r"\]\((?!https?:|#)([^)#\s]+)")
+LINK = re.compile(r"\]\((?!https?:)([^)#\s]*)(?:#([^)\s]+))?\)")
+HEADING = re.compile(r"^#+ (.+)$", re.M)
+
+
+def anchors(page: Path) -> set[str]:
+    """The anchors GitHub gives a page's headings: lower case, punctuation dropped, spaces as
+    hyphens."""
+    return {
+        re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+        for h in HEADING.findall(re.sub(r"^```.*?^```", "", page.read_text(), flags=re.M | re.S))
+    }
 
 
 def test_relative_links_resolve() -> None:
     for page in PAGES:
-        for target in LINK.findall(page.read_text()):
-            assert (page.parent / target).exists(), f"{page.name} links {target}, which is missing"
+        where = page.relative_to(ROOT)
+        for target, anchor in LINK.findall(page.read_text()):
+            path = page.parent / target if target else page
+            assert path.exists(), f"{where} links {target}, which is missing"
+            if anchor and path.suffix == ".md":
+                assert anchor in anchors(path), f"{where} links {target}#{anchor}: no such heading"
 
 
 def test_the_readme_is_a_landing_page() -> None:
@@ -165,3 +189,9 @@ def test_the_block_reader() -> None:
     assert commands(demo) == ["a    b   # exit 2", "c"]
     assert [expected_exit(c) for c in commands(demo)] == [2, 0]
     assert commands(Block(page, 1, "bash", "# only a comment\nx  # note\n", None)) == ["x  # note"]
+    venv = 'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && pytest'
+    assert installed(venv) == "pytest"
+    assert installed('pip install -e ".[test]" && ioc-mujoco run  # 20 s') == (
+        "ioc-mujoco run  # 20 s"
+    )
+    assert installed("ioc-mujoco run --duration 2") == "ioc-mujoco run --duration 2"

@@ -7,7 +7,8 @@ import pytest
 import ioc_mujoco
 from ioc_mujoco.plants import make_plant
 
-# Pelican parameters (docs/paper_reading.md), typed in again here rather than read from the model.
+# Pelican parameters (docs/reference/paper_reading.md), typed in again here rather than read from
+# the model.
 M1, M2, L1, LC1, LC2, I1, I2, MU1, MU2 = (
     6.5225,
     2.0458,

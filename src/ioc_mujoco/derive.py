@@ -17,7 +17,7 @@ m_i = T / b_i the effective inertia the experiment found:
 - PD and PID: kp = m w^2, kd = 2 m w (critically damped at w), PID ki = m w^3 / 10;
 - computed torque: bandwidth w (it has the model, it needs no experiment);
 - inverse optimal (eq. 38), without ``--bandwidth``: the design the searches of ``ioc-mujoco
-  study`` found on every arm (``SEARCHED``; docs/study_arms.md): w'2_i = 2 b_i (a factor of
+  study`` found on every arm (``SEARCHED``; docs/results/study_arms.md): w'2_i = 2 b_i (a factor of
   margin: where the true gain along the path exceeds w'2 the deadbeat loop below diverges, as
   on iiwa14 with w'2 = b), a law that corrects the whole predicted speed error each period
   (x = w'2^2 Pbar22 = 2 phi / (2 gain - phi) with phi = min(1, gain): x = 2), Pbar's ratio
@@ -64,7 +64,7 @@ from .scenario import build, set_path
 from .scenario.schema import validate_strings
 
 BANDWIDTH = 20.0  # rad/s: the closed-loop bandwidth every derived design aims at
-# The neural controller's starting design found by the searches (docs/study_arms.md): eq. 9,
+# The neural controller's starting design found by the searches (docs/results/study_arms.md): eq. 9,
 # w'2 = MARGIN b, a deadbeat correction (x = 2), and these EKF values for every joint.
 SEARCHED = {"margin": 2.0, "P0": 1e5, "Q": 0.08, "R": 0.03, "eta": [1.0, 1.0]}
 PULSE = 0.01  # the identification pulse, as a fraction of the torque limit

@@ -133,7 +133,7 @@ def arm_space(kind: str, trial, b, period: float, per_joint: bool = False, w1=No
     if kind == "slotine_li":
         raise UserError(
             "tune: slotine_li has a regressor for the two-link planar arm only "
-            "(docs/study_arms.md says why it is left out on other arms)"
+            "(docs/results/study_arms.md says why it is left out on other arms)"
         )
     if ":" in kind:
         return user_overrides(kind, trial)
