@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The figures of docs/guide/gymnasium.md, in order: many arms per call, then the logged run's margin.
+# The figures of docs/results/vector_speed.md (many arms per call), then those of the logged run's
+# margin in docs/results/performance.md.
 # Each takes minutes; run on a machine as quiet as can be had (the load average is printed).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,6 +1,6 @@
 """Where a period of ``TrackingVectorEnv`` goes: its C step (physics, observation) against the
 rest (numpy on the caller's thread), beside Gymnasium's ``SyncVectorEnv`` over ``TrackingEnv``,
-the cases of ``ioc-mujoco bench --vector`` (docs/guide/gymnasium.md).
+the cases of ``ioc-mujoco bench --vector`` (docs/results/vector_speed.md).
 
     python scripts/bench_vector_parts.py [--arms 64] [--repeats 3]
 """

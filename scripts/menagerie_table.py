@@ -3,9 +3,9 @@ controller per arm, as Markdown tables.
 
     python scripts/menagerie_table.py [--duration 10] [--menagerie DIR] [--write FILE]
 
-The tables of docs/guide/real_robots.md come from:
+The tables of docs/results/real_robots.md come from:
 
-    python scripts/menagerie_table.py --duration 10 --write docs/guide/real_robots.md
+    python scripts/menagerie_table.py --duration 10 --write docs/results/real_robots.md
 
 The arms are the runnable copies that ``../shared/menagerie/prepare.py`` writes (prepared
 into a temporary folder; Menagerie files are never copied into the repository). Every arm runs

@@ -265,7 +265,7 @@ set = ["control.kind=pid"]
 
 @pytest.mark.parametrize("bandwidth", [20.0, 60.0])
 def test_under_gravity_the_neural_law_is_the_pd_times_one_minus_2wt(bandwidth):
-    """docs/guide/your_arm.md: with the derived design, the law cancels only the fraction
+    """docs/results/bandwidth_design.md: with the derived design, the law cancels only the fraction
     phi = 2 w T of the drift its identifier predicts, so under gravity its error is the PD's
     times 1 - phi (0.96 at 20 rad/s, 0.88 at 60)."""
     rms = {}

@@ -655,7 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
         "study",
         help="tune every kind both ways and run the test set: "
         "DIR/report.md, results.csv, figure, scenarios",
-        description="The fair study on one arm (docs/results/study_arms.md): every "
+        description="The fair study on one arm (docs/guide/study.md): every "
         "controller kind tuned on the nominal plant and robustly with the same "
         "budget, then run on a test set neither tuning saw; the same seed "
         "gives the same files.",
@@ -694,7 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vector",
         action="store_true",
         help="many arms per call instead: a batched numpy PD, the built-in PD in "
-        "simulate_batch, TrackingVectorEnv, SyncVectorEnv (docs/guide/gymnasium.md)",
+        "simulate_batch, TrackingVectorEnv, SyncVectorEnv (docs/results/vector_speed.md)",
     )
     bench.add_argument("--arms", type=int, default=64, help="arms of --vector (default 64)")
     bench.set_defaults(func=cmd_bench)

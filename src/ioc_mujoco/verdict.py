@@ -11,7 +11,7 @@ no controller is given), and it never runs the configuration it judges beyond it
    perturbation, no noise): a start that diverges there is unstable, one that is still far
    from settled is unknown.
 3. **Coverage**: where the model's assumptions fail the verdict is unknown, never a false
-   alarm (docs/guide/stability.md lists the zones and how they were set).
+   alarm (docs/guide/stability.md lists the zones, docs/results/stability.md how they were set).
 
 PD and PID get the linearized arm's closed loop under their law and the hold; other kinds get
 no diagnosis (verdict unknown, saying so).
@@ -28,7 +28,7 @@ from . import scenario as scn
 from .control import stability as lin
 
 START_S = 1.0  # the start transient's run on the nominal model, at most this long
-# Coverage zones (docs/guide/stability.md "How the thresholds were set": tuned on grid seed 1)
+# Coverage zones (docs/results/stability.md, "Random grids": tuned on grid seed 1)
 START_SETTLED = 1.0  # rad: the start must have brought every joint's error below this by 1 s
 
 

@@ -16,7 +16,7 @@ Protocol:
   is a smooth-ish, rugged function of a dozen continuous, strongly correlated log-scaled
   parameters (the neural controller's w'2, x and EKF values trade off against each other):
   CMA-ES learns that correlation; TPE models each parameter separately and stalled on both
-  arms (docs/results/study_arms.md). Trials are asked in batches, run on every core (threads for the
+  arms (docs/guide/study.md). Trials are asked in batches, run on every core (threads for the
   compiled loop, processes for a user's Python class, or a Dask cluster), then told in order;
   the sampler is re-seeded from (seed, trials done) before each batch, so a rerun, and a
   resumed run, give the same trials.
