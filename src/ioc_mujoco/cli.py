@@ -344,6 +344,11 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_check(args) -> int:
+    if args.fields:  # the page docs/reference/scenario.md
+        from .scenario.field_docs import markdown
+
+        print(markdown(), end="")
+        return 0
     from . import api
     from .plants import make_plant
     from .verdict import format_verdict, verdict
@@ -598,6 +603,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario field by its dotted path; repeat it for more",
     )
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
+    chk.add_argument(
+        "--fields",
+        action="store_true",
+        help="print the reference of every scenario field (Markdown) instead, and exit",
+    )
     chk.set_defaults(func=cmd_check)
 
     from .tools.spaces import __doc__ as spaces_doc

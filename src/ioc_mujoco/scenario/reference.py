@@ -7,7 +7,7 @@ velocity reference chi2_ref is read as their analytic derivative. Each shape map
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,10 +16,10 @@ import numpy as np
 class Sine:
     """offset + amplitude sin(omega t + phase); omega in rad/s."""
 
-    amplitude: float = 1.0
-    omega: float = 1.0
-    phase: float = 0.0
-    offset: float = 0.0
+    amplitude: float = field(default=1.0, metadata={"unit": "rad", "doc": "the amplitude"})
+    omega: float = field(default=1.0, metadata={"unit": "rad/s", "doc": "the angular frequency"})
+    phase: float = field(default=0.0, metadata={"unit": "rad", "doc": "the phase at t = 0"})
+    offset: float = field(default=0.0, metadata={"unit": "rad", "doc": "the centre position"})
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         arg = self.omega * t + self.phase
@@ -36,7 +36,7 @@ class Sine:
 class Constant:
     """A constant position, zero velocity."""
 
-    value: float = 0.0
+    value: float = field(default=0.0, metadata={"unit": "rad", "doc": "the position"})
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full_like(t, self.value, dtype=float), np.zeros_like(t, dtype=float)
@@ -50,10 +50,10 @@ class SmoothStep:
     """From ``start`` to ``end`` over [t0, t0 + duration] along a quintic with zero end slopes
     and curvatures (C2), so the velocity reference is continuous."""
 
-    start: float = 0.0
-    end: float = 1.0
-    t0: float = 1.0
-    duration: float = 1.0
+    start: float = field(default=0.0, metadata={"unit": "rad", "doc": "the position before t0"})
+    end: float = field(default=1.0, metadata={"unit": "rad", "doc": "the position at the end"})
+    t0: float = field(default=1.0, metadata={"unit": "s", "doc": "when the step starts"})
+    duration: float = field(default=1.0, metadata={"unit": "s", "doc": "how long it takes"})
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = np.clip((t - self.t0) / self.duration, 0.0, 1.0)

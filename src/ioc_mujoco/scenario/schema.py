@@ -38,89 +38,343 @@ def _meta(**kw: Any) -> dict:
 
 @dataclass(frozen=True)
 class PlantSpec:
-    kind: str = field(**_meta(choices=PLANTS))
-    model: str = field()
-    integrator: str = field(**_meta(choices=INTEGRATORS))
-    timestep: float = field(**_meta(positive=True))
-    initial_q: tuple = field(**_meta(shape=("N",)))
-    initial_dq: tuple = field(**_meta(shape=("N",)))
-    torque_limit: tuple = field(**_meta(shape=("N",), positive=True, allow_inf=True))
-    max_speed: float = field(**_meta(positive=True))
-    # motor: the file's motor actuators drive the arm; torque: its position and velocity
-    # servos are turned into motors on the same joints first (arms.mjcf.to_torque)
-    actuation: str = field(default="motor", **_meta(choices=ACTUATIONS))
+    kind: str = field(
+        **_meta(
+            choices=PLANTS, unit="", doc="the plant: MuJoCo, or the paper's Euler model (eq. 36)"
+        )
+    )
+    model: str = field(
+        **_meta(
+            unit="",
+            doc="the arm: a shipped name (two_link_planar, seven_joint_arm) or an MJCF path",
+        )
+    )
+    integrator: str = field(**_meta(choices=INTEGRATORS, unit="", doc="MuJoCo's integrator"))
+    timestep: float = field(
+        **_meta(
+            positive=True, unit="s", doc="the physics step; the control period holds a whole number"
+        )
+    )
+    initial_q: tuple = field(
+        **_meta(shape=("N",), unit="rad", doc="the start pose, one per joint (m for a slide joint)")
+    )
+    initial_dq: tuple = field(
+        **_meta(shape=("N",), unit="rad/s", doc="the start speeds (m/s for a slide joint)")
+    )
+    torque_limit: tuple = field(
+        **_meta(
+            shape=("N",),
+            positive=True,
+            allow_inf=True,
+            unit="N m",
+            doc="each joint's torque bound, inf for none (N for a slide joint)",
+        )
+    )
+    max_speed: float = field(
+        **_meta(positive=True, unit="rad/s", doc="a joint speed beyond it ends the run as diverged")
+    )
+    actuation: str = field(
+        default="motor",
+        **_meta(
+            choices=ACTUATIONS,
+            unit="",
+            doc="motor: the file's motors drive the arm; torque: its position and velocity "
+            "servos become motors on the same joints first (arms.mjcf.to_torque)",
+        ),
+    )
     # Perturbations of the "unknown" plant, applied to the MJCF that MuJoCo compiles; the
-    # controllers never see them. Scales are per link (one number: all links).
-    payload_mass: float = field(default=0.0, **_meta(nonnegative=True))  # kg, at the tip site
-    mass_scale: tuple = field(default=1.0, **_meta(shape=("N",), positive=True, broadcast=True))
-    inertia_scale: tuple = field(default=1.0, **_meta(shape=("N",), positive=True, broadcast=True))
+    # controllers never see them.
+    payload_mass: float = field(
+        default=0.0, **_meta(nonnegative=True, unit="kg", doc="a payload at the tip site")
+    )
+    mass_scale: tuple = field(
+        default=1.0,
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="1",
+            doc="each link's mass, times this",
+        ),
+    )
+    inertia_scale: tuple = field(
+        default=1.0,
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="1",
+            doc="each link's rotational inertia, times this",
+        ),
+    )
     damping_scale: tuple = field(
-        default=1.0, **_meta(shape=("N",), nonnegative=True, broadcast=True)
+        default=1.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="1",
+            doc="each joint's viscous damping, times this",
+        ),
     )
     coulomb_friction: tuple = field(
-        default=0.0, **_meta(shape=("N",), nonnegative=True, broadcast=True)
+        default=0.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="N m",
+            doc="each joint's Coulomb friction torque",
+        ),
     )
-    # The joints to control: names, shell-style globs ("joint[1-7]") or "re:REGEX" patterns;
-    # empty: every joint with a motor but for those coupled to another (arms.mjcf)
-    joints: tuple = field(default=(), **_meta(strings=1))
-    # [[body, body], ...]: pairs of bodies whose contacts the plant leaves out
-    exclude_contacts: tuple = field(default=(), **_meta(strings=2))
+    joints: tuple = field(
+        default=(),
+        **_meta(
+            strings=1,
+            unit="",
+            doc='the joints to control: names, shell-style globs ("joint[1-7]") or '
+            '"re:REGEX"; empty: every joint with a motor but for those coupled to another',
+        ),
+    )
+    exclude_contacts: tuple = field(
+        default=(),
+        **_meta(
+            strings=2,
+            unit="",
+            doc="[[body, body], ...]: pairs of bodies whose contacts are left out",
+        ),
+    )
 
 
 @dataclass(frozen=True)
 class IdentifierSpec:
-    alpha: float = field(**_meta(positive=True))
-    # beta, P0, Q and R: one number for every joint, or one per joint
-    beta: tuple = field(**_meta(shape=("N",), positive=True, broadcast=True))
-    gamma: float = field()
-    w_fixed: tuple = field(**_meta(shape=("N", 2)))
-    eta: tuple = field(**_meta(shape=("N", 2), unit_interval=True))
-    initial_state: tuple = field(**_meta(shape=("N", 2)))
-    initial_weights: tuple = field(**_meta(shape=("N", 2, 2)))
-    P0: tuple = field(**_meta(shape=("N",), positive=True, broadcast=True))
-    Q: tuple = field(**_meta(shape=("N",), nonnegative=True, broadcast=True))
-    R: tuple = field(**_meta(shape=("N",), positive=True, broadcast=True))
-    trace_max: float = field(**_meta(positive=True, allow_inf=True))
+    # The sigmoid S(x) = alpha / (1 + exp(-beta x)) - gamma of the neurons (eq. 37)
+    alpha: float = field(**_meta(positive=True, unit="1", doc="the sigmoid's alpha"))
+    beta: tuple = field(
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="1",
+            doc="the sigmoid's slope beta, on the state in SI units",
+        )
+    )
+    gamma: float = field(**_meta(unit="1", doc="the sigmoid's offset gamma"))
+    w_fixed: tuple = field(
+        **_meta(
+            shape=("N", 2),
+            unit="s, rad/(s N m)",
+            doc="the fixed weights [w'1, w'2] per joint: w'1 on the speed, w'2 on the torque",
+        )
+    )
+    eta: tuple = field(
+        **_meta(
+            shape=("N", 2),
+            unit_interval=True,
+            unit="1",
+            doc="the EKF learning rates [eta1, eta2] of each joint's two neurons",
+        )
+    )
+    initial_state: tuple = field(
+        **_meta(shape=("N", 2), unit="rad, rad/s", doc="the identifier's state x(0) per joint")
+    )
+    initial_weights: tuple = field(
+        **_meta(
+            shape=("N", 2, 2),
+            unit="rad, rad/s",
+            doc="the adapted weights [[w1_1, w1_2], [w2_1, w2_2]] per joint at the start; "
+            "neuron 1's in rad, neuron 2's in rad/s",
+        )
+    )
+    # P0, Q and R: one number for every joint, or one per joint
+    P0: tuple = field(
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="rad², (rad/s)²",
+            doc="the EKF covariance at the start, P(0) = P0 I (neuron 1, neuron 2)",
+        )
+    )
+    Q: tuple = field(
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="rad², (rad/s)²",
+            doc="the EKF's process noise, Q I",
+        )
+    )
+    R: tuple = field(
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="rad², (rad/s)²",
+            doc="the EKF's measurement noise",
+        )
+    )
+    trace_max: float = field(
+        **_meta(
+            positive=True,
+            allow_inf=True,
+            unit="rad², (rad/s)²",
+            doc="P is reset to P(0) when its trace passes this (keeps P bounded)",
+        )
+    )
 
 
 @dataclass(frozen=True)
 class ControlSpec:
-    # a built-in kind, or a user's controller class as "package.module:Class" or "file.py:Class"
-    kind: str = field(**_meta(choices=CONTROLLERS, or_class=True))
-    period: float = field(**_meta(positive=True))
-    law: str = field(**_meta(choices=LAWS))
-    P: tuple = field(**_meta(shape=("N", 2, 2), pd=True))
-    K: tuple = field(**_meta(shape=("N", 2, 2), nonsingular=True))
-    # Baselines; the inverse optimal law ignores them. pd and pid: kp, kd (pid: ki too).
-    kp: tuple = field(default=100.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
-    kd: tuple = field(default=10.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
-    ki: tuple = field(default=0.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
-    ct_bandwidth: tuple = field(default=30.0, **_meta(shape=("N",), positive=True, broadcast=True))
-    # slotine_li: sliding-surface slope (1/s), gain on s (N m s/rad), adaptation gains of the
-    # 7 parameters, and the width (rad/s) of the tanh that stands for sign(dq) in Coulomb terms
-    sl_lambda: tuple = field(default=20.0, **_meta(shape=("N",), positive=True, broadcast=True))
-    sl_kd: tuple = field(default=50.0, **_meta(shape=("N",), nonnegative=True, broadcast=True))
-    sl_gain: tuple = field(default=0.0, **_meta(shape=(7,), nonnegative=True, broadcast=True))
-    sl_fc_width: float = field(default=0.02, **_meta(positive=True))
-    # keyword arguments of a user's controller class (control.kind = "module:Class")
-    params: dict = field(default_factory=dict)
+    kind: str = field(
+        **_meta(
+            choices=CONTROLLERS,
+            or_class=True,
+            unit="",
+            doc='a built-in kind, or a user\'s controller class as "package.module:Class" or '
+            '"file.py:Class"',
+        )
+    )
+    period: float = field(**_meta(positive=True, unit="s", doc="the control period T"))
+    law: str = field(
+        **_meta(
+            choices=LAWS,
+            unit="",
+            doc="eq9: u = -(1 + J)^-1 h as printed; hamiltonian_min: its Hamiltonian's minimizer",
+        )
+    )
+    P: tuple = field(
+        **_meta(
+            shape=("N", 2, 2),
+            pd=True,
+            unit="",
+            doc="the inverse optimal law's P per joint (Pbar = K'PK, eq. 38)",
+        )
+    )
+    K: tuple = field(
+        **_meta(
+            shape=("N", 2, 2),
+            nonsingular=True,
+            unit="",
+            doc="the inverse optimal law's K per joint (Pbar = K'PK, eq. 38)",
+        )
+    )
+    # Baselines; the inverse optimal law ignores them.
+    kp: tuple = field(
+        default=100.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="N m/rad",
+            doc="pd, pid: the position gain",
+        ),
+    )
+    kd: tuple = field(
+        default=10.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="N m s/rad",
+            doc="pd, pid: the speed gain",
+        ),
+    )
+    ki: tuple = field(
+        default=0.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="N m/(rad s)",
+            doc="pid: the integral gain",
+        ),
+    )
+    ct_bandwidth: tuple = field(
+        default=30.0,
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="rad/s",
+            doc="computed_torque: the bandwidth w of e'' + 2 w e' + w² e = 0",
+        ),
+    )
+    sl_lambda: tuple = field(
+        default=20.0,
+        **_meta(
+            shape=("N",),
+            positive=True,
+            broadcast=True,
+            unit="1/s",
+            doc="slotine_li: the sliding surface's slope",
+        ),
+    )
+    sl_kd: tuple = field(
+        default=50.0,
+        **_meta(
+            shape=("N",),
+            nonnegative=True,
+            broadcast=True,
+            unit="N m s/rad",
+            doc="slotine_li: the gain on the sliding variable s",
+        ),
+    )
+    sl_gain: tuple = field(
+        default=0.0,
+        **_meta(
+            shape=(7,),
+            nonnegative=True,
+            broadcast=True,
+            unit="",
+            doc="slotine_li: the adaptation gains of its 7 parameters",
+        ),
+    )
+    sl_fc_width: float = field(
+        default=0.02,
+        **_meta(
+            positive=True,
+            unit="rad/s",
+            doc="slotine_li: the width of the tanh that stands for sign(dq) in Coulomb terms",
+        ),
+    )
+    params: dict = field(
+        default_factory=dict,
+        **_meta(unit="", doc="keyword arguments of a user's controller class"),
+    )
 
 
 @dataclass(frozen=True)
 class SensorSpec:
     """What the controller measures: the true state plus seeded Gaussian noise."""
 
-    noise_std: tuple = field(default=(0.0, 0.0), **_meta(shape=(2,), nonnegative=True))
+    noise_std: tuple = field(
+        default=(0.0, 0.0),
+        **_meta(
+            shape=(2,),
+            nonnegative=True,
+            unit="rad, rad/s",
+            doc="the noise's standard deviation on every position and on every speed",
+        ),
+    )
 
 
 @dataclass(frozen=True)
 class DisturbanceSpec:
     """An external joint torque: ``torque`` N m over [t0, t0 + duration) for kind = step."""
 
-    kind: str = field(default="none", **_meta(choices=DISTURBANCES))
-    torque: tuple = field(default=0.0, **_meta(shape=("N",), broadcast=True))
-    t0: float = field(default=10.0, **_meta(nonnegative=True))
-    duration: float = field(default=float("inf"), **_meta(positive=True, allow_inf=True))
+    kind: str = field(
+        default="none", **_meta(choices=DISTURBANCES, unit="", doc="none, or a step torque")
+    )
+    torque: tuple = field(
+        default=0.0,
+        **_meta(shape=("N",), broadcast=True, unit="N m", doc="the step's torque on each joint"),
+    )
+    t0: float = field(default=10.0, **_meta(nonnegative=True, unit="s", doc="when the step starts"))
+    duration: float = field(
+        default=float("inf"),
+        **_meta(positive=True, allow_inf=True, unit="s", doc="how long the step lasts"),
+    )
 
 
 @dataclass(frozen=True)
@@ -131,33 +385,53 @@ class EventSpec:
     event sets its mass while the loop runs; the controllers are not told.
     """
 
-    kind: str = field(**_meta(choices=EVENTS))
-    t: float = field(**_meta(nonnegative=True))
-    mass: float = field(**_meta(nonnegative=True))
+    kind: str = field(
+        **_meta(choices=EVENTS, unit="", doc="payload: the tip payload's mass changes")
+    )
+    t: float = field(**_meta(nonnegative=True, unit="s", doc="when the event applies"))
+    mass: float = field(**_meta(nonnegative=True, unit="kg", doc="the payload's new mass"))
 
 
 @dataclass(frozen=True)
 class EvaluationSpec:
-    window: tuple = field(**_meta(shape=(2,), nonnegative=True, allow_inf=True))
+    window: tuple = field(
+        **_meta(
+            shape=(2,),
+            nonnegative=True,
+            allow_inf=True,
+            unit="s",
+            doc="[start, end] of the RMS errors' window (inf: the run's end)",
+        )
+    )
 
 
 @dataclass(frozen=True)
 class Scenario:
-    name: str
-    description: str
-    duration: float = field(**_meta(positive=True))
-    seed: int = field(**_meta(nonnegative=True))
-    plant: PlantSpec = field()
-    identifier: IdentifierSpec = field()
-    control: ControlSpec = field()
-    reference: tuple = field()  # one reference shape per joint
-    evaluation: EvaluationSpec = field()
-    sensor: SensorSpec = field(default=SensorSpec())
-    disturbance: DisturbanceSpec = field(default=DisturbanceSpec())
-    # Start at rest at plant.initial_q and blend into the references over this many seconds
-    # (0: the references as given, from t = 0; reference.blend_from).
-    reference_blend: float = field(default=0.0, **_meta(nonnegative=True))
-    event: tuple = field(default=())  # events applied to the running plant ([[event]])
+    name: str = field(**_meta(unit="", doc="the scenario's name, in logs and run folders"))
+    description: str = field(**_meta(unit="", doc="one line on what the scenario is"))
+    duration: float = field(**_meta(positive=True, unit="s", doc="the simulated time of a run"))
+    seed: int = field(**_meta(nonnegative=True, unit="", doc="the sensor noise's seed"))
+    plant: PlantSpec = field(**_meta(doc="the arm, its start, its limits and its perturbations"))
+    identifier: IdentifierSpec = field(**_meta(doc="the RHONN identifier and its EKF (eq. 32-37)"))
+    control: ControlSpec = field(**_meta(doc="the controller and its gains"))
+    reference: tuple = field(**_meta(doc="one reference shape per joint ([[reference]])"))
+    evaluation: EvaluationSpec = field(**_meta(doc="where the summary's errors are taken"))
+    sensor: SensorSpec = field(default=SensorSpec(), **_meta(doc="what the controller measures"))
+    disturbance: DisturbanceSpec = field(
+        default=DisturbanceSpec(), **_meta(doc="an external torque on the joints")
+    )
+    reference_blend: float = field(
+        default=0.0,
+        **_meta(
+            nonnegative=True,
+            unit="s",
+            doc="start at rest at plant.initial_q and blend into the references over this long "
+            "(0: the references as given, from t = 0)",
+        ),
+    )
+    event: tuple = field(
+        default=(), **_meta(doc="changes of the running plant ([[event]], one table each)")
+    )
     source: str = field(default="<dict>", compare=False)
 
     @property
