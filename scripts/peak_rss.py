@@ -27,7 +27,7 @@ def peak(cmd: list[str]) -> tuple[float | None, str]:
         err.seek(0)
         if os.waitstatus_to_exitcode(status) != 0:
             return None, err.read().strip()
-    return usage.ru_maxrss / 1024, ""  # KiB on Linux
+    return usage.ru_maxrss * 1024 / 1e6, ""  # ru_maxrss is in KiB on Linux; MB are 10^6 bytes
 
 
 def main() -> None:
