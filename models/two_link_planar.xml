@@ -2,7 +2,7 @@
   Two-link planar arm: the "unknown" plant of ioc-mujoco.
 
   Parameters: the Pelican arm of Kelly, Santibanez and Loria, "Control of Robot Manipulators in
-  Joint Space" (see docs/paper_reading.md). The arm lies in the horizontal plane: both joint axes are
+  Joint Space" (see docs/reference/paper_reading.md). The arm lies in the horizontal plane: both joint axes are
   parallel to gravity, so gravity exerts no joint torque, as in the paper's eq. (36).
 
   With each body's inertial frame at its centre of mass (lc along the link) and the joint-axis

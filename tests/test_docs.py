@@ -162,7 +162,7 @@ def test_relative_links_resolve() -> None:
 
 
 def test_the_readme_is_a_landing_page() -> None:
-    assert len((ROOT / "README.md").read_text().splitlines()) <= 250
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 150
 
 
 def test_docs_speak_of_the_software() -> None:
