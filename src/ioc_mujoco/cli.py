@@ -338,6 +338,11 @@ def cmd_table(args) -> int:
 
 
 def cmd_check(args) -> int:
+    if args.fields:  # the page docs/reference/scenario.md
+        from .scenario.field_docs import markdown
+
+        print(markdown(), end="")
+        return 0
     from . import api
     from .plants import make_plant
     from .verdict import format_verdict, verdict
@@ -602,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     chk = sub.add_parser(
         "check",
         help="predict whether a scenario's loop is stable, without running it",
-        description="The stability verdict (docs/stability.md): stable, unstable or unknown, "
+        description="The stability verdict (docs/guide/stability.md): stable, unstable or unknown, "
         "with its reason. It reads the scenario and the nominal arm, and runs at most the "
         "loop's first second on the nominal arm.",
         epilog="exit codes: 0 stable; 3 unstable; 4 unknown (outside what the model covers, "
@@ -616,6 +621,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario field by its dotted path; repeat it for more",
     )
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
+    chk.add_argument(
+        "--fields",
+        action="store_true",
+        help="print the reference of every scenario field (Markdown) instead, and exit",
+    )
     chk.set_defaults(func=cmd_check)
 
     from .tools.spaces import __doc__ as spaces_doc
@@ -673,7 +683,7 @@ def build_parser() -> argparse.ArgumentParser:
         "study",
         help="tune every kind both ways and run the test set: "
         "DIR/report.md, results.csv, figure, scenarios",
-        description="The fair study on one arm (docs/study_arms.md): every "
+        description="The fair study on one arm (docs/guide/study.md): every "
         "controller kind tuned on the nominal plant and robustly with the same "
         "budget, then run on a test set neither tuning saw; the same seed "
         "gives the same files.",
@@ -712,7 +722,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vector",
         action="store_true",
         help="many arms per call instead: a batched numpy PD, the built-in PD in "
-        "simulate_batch, TrackingVectorEnv, SyncVectorEnv (docs/vector.md)",
+        "simulate_batch, TrackingVectorEnv, SyncVectorEnv (docs/results/vector_speed.md)",
     )
     bench.add_argument("--arms", type=int, default=64, help="arms of --vector (default 64)")
     bench.set_defaults(func=cmd_bench)
