@@ -1,4 +1,6 @@
 import os
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -6,6 +8,43 @@ import pytest
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
+REPO = Path(__file__).resolve().parents[1]
+# what installs and tools make in a checkout (the compiled loop's cache is in ~/.cache)
+LEFT_ALONE = (".venv", ".ci-venv", "__pycache__", ".pytest_cache", ".ruff_cache", "node_modules")
+
+
+def _tree_files() -> set[str] | None:
+    """The checkout's changed, untracked and ignored files, one `git status` entry each (those in
+    untracked and ignored folders one by one), or None outside a git checkout."""
+    git = ["git", "--no-optional-locks", "-C", str(REPO)]
+    try:
+        top = subprocess.run([*git, "rev-parse", "--show-toplevel"], capture_output=True, text=True)
+    except OSError:
+        return None
+    if top.returncode or Path(top.stdout.strip()).resolve() != REPO:
+        return None
+    skip = [f":(exclude,glob)**/{name}/**" for name in LEFT_ALONE]
+    status = [*git, "status", "--porcelain", "-z", "--ignored", "-uall", "--", ".", *skip]
+    done = subprocess.run(status, capture_output=True, text=True)
+    return set(done.stdout.split("\0")) - {""} if done.returncode == 0 else None
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_test_writes_into_the_repository():
+    """Tests write under pytest's tmp_path: a file that a session leaves in the checkout (a run
+    folder of a command run without --out, a log, a figure) fails the session."""
+    before = _tree_files()
+    yield
+    after = _tree_files() if before is not None else None
+    if after is None:
+        return
+    left = sorted(after - before)
+    if left:
+        pytest.fail(
+            f"the tests left {len(left)} file(s) in {REPO} (write under tmp_path, or run with "
+            f"cwd=tmp_path): " + ", ".join(left[:20]),
+            pytrace=False,
+        )
 
 
 @pytest.fixture

@@ -39,8 +39,24 @@ def _model(xml: str, tmp_path: Path) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("name", list(ARMS))
-@pytest.mark.parametrize("kind", ["pd", "inverse_optimal"])
+# each arm once in the fast tier, the two kinds in turn; the other half in the slow one
+FAST_RUNS = {
+    ("pd", "gear"),
+    ("inverse_optimal", "include"),
+    ("pd", "gravity"),
+    ("inverse_optimal", "seven"),
+    ("pd", "servo"),
+}
+
+
+@pytest.mark.parametrize(
+    "kind, name",
+    [
+        pytest.param(k, n, marks=() if (k, n) in FAST_RUNS else pytest.mark.slow)
+        for n in ARMS
+        for k in ("pd", "inverse_optimal")
+    ],
+)
 def test_every_arm_runs_from_the_cli_with_logs_that_check(name, kind, tmp_path):
     out = tmp_path / "run"
     cmd = CLI + [

@@ -66,7 +66,7 @@ def test_defaults_are_shown_and_set_says_it_repeats():
     assert "(default: 5)" in _help(commands["bench"])
 
 
-@pytest.mark.parametrize("where", ["before", "after"])
+@pytest.mark.parametrize("where", ["before", pytest.param("after", marks=pytest.mark.slow)])
 def test_debug_is_taken_before_or_after_the_command(tmp_path, where):
     bad = ["check", "--set", "plant.payload_mass=-1"]
     args = ["--debug", *bad] if where == "before" else [*bad, "--debug"]

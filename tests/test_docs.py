@@ -31,6 +31,18 @@ FENCE = re.compile(
     r"(?:<!--\s*run by (?P<by>\S+)\s*-->\s*\n)?^```(?P<lang>[\w-]*)\n(?P<body>.*?)^```", re.M | re.S
 )
 EXIT = re.compile(r"#[^\n]*?\bexit\s+(\d+)")
+# pages whose code takes more than a few seconds (runs, a study, a tune): the slow tier runs
+# them; test_every_documented_command_parses covers all pages in the fast one
+SLOW_PAGES = {
+    "README.md",
+    "commands.md",
+    "failures_and_viewers.md",
+    "log-integrity.md",
+    "logs.md",
+    "real_robots.md",
+    "stability.md",
+    "study_arms.md",
+}
 
 
 @dataclass(frozen=True)
@@ -103,7 +115,11 @@ def _run_shell(command: str, cwd: Path, where: str) -> None:
     )
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "page",
+    [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_PAGES else p for p in PAGES],
+    ids=lambda p: p.name,
+)
 def test_page_code_runs(page: Path, tmp_path: Path, monkeypatch) -> None:
     cwd = _scratch(tmp_path)
     monkeypatch.chdir(cwd)
@@ -120,6 +136,37 @@ def test_page_code_runs(page: Path, tmp_path: Path, monkeypatch) -> None:
                 _run_shell(command, cwd, where)
         elif block.lang == "python":
             exec(compile(block.body, where, "exec"), namespace)  # noqa: S102
+
+
+def test_every_documented_command_parses() -> None:
+    """The fast tier's share of test_page_code_runs: every ``ioc-mujoco`` command of every page
+    (those run by a script too) is one the parser takes, and every python block compiles."""
+    import shlex
+
+    from ioc_mujoco import cli
+
+    parser = cli.build_parser()
+    seen = 0
+    for page in PAGES:
+        for block in blocks(page):
+            where = f"{page.relative_to(ROOT)}:{block.line}"
+            if block.lang == "python":
+                compile(block.body, where, "exec")
+            if block.lang not in SHELLS:
+                continue
+            for command in commands(block):
+                if command.startswith("pip install") and "&&" in command:
+                    command = command.split("&&", 1)[1].strip()
+                argv = shlex.split(command, comments=True)
+                if not argv or argv[0] != "ioc-mujoco":
+                    continue
+                assert not {"&&", "||", "|", ";", ">"} & set(argv), f"{where}: `{command}`"
+                try:
+                    parser.parse_args(argv[1:])
+                except SystemExit as exc:  # --help and --version exit 0
+                    assert exc.code in (0, None), f"{where}: `{command}` does not parse"
+                seen += 1
+    assert seen >= 40, seen
 
 
 def test_every_page_is_linked_from_the_readme() -> None:

@@ -152,6 +152,7 @@ def _rows(out: Path) -> list[str]:
     return (out / "results.csv").read_text().splitlines()[1:]
 
 
+@pytest.mark.slow  # seven CLI sweeps; the fast sibling below calls sweep() in this process
 def test_a_second_sweep_into_a_sweep_folder_is_refused_and_resume_goes_on(tmp_path):
     big = _spec(tmp_path, "big", "[0.0, 0.5, 1.0]")
     small = _spec(tmp_path, "small", "[2.0]")
@@ -172,6 +173,19 @@ def test_a_second_sweep_into_a_sweep_folder_is_refused_and_resume_goes_on(tmp_pa
     assert replaced.returncode == 0 and len(_rows(out)) == 1
 
 
+def test_a_sweep_into_a_folder_that_holds_one_is_refused_in_process(tmp_path):
+    """The slow test's refusal, through sweep() in this process and before any run."""
+    from ioc_mujoco.tools.sweep import sweep
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "results.csv").write_text("kept\n")
+    with pytest.raises(outdir.OutputError, match="holds a sweep already"):
+        sweep(_spec(tmp_path, "big", "[0.0]"), out, workers=1, progress=False)
+    assert (out / "results.csv").read_text() == "kept\n"
+
+
+@pytest.mark.slow  # tests/test_studies.py::test_sweep_records_failures_and_resumes is fast
 def test_resume_finishes_a_sweep_cut_short(tmp_path):
     big = _spec(tmp_path, "big", "[0.0, 0.5, 1.0]")
     whole, cut = tmp_path / "whole", tmp_path / "cut"

@@ -28,17 +28,44 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+# the fast tier's cases: the compiled loop under each kind of controller, and both envs; the
+# slow tier (pytest -m slow) compares every other case
+FAST = {
+    "shipped/default/c",
+    "shipped/tuned_pd/c",
+    "shipped/tuned_pid_robust/c",
+    "shipped/tuned_ct/c",
+    "shipped/tuned_sl/c",
+    "env/single/normalized",
+    "env/single/torque",
+    "env/vector/NextStep/torque",
+    "env/vector/SameStep/normalized",
+}
+
+
 @pytest.fixture(scope="module")
-def all_cases():
+def plain_cases():
+    return golden_cases.cases()
+
+
+@pytest.fixture(scope="module")
+def menagerie_cases():
+    """The cases with the Menagerie arms, whose copies take seconds to prepare: made only when
+    a menagerie case runs."""
     return golden_cases.cases(golden_cases.menagerie_arms())
 
 
 def _names():
-    return sorted(GOLDEN["cases"])
+    return [
+        pytest.param(n, marks=() if n in FAST else pytest.mark.slow)
+        for n in sorted(GOLDEN["cases"])
+    ]
 
 
 @pytest.mark.parametrize("name", _names())
-def test_digests_equal_the_tree_before_the_engine(all_cases, name):
+def test_digests_equal_the_tree_before_the_engine(request, name):
+    menagerie = name.startswith("menagerie/")
+    all_cases = request.getfixturevalue("menagerie_cases" if menagerie else "plain_cases")
     if name not in all_cases:
         pytest.skip(f"{name}: its arm is not on this machine")
     want = GOLDEN["cases"][name]

@@ -106,6 +106,7 @@ def test_poses_in_c_equal_the_python_loop(monkeypatch):
         assert np.ptp(fast[0], axis=0).max() > 0.01  # the poses move with q
 
 
+@pytest.mark.slow
 def test_a_truncated_cached_kernel_is_rebuilt_not_a_sigbus(tmp_path):
     """Half a cached .so (a full disk, a copy cut short) is found by its checksum and rebuilt;
     the run goes on in the compiled loop, with the same numbers."""

@@ -198,6 +198,7 @@ def test_the_batched_example_equals_the_single_one_row_by_row():
             np.testing.assert_array_equal(getattr(r, name), getattr(one, name), err_msg=name)
 
 
+@pytest.mark.slow
 def test_sweeps_and_tune_run_a_batched_class_in_lockstep(tmp_path, monkeypatch):
     import csv
 

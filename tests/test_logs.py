@@ -282,7 +282,10 @@ def _start_run(tmp_path, duration=300):
     pytest.fail("the run wrote no blocks within 60 s")
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+# SIGINT's finish is in the fast tier with tests/test_controller_faults.py's sigint test
+@pytest.mark.parametrize(
+    "sig, code", [pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow), (signal.SIGTERM, 143)]
+)
 def test_signal_finishes_the_files(tmp_path, sig, code):
     proc, out = _start_run(tmp_path)
     sent = time.monotonic()
@@ -344,7 +347,8 @@ def _non_ioc_mcap(path):
 
 
 @pytest.mark.parametrize("kind", ["missing", "empty", "garbage", "non_ioc", "folder"])
-@pytest.mark.parametrize("command", ["replay", "plot"])
+# plot reads with replay's reader; its one-line refusal is fast in tests/test_faults.py
+@pytest.mark.parametrize("command", ["replay", pytest.param("plot", marks=pytest.mark.slow)])
 def test_bad_files_exit_2_with_one_line(tmp_path, kind, command):
     path = tmp_path / "bad.mcap"
     if kind == "empty":
@@ -406,6 +410,7 @@ def test_a_diverging_run_leaves_readable_logs(tmp_path):
     assert verify.returncode == 0
 
 
+@pytest.mark.slow  # tests/test_viewer_links.py::test_connect_to_no_viewer_is_one_warning...
 def test_an_unreachable_viewer_is_a_warning_and_the_files_are_complete(tmp_path):
     import socket
 

@@ -106,6 +106,7 @@ def test_default_keep_refuses_beyond_its_limit(monkeypatch):
     assert ioc_mujoco.simulate("default", duration=10.0, keep="none").summary["steps"] == 10000
 
 
+@pytest.mark.slow  # 240 s of logged runs: a bound on memory needs long ones (no fast sibling)
 def test_memory_does_not_grow_with_the_duration(tmp_path):
     """Python-side peak allocations (numpy included) of a logged run, 40 s against 200 s (both
     beyond the Rerun sink's 20 s of gathered blocks)."""
@@ -173,6 +174,7 @@ def test_envelopes_hold_each_buckets_min_and_max(monkeypatch):
     assert np.all(np.diff(pose_steps) >= 1000 / 30)  # the 3D arm at <= 30 Hz
 
 
+@pytest.mark.slow  # four CLI start-ups; the fast sibling below runs cli.main in this process
 def test_cli_durations_that_cannot_run_are_one_line_errors(tmp_path):
     for duration, says in (("1e12", "more than the"), ("1e300", "control periods a run can")):
         done = subprocess.run(
@@ -203,6 +205,28 @@ def test_cli_durations_that_cannot_run_are_one_line_errors(tmp_path):
     assert '"rms_error_window_s": [\n    0.0,\n    1.0\n  ]' in summary
 
 
+def test_durations_that_cannot_run_are_one_line_errors_in_process(tmp_path, capsys):
+    """The slow test's checks through cli.main in this process; 1e12 s (the free-space estimate,
+    seconds long) is left to it and to tests/test_faults.py's full disk."""
+    from ioc_mujoco import cli
+
+    assert cli.main(["run", "--duration", "1e300", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "control periods a run can" in err and len(err.strip().splitlines()) == 1
+    argv = ["run", "--duration", "1", "--mcap-rate", "-5", "--out", str(tmp_path / "bad")]
+    assert cli.main(argv) == 2
+    assert capsys.readouterr().err.strip() == (
+        "ioc-mujoco: mcap_rate: must be a positive number of Hz, not -5"
+    )
+    with pytest.raises(UserError, match="rrd_rate: must be a positive"):
+        ioc_mujoco.simulate("default", duration=1.0, rrd_rate=0.0, out=tmp_path / "api")
+    assert cli.main(["run", "--duration", "1", "--out", str(tmp_path / "short")]) == 0
+    assert "errors are taken over [0, 1] s" in capsys.readouterr().err
+    summary = (tmp_path / "short" / "summary.json").read_text()
+    assert '"rms_error_window_s": [\n    0.0,\n    1.0\n  ]' in summary
+
+
+@pytest.mark.slow  # an hour of simulated time and a browser
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
 @pytest.mark.skipif(importlib.util.find_spec("playwright") is None, reason="needs playwright")
 def test_a_one_hour_recording_is_small_and_renders(tmp_path):
@@ -219,6 +243,7 @@ def test_a_one_hour_recording_is_small_and_renders(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+@pytest.mark.slow  # 700 s of simulated time; the sibling below takes the same path in 30 s
 def test_a_long_decimated_log_replays_as_envelopes(tmp_path):
     from ioc_mujoco.tools.replay import replay
 
@@ -232,6 +257,23 @@ def test_a_long_decimated_log_replays_as_envelopes(tmp_path):
     )
     assert verify.returncode == 0
     assert (tmp_path / "replay.rrd").stat().st_size < 20e6
+
+
+def test_a_decimated_log_beyond_the_full_rate_replays_as_envelopes(tmp_path, monkeypatch):
+    """The long replay's path at a test's length: envelopes from 10 s on instead of 600 s."""
+    from ioc_mujoco.logs import rerun_log
+    from ioc_mujoco.tools.replay import replay
+
+    monkeypatch.setattr(rerun_log, "FULL_RATE_S", 10.0)
+    ioc_mujoco.simulate(
+        "default", duration=30.0, out=tmp_path, rrd=False, mcap_rate=50.0, keep="none"
+    )
+    done, _ = replay(tmp_path / "run.mcap", rrd=tmp_path / "replay.rrd")
+    assert done.last_step == 30_000 and done.states == 1_501
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(tmp_path / "replay.rrd")], capture_output=True
+    )
+    assert verify.returncode == 0
 
 
 def test_a_log_read_piece_by_piece_equals_the_whole(tmp_path):

@@ -37,7 +37,12 @@ def test_all_eleven_arms_are_prepared(arms):
     assert len(arms) == 11 and all(p.is_file() for p in arms.values())
 
 
-@pytest.mark.parametrize("kind", table.KINDS)
+# the neural controller in the fast tier; the others on every arm in the slow one (and on
+# tests/data/arms in tests/test_arms.py)
+@pytest.mark.parametrize(
+    "kind",
+    [k if k == "inverse_optimal" else pytest.param(k, marks=pytest.mark.slow) for k in table.KINDS],
+)
 def test_every_arm_runs_with_every_controller(arms, kind):
     for label, path in arms.items():
         s = api.resolve(model=str(path), duration=DURATION, overrides=[f"control.kind={kind}"])
@@ -89,6 +94,7 @@ def test_derived_references_are_free_of_self_collision(arms, label):
     assert hits == 0
 
 
+@pytest.mark.slow  # tests/test_real_robots.py's overlapping_base.xml is the fast one
 def test_gen3s_overlapping_base_is_reported_and_excluded_when_asked(arms, tmp_path):
     out = tmp_path / "gen3"
     proc = subprocess.run(

@@ -193,6 +193,7 @@ def test_wrong_torque_count_is_an_error_at_its_step():
         api.simulate("default", duration=0.1, controller=Recorder(size=1))
 
 
+@pytest.mark.slow  # tests/test_study.py::test_tune_a_users_class_on_any_arm_writes_its_winner
 def test_a_user_controller_is_tunable(tmp_path, monkeypatch):
     pytest.importorskip("optuna")
     pytest.importorskip("cmaes")

@@ -34,6 +34,7 @@ def test_blank_and_loading_pages_are_not_taken_for_a_recording(tmp_path):
     assert not shot.looks_rendered(tmp_path / "loading.png")[0]
 
 
+@pytest.mark.slow  # a browser; test_blank_and_loading_pages_are_not_taken_for_a_recording is fast
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
 @pytest.mark.skipif(importlib.util.find_spec("playwright") is None, reason="needs playwright")
 def test_viewer_renders_the_recording(tmp_path):

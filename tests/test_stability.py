@@ -183,7 +183,8 @@ def test_no_shipped_tuned_scenario_that_tracks_is_called_unstable():
             assert False not in summ["stability_condition_holds"], path.stem
 
 
-def test_check_exit_codes_and_run_notes():
+@pytest.mark.slow  # six CLI start-ups; test_check_exit_codes_in_process is the fast sibling
+def test_check_exit_codes_and_run_notes(tmp_path):
     done = subprocess.run(CLI + ["check", "paper"], capture_output=True, text=True)
     assert done.returncode == 3 and "UNSTABLE" in done.stdout
     ok = subprocess.run(CLI + ["check", "default"], capture_output=True, text=True)
@@ -196,15 +197,29 @@ def test_check_exit_codes_and_run_notes():
     helped = subprocess.run(CLI + ["check", "--help"], capture_output=True, text=True)
     assert "exit codes: 0 stable; 3 unstable; 4 unknown" in " ".join(helped.stdout.split())
     args = ["run", "--scenario", "tuned_robust", "--duration", "2", "--no-mcap", "--no-rrd"]
-    run = subprocess.run(CLI + args, capture_output=True, text=True)
+    run = subprocess.run(CLI + args, capture_output=True, text=True, cwd=tmp_path)
     assert run.returncode == 0 and "warning" not in run.stderr and "VIOLATED" not in run.stdout
 
 
-def test_an_unknown_configuration_gets_one_note_from_run():
+def test_check_exit_codes_in_process(capsys):
+    """The slow test's exit codes through cli.main in this process."""
+    from ioc_mujoco import cli
+
+    assert cli.main(["check", "paper"]) == 3 and "UNSTABLE" in capsys.readouterr().out
+    assert cli.main(["check", "default"]) == 0 and "STABLE" in capsys.readouterr().out
+    assert cli.main(["check", "tuned_ct"]) == 4
+    out = capsys.readouterr().out
+    assert "no diagnosis for controller kind computed_torque" in out
+    assert len(out.splitlines()) == 1
+    assert cli.main(["check", "no_such_scenario"]) == 2
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_an_unknown_configuration_gets_one_note_from_run(tmp_path):
     """A slow EKF (P(0) = 1, Q = 0) leaves the start unsettled: unknown, one note, no warning."""
     slow = ["--set", "identifier.P0=1.0", "--set", "identifier.Q=0.0"]
     args = ["run", "--scenario", "default", "--duration", "1", "--no-mcap", "--no-rrd", *slow]
-    run = subprocess.run(CLI + args, capture_output=True, text=True)
+    run = subprocess.run(CLI + args, capture_output=True, text=True, cwd=tmp_path)
     notes = [line for line in run.stderr.splitlines() if "stability" in line]
     assert len(notes) == 1 and notes[0].startswith("ioc-mujoco: note: stability unknown")
     assert "warning" not in run.stderr and "VIOLATED" not in run.stdout

@@ -189,6 +189,40 @@ def test_sweep_records_failures_and_resumes(tmp_path):
     assert len(calls) == 2 and (out / "results.csv").read_text() == before
 
 
+def test_a_sweep_runs_a_batched_class_in_lockstep(tmp_path, monkeypatch):
+    """The sweep half of tests/test_lockstep.py's slow test, with 0.2 s runs."""
+    from pathlib import Path
+
+    from ioc_mujoco import api
+    from ioc_mujoco.run import lockstep
+    from ioc_mujoco.tools.sweep import sweep
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "batched_sliding_mode.py"
+    batched = f"{example}:BatchedSlidingMode"
+    calls = []
+    real = lockstep.run
+    monkeypatch.setattr(lockstep, "run", lambda *a, **k: calls.append(len(a[0])) or real(*a, **k))
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f"""
+duration = 0.2
+seeds = [1, 2, 3]
+[controllers.smc]
+set = ['control.kind="{batched}"', "sensor.noise_std=[1e-4, 1e-3]"]
+[controllers.stiff]
+set = ['control.kind="{batched}"', "control.params={{lam = 40.0}}"]
+""")
+    rows = _rows(sweep(spec, tmp_path / "out", workers=2, progress=False))
+    assert sorted(calls) == [3, 3]  # one lockstep batch per controller's params
+    for row in rows:
+        over = [o for o in row["overrides"].split("; ") if o]
+        single = api.simulate(
+            api.resolve("default", duration=0.2, seed=int(row["seed"]), overrides=[*over]),
+            keep="none",
+        )
+        assert float(row["rms_error_rad_1"]) == single.summary["rms_error_rad"][0], row
+
+
+@pytest.mark.slow  # a Dask cluster; tests/test_sweep_faults.py's [dask] is the fast one
 def test_sweep_on_a_local_dask_cluster_gives_the_same_results(tmp_path):
     pytest.importorskip("distributed")
     from ioc_mujoco.tools.sweep import sweep

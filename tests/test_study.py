@@ -163,6 +163,7 @@ def test_tune_a_users_class_on_any_arm_writes_its_winner(tmp_path, capsys):
     assert s.plant.model == VERTICAL and s.n_joints == 2
 
 
+@pytest.mark.slow  # two studies
 def test_a_tiny_study_writes_its_files_and_repeats_them(tmp_path):
     proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
     kinds = ["inverse_optimal", "pd", "slotine_li"]
@@ -204,6 +205,7 @@ def test_run_model_starts_from_the_searched_design():
     assert worst[None] < 1e-4 < 1e-2 < worst[20.0]
 
 
+@pytest.mark.slow  # a Dask cluster; tests/test_sweep_faults.py's [dask] is the fast one
 def test_a_tune_on_dask_gives_the_local_trials():
     pytest.importorskip("distributed")
     proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))

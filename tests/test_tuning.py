@@ -13,7 +13,8 @@ from ioc_mujoco.tools import tuning  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("sampler", ["cmaes", "tpe"])
+# cmaes's repeat is fast in tests/test_study.py (an interrupted tune resumed to the same trials)
+@pytest.mark.parametrize("sampler", [pytest.param("cmaes", marks=pytest.mark.slow), "tpe"])
 def test_a_rerun_with_the_same_seed_repeats_exactly(sampler):
     a = tuning.tune("pd", robust=False, trials=8, batch=4, sampler=sampler, progress=False)
     b = tuning.tune(

@@ -114,6 +114,7 @@ def test_run_connect_streams_the_recording_to_the_viewer(tmp_path, viewer):
     assert _same_recording(tmp_path / "o" / "run.rrd", saved)
 
 
+@pytest.mark.slow  # the viewer link of test_run_connect_streams_the_recording_to_the_viewer
 def test_replay_connect_streams_the_replay_to_the_viewer(tmp_path, viewer):
     port, saved = viewer
     assert _cli(["run", "--duration", "1", "--out", "o", "--no-rrd"], tmp_path).returncode == 0
@@ -204,6 +205,7 @@ def test_run_spawn_opens_a_viewer_and_streams_to_it(tmp_path, rerun_on_path):
     assert _same_recording(tmp_path / "o" / "run.rrd", saved)
 
 
+@pytest.mark.slow  # the viewer link of test_run_spawn_opens_a_viewer_and_streams_to_it
 def test_replay_spawn_opens_a_viewer_and_returns(tmp_path, rerun_on_path):
     env, saved = rerun_on_path
     assert _cli(["run", "--duration", "1", "--out", "o", "--no-rrd"], tmp_path).returncode == 0
