@@ -1,7 +1,7 @@
 """The numbers a change of the stepping code must not move: digests of runs, env rollouts and a
 study, computed by the public API only, so that the same file runs on an older tree.
 
-    python tests/golden_cases.py write tests/data/golden.json   # on the reference tree
+    python tests/golden_cases.py write tests/data/golden.json [NAME ...]  # on the reference tree
     python tests/golden_cases.py check tests/data/golden.json   # on this tree
 
 ``tests/test_golden.py`` checks every case against ``tests/data/golden.json``, which was
@@ -407,9 +407,11 @@ def main(argv: list[str]) -> int:
     verb, path = argv[0], Path(argv[1])
     menagerie = menagerie_arms()
     all_cases = cases(menagerie)
-    if verb == "write":
+    if verb == "write":  # every case, or those named after the path
         digests = {}
         for name, fn in all_cases.items():
+            if argv[2:] and name not in argv[2:]:
+                continue
             print(name, flush=True)
             try:
                 digests[name] = fn()

@@ -28,8 +28,9 @@ GOLDEN = json.loads((Path(__file__).parent / "data" / "golden.json").read_text()
 SAME_MACHINE = GOLDEN["versions"] == golden_cases.versions()
 
 
-def _record_on_this_machine(tmp: Path) -> dict:
-    """246c674's digests here: its tree from git, this file's cases run on its ``src``."""
+def _record_on_this_machine(tmp: Path, names: list[str]) -> dict:
+    """246c674's digests of these cases here: its tree from git, this file's cases run on its
+    ``src``."""
     tree = tmp / "base"
     tree.mkdir()
     try:
@@ -47,27 +48,64 @@ def _record_on_this_machine(tmp: Path) -> dict:
     script.write_text((Path(__file__).parent / "golden_cases.py").read_text())
     env = {**os.environ, "PYTHONPATH": str(tree / "src")}
     out = tmp / "golden.json"
-    subprocess.run([sys.executable, str(script), "write", str(out)], cwd=tree, env=env, check=True)
+    subprocess.run(
+        [sys.executable, str(script), "write", str(out), *names], cwd=tree, env=env, check=True
+    )
     recorded = json.loads(out.read_text())
     assert recorded["versions"] == golden_cases.versions()
     return recorded["cases"]
 
 
 @pytest.fixture(scope="module")
-def golden(tmp_path_factory) -> dict:
+def golden(request, tmp_path_factory) -> dict:
     if SAME_MACHINE:
         return GOLDEN["cases"]
-    return _record_on_this_machine(tmp_path_factory.mktemp("golden"))
+    names = [  # the cases this session compares (the fast tier's, or all)
+        item.callspec.params["name"]
+        for item in request.session.items
+        if item.originalname == "test_digests_equal_the_tree_before_the_engine"
+    ]
+    return _record_on_this_machine(tmp_path_factory.mktemp("golden"), names)
+
+
+# the fast tier's cases: the compiled loop under each kind of controller, and both envs; the
+# slow tier (pytest -m slow) compares every other case
+FAST = {
+    "shipped/default/c",
+    "shipped/tuned_pd/c",
+    "shipped/tuned_pid_robust/c",
+    "shipped/tuned_ct/c",
+    "shipped/tuned_sl/c",
+    "env/single/normalized",
+    "env/single/torque",
+    "env/vector/NextStep/torque",
+    "env/vector/SameStep/normalized",
+}
 
 
 @pytest.fixture(scope="module")
-def all_cases():
+def plain_cases():
+    return golden_cases.cases()
+
+
+@pytest.fixture(scope="module")
+def menagerie_cases():
+    """The cases with the Menagerie arms, whose copies take seconds to prepare: made only when
+    a menagerie case runs."""
     return golden_cases.cases(golden_cases.menagerie_arms())
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(GOLDEN["cases"]))
-def test_digests_equal_the_tree_before_the_engine(golden, all_cases, name):
+def _names():
+    return [
+        pytest.param(n, marks=() if n in FAST else pytest.mark.slow)
+        for n in sorted(GOLDEN["cases"])
+    ]
+
+
+@pytest.mark.parametrize("name", _names())
+def test_digests_equal_the_tree_before_the_engine(request, golden, name):
+    menagerie = name.startswith("menagerie/")
+    all_cases = request.getfixturevalue("menagerie_cases" if menagerie else "plain_cases")
     if name not in all_cases or name not in golden:
         pytest.skip(f"{name}: its arm is not on this machine")
     want = golden[name]

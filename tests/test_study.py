@@ -174,6 +174,7 @@ def tiny_study(tmp_path_factory) -> Path:
     return study.run_study(proto, out, "tiny", kinds=TINY_KINDS, progress=False)
 
 
+@pytest.mark.slow  # a second study
 def test_a_tiny_study_writes_its_files_and_repeats_them(tiny_study, tmp_path):
     proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
     a = tiny_study
@@ -226,6 +227,7 @@ def test_run_model_starts_from_the_searched_design():
     assert worst[None] < 1e-4 < 1e-2 < worst[20.0]
 
 
+@pytest.mark.slow  # a Dask cluster; tests/test_sweep_faults.py's [dask] is the fast one
 def test_a_tune_on_dask_gives_the_local_trials():
     pytest.importorskip("distributed")
     proto = tuning.protocol(model=VERTICAL, sets=tuple(SHORT))
