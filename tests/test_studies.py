@@ -94,7 +94,7 @@ def test_disturbance_is_a_joint_torque_over_its_window():
 def test_computed_torque_with_the_exact_model_tracks_to_1e_5():
     r = ioc_mujoco.simulate("default", overrides=["controller.kind=computed_torque"])
     assert max(r.summary["max_abs_error_rad"]) < 1e-5
-    assert np.isnan(r.xhat).all()  # no identifier
+    assert r.xhat is None  # no identifier, no identifier's columns
 
 
 def test_computed_torque_suffers_from_a_payload_pd_with_known_steady_state():
@@ -193,15 +193,16 @@ def test_a_sweep_runs_a_batched_class_in_lockstep(tmp_path, monkeypatch):
     """The sweep half of tests/test_lockstep.py's slow test, with 0.2 s runs."""
     from pathlib import Path
 
-    from ioc_mujoco import api
-    from ioc_mujoco.run import lockstep
+    from ioc_mujoco import api, batch
     from ioc_mujoco.tools.sweep import sweep
 
     example = Path(__file__).resolve().parents[1] / "examples" / "batched_sliding_mode.py"
     batched = f"{example}:BatchedSlidingMode"
     calls = []
-    real = lockstep.run
-    monkeypatch.setattr(lockstep, "run", lambda *a, **k: calls.append(len(a[0])) or real(*a, **k))
+    real = batch.run_batched
+    monkeypatch.setattr(
+        batch, "run_batched", lambda arms, *a, **k: calls.append(arms.B) or real(arms, *a, **k)
+    )
     spec = tmp_path / "spec.toml"
     spec.write_text(f"""
 duration = 0.2
