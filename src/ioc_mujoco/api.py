@@ -24,6 +24,7 @@ from .logs.mcap_sink import McapSink
 from .logs.worker import SinkWorker
 from .plants import make_plant, nominal_model
 from .run import kernel
+from .run.chain import has_chain
 from .run.engine import Record, StopFlag, make_engine, run_arm
 from .run.inputs import StepInputs
 from .run.metrics import RunningSummary, json_safe
@@ -122,7 +123,7 @@ class RunPlan:
 
     @property
     def layout(self) -> RowLayout:
-        return RowLayout.of(self.s.n_joints, self.controller.columns())
+        return RowLayout.of(self.s.n_joints, self.controller.columns(), has_chain([self.s]))
 
 
 def simulate(
@@ -419,6 +420,7 @@ def open_sinks(
                     passive=passive_parts(plant),
                     signals=signals,
                     neural=neural,
+                    chain=layout.has("measured"),
                 )
             )
         rrd_path = out / "run.rrd" if out is not None and logs.rrd else None
@@ -449,6 +451,7 @@ def open_sinks(
                     signals=tuple(signal_columns(signals)),
                     rrd=rrd_path,
                     neural=neural,
+                    chain=layout.has("measured"),
                 )
             )
     except BaseException:

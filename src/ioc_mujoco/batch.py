@@ -26,6 +26,7 @@ from .control.registry import arm_of, instantiate, is_builtin
 from .errors import UserError
 from .logs.contacts import ContactScanner
 from .plants import make_plants
+from .run.chain import has_chain
 from .run.engine import make_engine, run_batched
 from .run.metrics import RunningSummary
 from .run.result import Keeper, Result, keep_rule
@@ -95,7 +96,7 @@ def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[
     arms = [arm_of(s, p.joint_names, p.torque_limit) for s, p in zip(ss, plants, strict=True)]
     adapter = BatchAdapter(controller, arms)
     adapter.reset()  # its signals' names and sizes: the rows' columns
-    layout = RowLayout.of(ss[0].n_joints, adapter.columns())
+    layout = RowLayout.of(ss[0].n_joints, adapter.columns(), has_chain(ss))
     width = layout.width + 2 * layout.n
     every = [keep_rule(None if keep_arrays else "none", s.steps + 1, width) for s in ss]
     running = [RunningSummary(s) for s in ss]

@@ -7,6 +7,7 @@ Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the tr
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import time
@@ -411,12 +412,23 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
         metavar="PATH=VALUE",
         help="override a scenario field by its dotted path; repeat it for more",
     )
+    _chain_arg(p)
     p.add_argument("--seed", type=int, default=0, help="the searches' seed")
     p.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
     p.add_argument("--workers", type=int, help="threads or processes (default: one per core)")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="go on with the search in --out")
     again.add_argument("--overwrite", action="store_true", help="start again in --out")
+
+
+def _chain_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--chain",
+        metavar="NAME",
+        help="the sensors and actuators between the arm and the controller: a shipped chain "
+        "(ideal, lab, hobby_servo) or a chain file (docs/guide/chain.md); --set chain.FIELD=... "
+        "changes one of its fields",
+    )
 
 
 def _viewer_args(p: argparse.ArgumentParser) -> None:
@@ -493,6 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH=VALUE",
         help="override a scenario field by its dotted path; repeat it for more",
     )
+    _chain_arg(run)
     run.add_argument(
         "--engine",
         choices=("auto", "c", "python"),
@@ -621,6 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a scenario field by its dotted path; repeat it for more",
     )
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
+    _chain_arg(chk)
     chk.add_argument(
         "--fields",
         action="store_true",
@@ -746,6 +760,8 @@ SWITCH_INTERVAL_S = 0.0005
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "chain", None):  # the chain first: --set chain.FIELD changes it
+        args.set = [f"chain={json.dumps(args.chain)}", *(args.set or [])]
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         return args.func(args)

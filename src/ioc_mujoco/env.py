@@ -42,6 +42,7 @@ from gymnasium.vector.utils import batch_space
 from . import ENV_ID, api, register_gymnasium
 from .errors import UserError
 from .plants import make_plant, make_plants
+from .run.chain import has_chain
 from .run.engine import DIVERGED, ENDED, NEEDS_BLOCK, RUNNING, make_engine
 from .run.engine import hand_over as _hand_over
 from .run.kernel.engine import CEngine, address
@@ -222,7 +223,7 @@ class _Episodes:
 
 def _engine(scenario, plants: list, threads: int | None = None):
     """The engine of an env's arms: the C one where it builds, else the Python one."""
-    layout = RowLayout.of(scenario.n_joints)
+    layout = RowLayout.of(scenario.n_joints, chain=has_chain([scenario]))
     return make_engine(plants, [scenario] * len(plants), None, layout, threads=threads)
 
 

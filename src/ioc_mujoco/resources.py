@@ -30,6 +30,30 @@ def shipped_scenarios() -> list[str]:
     return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
 
 
+def chains_dir() -> Path:
+    return _PACKAGE / "chains"
+
+
+def shipped_chains() -> list[str]:
+    return sorted(p.stem for p in chains_dir().glob("*.toml"))
+
+
+def chain_table(source: str) -> dict | None:
+    """A chain's table: a shipped chain's name or a chain file's path; None if neither
+    (ValueError: a file that is not TOML)."""
+    import tomllib
+
+    path = chains_dir() / f"{source}.toml" if source in shipped_chains() else Path(source)
+    if not path.is_file():
+        return None
+    try:
+        table = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"cannot read {path}: {exc}") from None
+    table.setdefault("name", path.stem)
+    return table
+
+
 def shipped_models() -> list[str]:
     return sorted(p.stem for p in models_dir().glob("*.xml"))
 

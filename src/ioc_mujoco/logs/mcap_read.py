@@ -41,7 +41,16 @@ from .mcap_sink import (
     SUMMARY_METADATA,
 )
 from .mcap_writer import METADATA_CRC, message_dtype, metadata_crc
-from .topics import ARM_TOPICS, CONTACTS_TOPIC, MEASUREMENT, NEURAL_TOPICS, TF_TOPIC, TOPICS, Topic
+from .topics import (
+    APPLIED,
+    ARM_TOPICS,
+    CONTACTS_TOPIC,
+    MEASUREMENT,
+    NEURAL_TOPICS,
+    TF_TOPIC,
+    TOPICS,
+    Topic,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -360,7 +369,7 @@ def _assemble(meta: dict, names: tuple, channels: _Channels, path: Path):
     arrays: dict[str, np.ndarray] = {}
     counts = {}
     registered = set(channels.topic.values())
-    for topic in TOPICS + (MEASUREMENT,):
+    for topic in TOPICS + (MEASUREMENT, APPLIED):
         if not channels.seq.get(topic.name):
             if topic.name in registered:  # none in this piece (the final state has no cost)
                 for name, _ in topic.fields.values():

@@ -16,6 +16,7 @@ from .kinematics import ArmKinematics, wxyz_to_xyzw
 from .mcap_writer import BlockMcapWriter, fill_headers, message_dtype
 from .outdir import LogWriteError, commit, partial
 from .topics import (
+    APPLIED,
     ARM_TOPICS,
     CONTACTS_TOPIC,
     MEASUREMENT,
@@ -75,9 +76,11 @@ class McapSink:
         passive: dict[str, list[str]] | None = None,
         signals: list[tuple[str, int]] | None = None,
         neural: bool = True,
+        chain: bool = False,
     ):
         self.path = Path(path)
         self.neural = neural
+        self.chain = chain  # a signal chain: what was measured and the applied torque
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # written as run.mcap.partial, renamed by close(): the name appears once it is whole
         self._file = open(partial(self.path), "wb")  # noqa: SIM115 - closed in close()
@@ -122,13 +125,15 @@ class McapSink:
         self.tf_every = max(TF_EVERY, self.every)
         self.kin = ArmKinematics(model, joint_names)
         self._templates: dict[tuple[int, int], np.ndarray] = {}
-        ioc_schema = schema.file_descriptor_set()
+        ioc_schema = schema.file_descriptor_set(self.chain)
         ids = {
-            m: self.w.register_schema(f"{schema.PACKAGE}.{m}", ioc_schema) for m in schema.MESSAGES
+            m: self.w.register_schema(f"{schema.PACKAGE}.{m}", ioc_schema)
+            for m in schema.messages(self.chain)
         }
         self.topics: list[tuple[Topic, int, schema.TopicLayout]] = []
         topics = ARM_TOPICS + (NEURAL_TOPICS if self.neural else ())
-        for topic in topics + ((MEASUREMENT,) if measured else ()):
+        topics += (MEASUREMENT,) if measured or self.chain else ()
+        for topic in topics + ((APPLIED,) if self.chain else ()):
             names = joint_names if topic.message == "JointState" else ()
             layout = schema.TopicLayout(topic.message, self.n, names)
             self.topics.append(

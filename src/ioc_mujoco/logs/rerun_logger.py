@@ -21,6 +21,7 @@ GHOST_ALPHA = 0.25
 CONTACTS_ENTITY = "arm/contact_points"  # world positions of the contacts (logs.contacts)
 TRACKING = ("q_ref", "q (plant)", "x̂1 (neural)")  # the columns of tracking/<joint>
 TRACKING_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14)]
+MEASURED_COLOUR = (44, 160, 44)  # what the controller read, with a signal chain
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (140, 86, 75)]
 
 
@@ -36,10 +37,12 @@ class RerunLogger:
         every: int = 1,
         signals: tuple[str, ...] = (),
         neural: bool = True,
+        chain: bool = False,
     ):
         self.stream = stream
         self.signals = tuple(signals)  # a protocol controller's signal columns
         self.neural = neural  # the neural controller's identifier and cost terms are logged
+        self.chain = chain  # a signal chain: what was measured, the torque applied
         self.joints = tuple(joints)
         self.period_ns = int(round(period * 1e9))
         self.every = every  # > 1: per-bucket min/max envelopes of that many steps
@@ -114,6 +117,20 @@ class RerunLogger:
             ),
             ("torque", [f"u {j}" for j in joints], colours, flat("u"), True),
         ]
+        if self.chain:  # measured beside true, applied beside commanded, in the same panels
+            for i, j in enumerate(joints):
+                out.append(
+                    (
+                        f"tracking/{j}/measured",
+                        ["q (measured)"],
+                        [MEASURED_COLOUR],
+                        lambda a, i=i: a["q_meas"][:, i : i + 1],
+                        False,
+                    )
+                )
+            out.append(
+                ("torque/applied", [f"applied {j}" for j in joints], None, flat("u_applied"), True)
+            )
         if not self.neural:
             if self.signals:
                 out.append(("controller/signals", list(self.signals), None, flat("signals"), True))

@@ -37,10 +37,11 @@ class RerunSink:
         signals: tuple[str, ...] = (),
         rrd: Path | None = None,
         neural: bool = True,
+        chain: bool = False,
     ):
         self.rrd = rrd  # the file the stream writes, checked and named by close()
         self._open = lambda: RerunLogger(
-            open_stream(), model, joint_names, period, every, signals, neural
+            open_stream(), model, joint_names, period, every, signals, neural, chain
         )
         self.logger: RerunLogger | None = None
         self._failed: LogWriteError | None = None  # an open that failed is not tried again

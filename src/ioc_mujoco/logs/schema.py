@@ -32,6 +32,7 @@ MESSAGES: dict[str, list[tuple[str, str]]] = {
         ("w2_2", "double"),
     ],
     "Covariance": [("trace1", "double"), ("trace2", "double")],
+    "JointEffort": [("effort", "double")],
     "CostTerms": [
         ("V", "double"),
         ("dV", "double"),
@@ -58,11 +59,22 @@ _TYPES = {
 _WIRE = {"double": (8, "<f8"), "bool": (1, "u1"), "fixed32": (4, "<u4")}  # bytes, dtype
 
 
-def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+# written only by runs with a signal chain (the applied torque), so that a run without one
+# writes the same file as before the chain existed
+CHAIN_MESSAGES = ("JointEffort",)
+
+
+def messages(chain: bool = False) -> tuple[str, ...]:
+    """The message types a run's file registers."""
+    return tuple(m for m in MESSAGES if chain or m not in CHAIN_MESSAGES)
+
+
+def _file_descriptor(chain: bool = True) -> descriptor_pb2.FileDescriptorProto:
     fd = descriptor_pb2.FileDescriptorProto(
         name="ioc_mujoco.proto", package=PACKAGE, syntax="proto3"
     )
-    for name, flds in MESSAGES.items():
+    for name in messages(chain):
+        flds = MESSAGES[name]
         msg = fd.message_type.add(name=name)
         for number, (fname, ftype) in enumerate(flds, start=1):
             msg.field.add(
@@ -83,10 +95,11 @@ def message_class(name: str):
     return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"{PACKAGE}.{name}"))
 
 
-def file_descriptor_set() -> bytes:
-    """The serialized FileDescriptorSet that the MCAP Schema records of ioc messages carry."""
+def file_descriptor_set(chain: bool = False) -> bytes:
+    """The serialized FileDescriptorSet that the MCAP Schema records of ioc messages carry
+    (``chain``: with the chain's messages)."""
     fds = descriptor_pb2.FileDescriptorSet()
-    fds.file.append(_file_descriptor())
+    fds.file.append(_file_descriptor(chain))
     return fds.SerializeToString()
 
 

@@ -82,8 +82,14 @@ NEURAL_TOPICS: tuple[Topic, ...] = (
 )
 TOPICS = ARM_TOPICS + NEURAL_TOPICS
 
+# What the controller read: the state with sensor noise, or through a signal chain
 MEASUREMENT = Topic(
     "/arm/measurement", "JointPair", {"position": ("q_meas", ()), "velocity": ("dq_meas", ())}
+)
+# With a signal chain: the torque that reached the joints (/arm/joint_state's effort is the
+# controller's command)
+APPLIED = Topic(
+    "/arm/applied_torque", "JointEffort", {"effort": ("u_applied", ())}, controlled_only=True
 )
 
 

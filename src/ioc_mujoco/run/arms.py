@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .chain import chain_states
 from .inputs import BlockInputs, StepInputs
 from .rows import RowLayout
 
@@ -37,11 +38,12 @@ class Block:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The named arrays of a Result for these steps (``layout.arrays``), references and
-        (with sensor noise) what the controller measured included."""
+        what the controller measured (the chain's columns, or the state with its sensor
+        noise) included."""
         out = self.layout.arrays(self.rows)
         count = self.hi - self.lo
         out["q_ref"], out["dq_ref"] = self.inputs.q_ref[:count], self.inputs.dq_ref[:count]
-        if self.inputs.noise is not None:
+        if self.inputs.noise is not None and "q_meas" not in out:
             out["q_meas"] = out["q"] + self.inputs.noise[0][:count]
             out["dq_meas"] = out["dq"] + self.inputs.noise[1][:count]
         return out
@@ -132,6 +134,7 @@ class Arms:
         self.extra = np.zeros((B, max(self.n_ctrl, 1)))  # the caller's signals
         self.buf = [np.full((block, layout.width), math.nan) for _ in range(B)]
         self.inputs = [StepInputs(s) for s in scenarios]
+        self.chains = chain_states(plants, scenarios, layout)  # None each: no chain columns
         self.feed: list = [None] * B
         self._blocks: list = [None] * B
         self._events: list[dict] = [{} for _ in range(B)]
@@ -150,6 +153,9 @@ class Arms:
             self.controllers[b].reset()
             self._bind_controller(b)
         self.inputs[b].restart()
+        if self.chains[b] is not None:
+            self.chains[b].reset()
+            self._bind_chain(b)
         self._events[b] = dict(s.event_steps())
         self._blocks[b] = block_ranges(s.steps, self.block, tuple(s.event_steps()))
         self.k[b] = 0
@@ -181,6 +187,9 @@ class Arms:
 
     def _bind_block(self, b: int, feed: BlockInputs) -> None:
         raise NotImplementedError
+
+    def _bind_chain(self, b: int) -> None:
+        """A reset chain's state, where the backend keeps its own copy."""
 
     def finish(self, b: int) -> None:
         """Hand a built-in controller's final state back to it (the C engine keeps a copy)."""

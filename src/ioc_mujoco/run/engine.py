@@ -1,11 +1,14 @@
 """The stepping engine: one control period of B arms, stated once.
 
     sense    the true state into the row; what the controller measures (the state plus the
-             scenario's sensor noise) and the reference; the speed bound and the run's last
+             scenario's sensor noise, through the signal chain's encoder, velocity source and
+             delay: ``run.chain``) and the reference; the speed bound and the run's last
              step end the arm
     control  the controller's torques (a built-in law, a user's controller, a batched
              controller or a Gymnasium agent) and its own columns
-    actuate  torques that are not finite end the arm unstepped (diverged); the disturbance
+    actuate  torques that are not finite end the arm unstepped (diverged); the chain's
+             command delay, rate limit, drive and motor make the applied torque; the
+             disturbance
     advance  the torques held over the period's physics substeps
     record   each stage's columns in the step's row (``run.rows``)
 
@@ -50,6 +53,7 @@ from .arms import (
     block_ranges,
     hand_over,
 )
+from .chain import has_chain
 from .rows import RowLayout
 
 __all__ = [
@@ -110,6 +114,9 @@ class PyEngine(Arms):
         if noise is not None:  # the controller measures; the row keeps the truth
             q = [a + c for a, c in zip(q, noise[0][i], strict=True)]
             dq = [a + c for a, c in zip(dq, noise[1][i], strict=True)]
+        chain = self.chains[b]
+        if chain is not None:  # the encoder, the velocity source, the delay
+            q, dq = chain.sense(k, q, dq)
         self._meas[b], self._true[b] = (q, dq), true
         if self.controllers is None:
             self.obs[b] = q + dq + rq[i] + rdq[i]
@@ -120,7 +127,8 @@ class PyEngine(Arms):
                 self.controllers[b].observe(q, dq, cols)
             else:
                 cols = self._nan_ctrl
-            self.buf[b][i] = true + self._nan_u + cols
+            read = self._nan_u + q + dq if chain is not None else []
+            self.buf[b][i] = true + self._nan_u + read + cols
             self.status[b] = DIVERGED if bad else ENDED
             return True
         return False
@@ -143,14 +151,20 @@ class PyEngine(Arms):
                 for v, lim in zip(self.u[b].tolist(), self._limit[b], strict=True)
             ]
             cols = self.extra[b, : self.n_ctrl].tolist()
-        self.buf[b][i] = self._true[b] + u + cols
-        if any(not abs(v) < INF for v in u):  # diverged: the arm is not stepped
+        finite = all(abs(v) < INF for v in u)
+        chain, applied = self.chains[b], u
+        if chain is None:
+            self.buf[b][i] = self._true[b] + u + cols
+        else:  # the command delay, rate limit, drive and motor
+            applied = chain.actuate(k, u, self._true[b][self.n :]) if finite else self._nan_u
+            self.buf[b][i] = self._true[b] + u + applied + q + dq + cols
+        if not finite:  # diverged: the arm is not stepped
             self.status[b] = DIVERGED
             return True
         plant = self.plants[b]
         if dist is not None:
             plant.external_torque(dist[i])
-        plant.step(u)
+        plant.step(applied)
         self.k[b] = k + 1
         if k + 1 == self.feed[b].hi:
             self.status[b] = NEEDS_BLOCK
@@ -220,7 +234,7 @@ def run_one(
     """One arm under a controller in the loop's interface (``step``/``observe``), from step 0
     to its end: the engine ``engine`` names, ``run_arm``'s blocks. The controller is left in
     its final state."""
-    layout = RowLayout.of(scenario.n_joints, controller.columns())
+    layout = RowLayout.of(scenario.n_joints, controller.columns(), has_chain([scenario]))
     arms = make_engine([plant], [scenario], [controller], layout, engine, block)
     return run_arm(arms, 0, observers, stop)
 

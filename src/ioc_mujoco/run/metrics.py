@@ -100,7 +100,7 @@ class RunningSummary:
         ]
         u_max = self.u_max.tolist() if np.isfinite(self.u_max).all() else nan
         diag = diagnosis
-        return {
+        out = {
             "scenario": s.name,
             "plant": s.plant.kind,
             "controller": s.control.kind,
@@ -132,6 +132,9 @@ class RunningSummary:
             if record.wall_time_s > 0
             else math.nan,
         }
+        if s.chain is not None and not s.chain.is_ideal():  # the sensors and actuators it ran
+            out["chain"] = s.to_dict()["chain"]
+        return out
 
 
 def json_safe(obj: Any) -> Any:

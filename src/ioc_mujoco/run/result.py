@@ -15,7 +15,9 @@ class Result:
     """Arrays share the first axis with ``t``; u and the cost terms are NaN on the last row.
 
     The neural controller's arrays (xhat .. l) are None for every other controller, whose
-    rows carry no such columns; a user's controller's signals are ``signals``.
+    rows carry no such columns; a user's controller's signals are ``signals``. With a signal
+    chain, q_meas and dq_meas are what the controller read and u_applied the torque that
+    reached the joints (u is what it commanded); None without one.
 
     Which rows they hold is ``kept`` (``simulate(keep=...)``): every step by default, every
     K-th, or none (then the arrays are None and only ``summary`` remains).
@@ -47,6 +49,10 @@ class Result:
     dV: np.ndarray | None = None
     yu: np.ndarray | None = None
     l: np.ndarray | None = None  # noqa: E741 - the paper's name
+    # with a signal chain (scenario.chain): what the controller read, the torque applied
+    q_meas: np.ndarray | None = None
+    dq_meas: np.ndarray | None = None
+    u_applied: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
 
     steps: int = 0  # control periods completed (rows of the run minus its final state)
@@ -78,6 +84,9 @@ ARRAY_NAMES = (
     "V",
     "dV",
     "yu",
+    "q_meas",
+    "dq_meas",
+    "u_applied",
     "l",
 )
 KEEP_LIMIT_BYTES = 256 * 2**20  # simulate() keeps every row by default up to this much

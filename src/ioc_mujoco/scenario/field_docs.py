@@ -21,6 +21,7 @@ SECTIONS = (
     ("control", schema.ControlSpec),
     ("sensor", schema.SensorSpec),
     ("disturbance", schema.DisturbanceSpec),
+    ("chain", schema.ChainSpec),
     ("evaluation", schema.EvaluationSpec),
 )
 # schema._check_consistency and build, in words
@@ -188,7 +189,7 @@ def markdown() -> str:
         "The page is generated from the schema, and a test checks that it is current. After a "
         "change to the schema:",
         "",
-        "```bash",
+        "```text",
         "ioc-mujoco check --fields > docs/reference/scenario.md",
         "```",
         "",

@@ -28,7 +28,8 @@ CONTROLLERS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
 DISTURBANCES = ("none", "step")
 EVENTS = ("payload",)
 MAX_STEPS = 2.0**53
-OPTIONAL_SECTIONS = ("sensor", "disturbance")
+OPTIONAL_SECTIONS = ("sensor", "disturbance", "chain")
+VELOCITY_SOURCES = ("true", "difference", "filtered")
 LAWS = ("eq9", "hamiltonian_min")
 
 
@@ -360,6 +361,137 @@ class SensorSpec:
 
 
 @dataclass(frozen=True)
+class ChainSpec:
+    """A real arm's signal chain around the controller (docs/guide/chain.md), run by the
+    engine: sense (encoder, velocity estimate, measurement delay) -> control -> actuate
+    (command delay, torque rate, drive bandwidth, DC motor, the torque limit). Each default is
+    the ideal stage, which the engine skips: a scenario without a chain runs as without one.
+
+    In a scenario file: ``chain = "lab"`` (a shipped chain, or a chain file's path), or a
+    ``[chain]`` table whose ``base`` names one and whose other keys change it."""
+
+    name: str = field(default="ideal", **_meta(unit="", doc="the chain's name, in logs"))
+    encoder_counts: tuple = field(
+        default=float("inf"),
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            allow_inf=True,
+            unit="counts/rev",
+            doc="the encoder's counts per revolution of its shaft (inf: exact positions)",
+        ),
+    )
+    encoder_gear: tuple = field(
+        default=1.0,
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            unit="1",
+            doc="revolutions of the encoder's shaft per joint revolution (a motor-side "
+            "encoder: the gear ratio)",
+        ),
+    )
+    sensor_delay: int = field(
+        default=0,
+        **_meta(nonnegative=True, unit="periods", doc="what the controller reads is this old"),
+    )
+    velocity: str = field(
+        default="true",
+        **_meta(
+            choices=VELOCITY_SOURCES,
+            unit="",
+            doc="the speed the controller reads: the true one (noise added), the backward "
+            "difference of the measured positions, or that difference low-pass filtered",
+        ),
+    )
+    velocity_cutoff: float = field(
+        default=100.0,
+        **_meta(positive=True, unit="Hz", doc="the filtered difference's first-order cutoff"),
+    )
+    command_delay: int = field(
+        default=0,
+        **_meta(
+            nonnegative=True, unit="periods", doc="a torque command reaches the drive this late"
+        ),
+    )
+    torque_rate: tuple = field(
+        default=float("inf"),
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            allow_inf=True,
+            unit="N m/s",
+            doc="the drive's largest rate of change of torque (inf: none)",
+        ),
+    )
+    drive_bandwidth: tuple = field(
+        default=float("inf"),
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            allow_inf=True,
+            unit="Hz",
+            doc="the first-order current (torque) loop's bandwidth (inf: the torque at once)",
+        ),
+    )
+    motor_constant: tuple = field(
+        default=0.0,
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            nonnegative=True,
+            unit="N m/A",
+            doc="the DC motor's torque constant seen at the joint, gear ratio times Kt "
+            "(= back-EMF constant in V s/rad; 0: no motor model)",
+        ),
+    )
+    motor_resistance: tuple = field(
+        default=1.0,
+        **_meta(
+            shape=("N",), broadcast=True, positive=True, unit="ohm", doc="its winding's resistance"
+        ),
+    )
+    motor_voltage: tuple = field(
+        default=float("inf"),
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            allow_inf=True,
+            unit="V",
+            doc="the drive's supply voltage",
+        ),
+    )
+    motor_current: tuple = field(
+        default=float("inf"),
+        **_meta(
+            shape=("N",),
+            broadcast=True,
+            positive=True,
+            allow_inf=True,
+            unit="A",
+            doc="the drive's current limit",
+        ),
+    )
+
+    def is_ideal(self) -> bool:
+        """Every stage the identity (its name aside)."""
+        return _plain(self) | {"name": "ideal"} == _plain(ideal_chain(len(self.encoder_counts)))
+
+
+def ideal_chain(n: int) -> ChainSpec:
+    """The ideal chain of an n-joint arm."""
+    per_joint = {
+        f.name: (f.default,) * n for f in fields(ChainSpec) if f.metadata.get("shape") == ("N",)
+    }
+    return ChainSpec(**per_joint)
+
+
+@dataclass(frozen=True)
 class DisturbanceSpec:
     """An external joint torque: ``torque`` N m over [t0, t0 + duration) for kind = step."""
 
@@ -420,6 +552,14 @@ class Scenario:
     disturbance: DisturbanceSpec = field(
         default=DisturbanceSpec(), **_meta(doc="an external torque on the joints")
     )
+    chain: ChainSpec = field(
+        default=None,
+        **_meta(
+            unit="",
+            doc="the sensors and actuators between the plant and the controller ([chain]; "
+            "ideal by default)",
+        ),
+    )
     reference_blend: float = field(
         default=0.0,
         **_meta(
@@ -462,6 +602,8 @@ class Scenario:
         out["reference"] = [{"kind": _shape_kind(s), **_plain(s)} for s in self.reference]
         if not out["event"]:
             out.pop("event")  # TOML has no empty array of tables
+        if self.chain is None or self.chain.is_ideal():
+            out.pop("chain")  # the ideal chain: a scenario's dict as without one
         return out
 
 
@@ -507,6 +649,8 @@ def set_path(data: dict, path: str, value: Any, label: str) -> None:
             key = part
             if not last and key not in node and depth == 0 and key in OPTIONAL_SECTIONS:
                 node[key] = {}
+            if not last and depth == 0 and key == "chain" and isinstance(node.get(key), str):
+                node[key] = {"base": node[key]}  # a named chain, changed field by field
             if not last and key not in node:
                 raise ScenarioError(f"override '{path}': {where}: no such table")
         else:
@@ -539,8 +683,8 @@ def build(data: dict, label: str) -> Scenario:
         if f.name == "source":
             continue
         if f.name not in data:
-            if f.type in ("SensorSpec", "DisturbanceSpec"):  # optional sections
-                data[f.name] = {}
+            if f.type in ("SensorSpec", "DisturbanceSpec", "ChainSpec"):
+                data[f.name] = {}  # optional sections
             elif f.default is not MISSING:
                 data[f.name] = list(f.default) if isinstance(f.default, tuple) else f.default
             else:
@@ -548,6 +692,8 @@ def build(data: dict, label: str) -> Scenario:
         raw = data[f.name]
         if f.name == "reference":
             values[f.name] = _references(raw, n, fail)
+        elif f.name == "chain":
+            values[f.name] = _chain(raw, n, fail)
         elif f.name == "event":
             if not isinstance(raw, list) or not all(isinstance(e, dict) for e in raw):
                 fail("event", "must be an array of tables ([[event]])")
@@ -593,6 +739,29 @@ def _section(cls, raw: Any, path: str, n: int, fail) -> Any:
             fail(f"{path}.{f.name}", "missing")
         out[f.name] = _value(value, f, f"{path}.{f.name}", n, fail)
     return cls(**out)
+
+
+def _chain(raw: Any, n: int, fail) -> ChainSpec:
+    """A chain from its name or path, or a table that may name a ``base`` chain."""
+    from ..resources import chain_table
+
+    if isinstance(raw, str):
+        raw = {"base": raw}
+    if not isinstance(raw, dict):
+        fail("chain", "must be a chain's name, a chain file's path or a table")
+    raw = dict(raw)
+    base = raw.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            fail("chain.base", f"must be a chain's name or path, got {base!r}")
+        try:
+            table = chain_table(base)
+        except ValueError as exc:
+            fail("chain", str(exc))
+        if table is None:
+            fail("chain", f"no shipped chain named {base!r} and no such file")
+        raw = merge(table, raw)
+    return _section(ChainSpec, raw, "chain", n, fail)
 
 
 def _references(raw: Any, n: int, fail) -> tuple:

@@ -96,6 +96,7 @@ def replay(
                     every,
                     part.signal_names,
                     neural,
+                    chain="u_applied" in part.arrays,  # the log of a run with a signal chain
                 )
                 logger.log_static()
                 probe = ContactProbe(model, part.joint_names)  # for a log without contacts

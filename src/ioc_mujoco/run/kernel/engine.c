@@ -1,9 +1,11 @@
 /* The stepping engine in C: one control period of B arms, stated once.
  *
- *   sense    the true state into the row, the measured state (noise added) and the reference
- *            into obs; the state's bound and the run's last step end the arm
+ *   sense    the true state into the row, the measured state (noise added, then the chain's
+ *            encoder, velocity source and delay) and the reference into obs; the state's
+ *            bound and the run's last step end the arm
  *   control  a built-in law (controllers.c), or the caller's torques handed over in u
- *   actuate  torques that are not finite end the arm unstepped; the disturbance torque
+ *   actuate  torques that are not finite end the arm unstepped; the chain's command delay,
+ *            rate limit, drive and motor; the disturbance torque
  *   advance  the torques held over the period's mj_step substeps
  *
  * run/engine.py states the same period in Python (the readable reference, and the engine of
@@ -24,6 +26,77 @@
 #include "engine.h"
 
 static double *row_of(const ioc_arm *a, int64_t k) { return a->rows + (k - a->lo) * a->cols; }
+
+/* The chain's sense stages (run/chain.py ChainState.sense): the measured q, dq in m (2n) at
+ * step k become what the controller reads. */
+static void chain_sense(ioc_chain *c, int64_t n, int64_t k, double *m) {
+    if (c->quantum) {
+        for (int64_t j = 0; j < n; j++) {
+            double q = c->quantum[j];
+            if (q > 0.0) m[j] = q * floor(m[j] / q);
+        }
+    }
+    if (c->velocity != VEL_TRUE) {
+        for (int64_t j = 0; j < n; j++) {
+            double d = k == 0 ? 0.0 : (m[j] - c->q_prev[j]) / c->period;
+            if (c->velocity == VEL_FILTERED) {
+                d = c->v_filt[j] + c->velocity_alpha * (d - c->v_filt[j]);
+                c->v_filt[j] = d;
+            }
+            m[n + j] = d;
+        }
+    }
+    for (int64_t j = 0; j < n; j++) c->q_prev[j] = m[j];
+    if (c->sensor_delay) {
+        int64_t ring = c->sensor_delay + 1;
+        double *slot = c->meas + (k % ring) * 2 * n;
+        for (int64_t j = 0; j < 2 * n; j++) slot[j] = m[j];
+        const double *out = c->meas + (k >= c->sensor_delay ? (k - c->sensor_delay) % ring : 0) * 2 * n;
+        for (int64_t j = 0; j < 2 * n; j++) m[j] = out[j];
+    }
+}
+
+/* The chain's actuate stages (run/chain.py ChainState.actuate): the command u at step k into
+ * the torque x that reaches the joints, at their true speeds w. */
+static void chain_actuate(ioc_chain *c, int64_t n, int64_t k, const double *u, const double *w,
+                          double *x) {
+    for (int64_t j = 0; j < n; j++) x[j] = u[j];
+    if (c->command_delay) {
+        int64_t ring = c->command_delay + 1;
+        double *slot = c->cmd + (k % ring) * n;
+        for (int64_t j = 0; j < n; j++) slot[j] = u[j];
+        if (k >= c->command_delay) {
+            const double *out = c->cmd + ((k - c->command_delay) % ring) * n;
+            for (int64_t j = 0; j < n; j++) x[j] = out[j];
+        } else {
+            for (int64_t j = 0; j < n; j++) x[j] = 0.0;
+        }
+    }
+    if (c->rate_step) {
+        for (int64_t j = 0; j < n; j++) {
+            double r = c->rate_step[j], d = x[j] - c->u_prev[j];
+            x[j] = c->u_prev[j] + (d < -r ? -r : (d > r ? r : d));
+            c->u_prev[j] = x[j];
+        }
+    }
+    if (c->drive_beta) {
+        for (int64_t j = 0; j < n; j++) {
+            c->y[j] = c->y[j] + c->drive_beta[j] * (x[j] - c->y[j]);
+            x[j] = c->y[j];
+        }
+    }
+    if (c->motor) {
+        for (int64_t j = 0; j < n; j++) {
+            const double *mo = c->motor + 4 * j;
+            double km = mo[0], r = mo[1], v = mo[2], cap = km * mo[3];
+            if (!(km > 0.0)) continue;
+            double hi = km / r * (v - km * w[j]), lo = km / r * (-v - km * w[j]);
+            lo = lo > -cap ? lo : -cap;
+            hi = hi < cap ? hi : cap;
+            x[j] = x[j] < lo ? lo : (x[j] > hi ? hi : x[j]);
+        }
+    }
+}
 
 /* sense: arm a at its step k. Returns 1 when the arm ended there (its bound broken, or its
  * last step): its row is then complete, with no torque. */
@@ -52,8 +125,14 @@ static int sense(ioc_arm *a) {
             o[n + j] = o[n + j] + ndq[j];
         }
     }
+    if (a->chain) { /* what the controller reads, into its row */
+        chain_sense(a->chain, n, k, o);
+        for (int64_t j = 0; j < 2 * n; j++) row[a->col_meas + j] = o[j];
+    }
     if (bad || k == a->steps) { /* its final row, with no torque */
         for (int64_t j = a->col_u; j < a->cols; j++) row[j] = NAN;
+        if (a->chain)
+            for (int64_t j = 0; j < 2 * n; j++) row[a->col_meas + j] = o[j];
         if (a->ctl) ioc_control_observe(a, row);
         *a->status = bad ? DIVERGED : ENDED;
         return 1;
@@ -78,14 +157,22 @@ static int period(const ioc_engine *E, ioc_arm *a) {
     int ubad = 0;
     for (int64_t j = 0; j < n; j++) ubad |= !(fabs(u[j]) < INFINITY);
     if (ubad) { /* diverged: the arm is not stepped */
+        if (a->chain)
+            for (int64_t j = 0; j < n; j++) row[a->col_applied + j] = NAN;
         *a->status = DIVERGED;
         return 1;
+    }
+    const double *x = u; /* the torque that reaches the joints */
+    if (a->chain) {
+        double *applied = row + a->col_applied;
+        chain_actuate(a->chain, n, k, u, row + n, applied);
+        x = applied;
     }
     if (a->dist) {
         const double *d = a->dist + i * n;
         for (int64_t j = 0; j < n; j++) a->qfrc_applied[a->dadr[j]] = d[j];
     }
-    for (int64_t j = 0; j < n; j++) a->ctrl[a->act[j]] = u[j] * a->inv_gear[j];
+    for (int64_t j = 0; j < n; j++) a->ctrl[a->act[j]] = x[j] * a->inv_gear[j];
     for (int64_t s = 0; s < a->substeps; s++) E->mj_step(a->model, a->data);
     *a->k = k + 1;
     if (k + 1 == a->hi) {

@@ -42,8 +42,25 @@ typedef struct {
     double fc_width;
 } ioc_ctrl;
 
-/* One arm. Its rows: state (q, dq) at col 0, torques at col_u, the controller's own columns
- * at col_ctrl (a built-in law's diagnostics, or the caller's extra signals). */
+/* An arm's signal chain (run/chain.py, the reference): its parameters at the control period
+ * (NULL where a stage is ideal) and its state. */
+enum { VEL_TRUE = 0, VEL_DIFFERENCE = 1, VEL_FILTERED = 2 };
+typedef struct {
+    const double *quantum;      /* (n) rad per count; 0: exact */
+    int64_t sensor_delay, velocity;
+    double velocity_alpha, period;
+    int64_t command_delay;
+    const double *rate_step;    /* (n) N m per period */
+    const double *drive_beta;   /* (n) */
+    const double *motor;        /* (n, 4): constant, resistance, voltage, current */
+    double *meas;               /* (sensor_delay + 1, 2n) */
+    double *cmd;                /* (command_delay + 1, n) */
+    double *q_prev, *v_filt, *u_prev, *y; /* (n) each */
+} ioc_chain;
+
+/* One arm. Its rows: state (q, dq) at col 0, torques at col_u, with a chain the applied
+ * torques at col_applied and the measured state at col_meas, the controller's own columns at
+ * col_ctrl (a built-in law's diagnostics, or the caller's extra signals). */
 typedef struct {
     int64_t n, substeps, steps;
     double max_speed;
@@ -65,6 +82,8 @@ typedef struct {
     double *obs, *state, *u;
     const double *extra; /* the caller's signals of the period (n_ctrl), or NULL */
     ioc_ctrl *ctl;       /* NULL: the caller's controller */
+    ioc_chain *chain;    /* NULL: the ideal chain */
+    int64_t col_applied, col_meas; /* the chain's columns: applied torque (n), measured (2n) */
 } ioc_arm;
 
 typedef struct {

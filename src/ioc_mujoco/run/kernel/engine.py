@@ -52,8 +52,14 @@ Arm = _struct(
     """n:i substeps:i steps:i max_speed:d model:p data:p qpos:p qvel:p ctrl:p
     qfrc_applied:p qadr:p dadr:p act:p inv_gear:p limit:p lo:i hi:i rows:p cols:i col_u:i
     col_ctrl:i n_ctrl:i q_ref:p dq_ref:p ddq_ref:p noise_q:p noise_dq:p dist:p k:p status:p
-    obs:p state:p u:p extra:p ctl:p""",
+    obs:p state:p u:p extra:p ctl:p chain:p col_applied:i col_meas:i""",
 )
+Chain = _struct(
+    "Chain",
+    """quantum:p sensor_delay:i velocity:i velocity_alpha:d period:d command_delay:i
+    rate_step:p drive_beta:p motor:p meas:p cmd:p q_prev:p v_filt:p u_prev:p y:p""",
+)
+CHAIN_STATE = ("meas", "cmd", "q_prev", "v_filt", "u_prev", "y")
 Engine = _struct("Engine", "B:i arms:p mj_step:p mj_inverse:p")
 
 
@@ -142,6 +148,7 @@ class CEngine(Arms):
     """``run.engine``'s period in C, for MuJoCo arms (``why_not`` None)."""
 
     def __init__(self, plants, scenarios, controllers, layout, block=BLOCK, threads=None):
+        self._pool = None  # close() may run on an engine whose arms were refused
         super().__init__(plants, scenarios, controllers, layout, block)
         lib = load()
         self.lib, B, n = lib, self.B, self.n
@@ -149,6 +156,8 @@ class CEngine(Arms):
         self._ctls = (Ctrl * B)()
         self._keep: list[dict] = [{} for _ in range(B)]  # what each arm's pointers point into
         self._ctl_keep: list[dict] = [{} for _ in range(B)]
+        self._chains = (Chain * B)()
+        self._chain_keep: list[dict] = [{} for _ in range(B)]
         group = layout.controller
         col_u = layout.start("u")
         col_ctrl = layout.start(group.name) if group is not None else layout.width
@@ -174,6 +183,10 @@ class CEngine(Arms):
             a.obs, a.state = address(self.obs[b]), address(self.state[b])
             a.u, a.extra = address(self.u[b]), address(self.extra[b])
             a.ctl = ctypes.addressof(self._ctls[b]) if controllers is not None else None
+            if self.chains[b] is not None:
+                a.chain = ctypes.addressof(self._chains[b])
+                a.col_applied, a.col_meas = layout.start("u_applied"), layout.start("measured")
+                self._chain_arrays(b)
         self._engine = Engine(
             B=B,
             arms=ctypes.addressof(self._arms),
@@ -194,6 +207,33 @@ class CEngine(Arms):
             setattr(c, name, address(v))
         for name, v in scalars.items():
             setattr(c, name, v)
+
+    def _chain_arrays(self, b):
+        """Arm b's chain parameters and state as arrays for its ``Chain``."""
+        p, n = self.chains[b].p, self.n
+        keep = {
+            "meas": np.zeros((p.sensor_delay + 1) * 2 * n),
+            "cmd": np.zeros((p.command_delay + 1) * n),
+            **{name: np.zeros(n) for name in ("q_prev", "v_filt", "u_prev", "y")},
+        }
+        if p.quantum is not None:
+            keep["quantum"] = _f64(p.quantum)
+        if p.rate_step is not None:
+            keep["rate_step"] = _f64(p.rate_step)
+        if p.drive_beta is not None:
+            keep["drive_beta"] = _f64(p.drive_beta)
+        if p.motor is not None:
+            keep["motor"] = _f64(p.motor).ravel()
+        c = self._chains[b]
+        for name, v in keep.items():
+            setattr(c, name, address(v))
+        c.sensor_delay, c.velocity, c.velocity_alpha = p.sensor_delay, p.velocity, p.velocity_alpha
+        c.period, c.command_delay = p.period, p.command_delay
+        self._chain_keep[b] = keep
+
+    def _bind_chain(self, b):
+        for name in CHAIN_STATE:
+            self._chain_keep[b][name][:] = 0.0
 
     def _bind_block(self, b, feed):
         keep = {
