@@ -1,4 +1,4 @@
-"""Per controller kind: the compiled loop's cost per step, and the sweep's throughput.
+"""Per controller kind: the C engine's cost per step, and the sweep's throughput.
 
     python experiments/sweep_throughput.py [--runs 192] [--duration 20]
 

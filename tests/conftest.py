@@ -9,7 +9,7 @@ os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 REPO = Path(__file__).resolve().parents[1]
-# what installs and tools make in a checkout (the compiled loop's cache is in ~/.cache)
+# what installs and tools make in a checkout (the C engine's cache is in ~/.cache)
 LEFT_ALONE = (".venv", ".ci-venv", "__pycache__", ".pytest_cache", ".ruff_cache", "node_modules")
 
 

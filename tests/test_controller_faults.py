@@ -1,5 +1,5 @@
 """A user's controller that fails: each failure is one line naming the controller, exit 2, and
-the logs readable up to it; a stop request is honoured between steps of the Python loop."""
+the logs readable up to it; a stop request is honoured between steps of the Python engine."""
 
 import importlib.util
 import json
@@ -236,7 +236,7 @@ def test_one_sigint_stops_a_slow_controller_between_steps(tmp_path):
 
 
 def test_the_per_step_stop_check_costs_little():
-    """The Python loop with its per-step look at the flag against the same loop without it,
+    """The Python engine with its per-step look at the flag against the same engine without it,
     side by side in this process (experiments/stop_check_cost.py)."""
     spec = importlib.util.spec_from_file_location(
         "stop_check_cost", ROOT / "experiments" / "stop_check_cost.py"

@@ -68,7 +68,7 @@ def golden(request, tmp_path_factory) -> dict:
     return _record_on_this_machine(tmp_path_factory.mktemp("golden"), names)
 
 
-# the fast tier's cases: the compiled loop under each kind of controller, and both envs; the
+# the fast tier's cases: the C engine under each kind of controller, and both envs; the
 # slow tier (pytest -m slow) compares every other case
 FAST = {
     "shipped/default/c",

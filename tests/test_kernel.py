@@ -1,4 +1,4 @@
-"""The compiled loop against the Python reference loop: the same doubles, bit for bit."""
+"""The C engine against the Python reference engine: the same doubles, bit for bit."""
 
 import numpy as np
 import pytest
@@ -109,7 +109,7 @@ def test_poses_in_c_equal_the_python_loop(monkeypatch):
 @pytest.mark.slow
 def test_a_truncated_cached_kernel_is_rebuilt_not_a_sigbus(tmp_path):
     """Half a cached .so (a full disk, a copy cut short) is found by its checksum and rebuilt;
-    the run goes on in the compiled loop, with the same numbers."""
+    the run goes on in the C engine, with the same numbers."""
     import os
     import subprocess
     import sys

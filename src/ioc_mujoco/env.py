@@ -1,6 +1,6 @@
-"""Gymnasium environments: ``TrackingEnv`` (one arm stepped from Python) and
-``TrackingVectorEnv`` (B arms stepped in C), both under the id ``ioc_mujoco/ArmTracking-v0``
-(the ``gym`` extra: ``pip install 'ioc-mujoco[gym]'``).
+"""Gymnasium environments: ``TrackingEnv`` (one arm) and ``TrackingVectorEnv`` (B arms stepped
+together), both on the stepping engine (``run.engine``, in C where it builds) and both under the
+id ``ioc_mujoco/ArmTracking-v0`` (the ``gym`` extra: ``pip install 'ioc-mujoco[gym]'``).
 
     import gymnasium as gym
     import ioc_mujoco  # registers the id (with gymnasium imported before or after it)

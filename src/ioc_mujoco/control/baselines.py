@@ -26,6 +26,7 @@ from ..arms.dynamics import regressor_parameters
 from ..arms.mjcf import home_qpos, layout
 from ..errors import ScenarioError
 from ..scenario import Scenario
+from ..scenario.kinds import KINDS as BUILTIN
 from .protocol import Builtin
 
 N_THETA = 7  # Slotine-Li parameters: D11 constant, m2 l1 lc2, D22, mu1, mu2, fc1, fc2
@@ -202,4 +203,6 @@ class SlotineLi(_Baseline):
         return [_clip(t1, self.limit[0]), _clip(t2, self.limit[1])]
 
 
-KINDS = {"pd": PD, "pid": PID, "computed_torque": ComputedTorque, "slotine_li": SlotineLi}
+_CLASSES = {c.__name__: c for c in (PD, PID, ComputedTorque, SlotineLi)}
+# the baselines by control.kind (the neural controller is control.neural's)
+KINDS = {k.name: _CLASSES[k.class_name] for k in BUILTIN if k.class_name in _CLASSES}

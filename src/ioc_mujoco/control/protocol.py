@@ -27,10 +27,10 @@ A batched controller drives B arms at once, in lockstep (``simulate_batch``, the
   are ignored;
 - optionally ``signals()``: {name: array of B rows}, row b the values of arm b.
 
-The built-in controllers implement it too (``Builtin``), over the loop's internal interface
-``step(q, dq, ref_now, ref_next, row)`` that the compiled loop transcribes. ``Adapter`` runs any
-protocol controller in that interface; ``BatchAdapter`` runs a batched one in lockstep, and
-``OneOfBatch`` runs it on one arm (``simulate``).
+The built-in controllers implement it too (``Builtin``), over the engine's internal interface
+``step(q, dq, ref_now, ref_next, row)`` that the C engine transcribes (``kernel/controllers.c``).
+``Adapter`` runs any protocol controller in that interface; ``BatchAdapter`` runs a batched one
+in lockstep, and ``OneOfBatch`` runs it on one arm (``simulate``).
 """
 
 from __future__ import annotations
@@ -306,8 +306,8 @@ class OneOfBatch:
 
 
 class BatchAdapter:
-    """A batched controller in the lockstep loop: one call per period for B arms, writing the
-    torques and the signals into the arrays the C side reads (``run.kernel.arms``)."""
+    """A batched controller in lockstep: one call per period for B arms, writing the torques
+    and the signals into the arrays the engine reads (``run.arms.Arms``: ``u``, ``extra``)."""
 
     def __init__(self, controller, arms: list[Arm]):
         self.inner, self.arms = controller, list(arms)

@@ -3,13 +3,14 @@
 ``control.kind`` is one of the built-in kinds, or a user's class (``"package.module:Class"`` or
 ``"path/to/file.py:Class"``), which the front end imports (``scenario_files.load_class``) and
 builds with ``control.params`` (``instantiate``). A user's object must follow the protocol of
-``control.protocol``; it runs in the loop through ``protocol.Adapter``.
+``control.protocol``; it runs in the engine through ``protocol.Adapter``.
 """
 
 from __future__ import annotations
 
 from ..errors import ScenarioError
 from ..scenario import Scenario
+from ..scenario.kinds import NAMES
 from .baselines import KINDS
 from .neural import InverseOptimalNeural
 from .protocol import Adapter, Arm, Controller, ControllerError, OneOfBatch, is_batched
@@ -27,7 +28,7 @@ def arm_of(scenario: Scenario, joint_names: tuple[str, ...], torque_limit) -> Ar
 
 
 def is_builtin(kind: str) -> bool:
-    return kind == "inverse_optimal" or kind in KINDS
+    return kind in NAMES
 
 
 def needs_nominal(kind: str) -> bool:
@@ -42,7 +43,7 @@ def make_controller(
     controller=None,
 ):
     """The controller ``control.kind`` names (or ``controller``, a protocol object), ready
-    for the loop; ``nominal`` is the model-based baselines' model."""
+    for the engine; ``nominal`` is the model-based baselines' model."""
     kind = scenario.control.kind
     names = tuple(joint_names or (f"joint{i + 1}" for i in range(scenario.n_joints)))
     if controller is not None:

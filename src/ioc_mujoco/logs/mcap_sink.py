@@ -56,7 +56,7 @@ class McapSink:
     """Writes the run's topics (``topics.ARM_TOPICS``; the neural controller's
     ``NEURAL_TOPICS`` where it ran, ``neural``), /tf, the scenario and the simulated MJCF.
 
-    Called with each block of steps (``loop.Block``); ``close`` writes the summary metadata
+    Called with each block of steps (``run.arms.Block``); ``close`` writes the summary metadata
     and the file's index. The plant is never touched: poses come from a private MjData.
     ``rate`` (Hz) keeps every k-th step only (k = 1 / (rate T), rounded), for long runs; the
     ``scenario`` metadata records k as ``mcap_every``.

@@ -1,12 +1,12 @@
 """Sinks on a writer thread, so that logging overlaps the simulation instead of adding to it.
 
-The compiled loop releases the GIL while it runs a block, so the sinks' numpy, zstd and Rerun
+The C engine releases the GIL while it runs a block, so the sinks' numpy, zstd and Rerun
 work proceeds on the other core. One thread serves every sink in turn: on two cores, a thread
-per sink made them and the loop contend for the GIL and the cores (measured: 11.8 against 8.6 µs
-a step). The queue holds at most ``max_pending`` blocks: the loop waits only when the writer is
+per sink made them and the engine contend for the GIL and the cores (measured: 11.8 against 8.6 µs
+a step). The queue holds at most ``max_pending`` blocks: the engine waits only when the writer is
 that far behind, so a SIGKILL loses at most that many blocks of the MCAP file plus the one being
 simulated, while the Rerun sink's bursts (a batch every 6 s of simulated time) do not stall the
-loop. Each block owns its rows (the loop copies them out of its reusable buffer), so a lagging
+engine. Each block owns its rows (copied out of the engine's reusable buffer), so a lagging
 writer never reads rows being rewritten.
 """
 

@@ -1,7 +1,8 @@
 """Plants: the "unknown" systems the controller drives. One small interface for all.
 
 A plant steps one control period at a time under a zero-order hold of the torque u, and reports
-the joint state at the start of each period, as Python lists (the loop does float math on them).
+the joint state at the start of each period, as Python lists (the Python engine does float math
+on them).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def evaluation_window(s) -> tuple[float, float, bool]:
 
 
 class RunningSummary:
-    """Folds blocks of a run (``loop.Block``) into the figures of ``finish``."""
+    """Folds blocks of a run (``run.arms.Block``) into the figures of ``finish``."""
 
     def __init__(self, s):
         self.s = s

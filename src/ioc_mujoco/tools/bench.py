@@ -74,7 +74,7 @@ def run_bench(
 ) -> dict:
     s = api.resolve(scenario, duration=duration, overrides=WINDOW)
     steps = s.steps
-    probe = api.simulate(s)  # also warms up: the compiled loop is built on first use
+    probe = api.simulate(s)  # also warms up: the C engine is built on first use
     if probe.steps != steps:
         raise UserError(
             f"bench: scenario {s.name} stops at step {probe.steps} of {steps} "

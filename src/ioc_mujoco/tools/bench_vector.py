@@ -4,7 +4,7 @@ On B copies of the scenario with the PD law (``control.kind = pd``), in env-step
 (arms x control steps / wall time):
 - ``batched_numpy_pd``: a three-line numpy PD in the batched protocol, ``simulate_batch``
   stepping the arms in lockstep (``run.engine.run_batched``);
-- ``builtin_pd``: the built-in PD inside the compiled loop, ``simulate_batch`` of single runs
+- ``builtin_pd``: the built-in PD inside the C engine, ``simulate_batch`` of single runs
   on a pool of threads;
 - ``vector_env``: ``TrackingVectorEnv`` with the same numpy PD as its policy;
 - ``sync_vector_env``: Gymnasium's ``SyncVectorEnv`` over ``TrackingEnv``, same policy, timed

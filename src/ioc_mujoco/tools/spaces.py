@@ -28,8 +28,9 @@ import json
 import math
 
 from ..errors import UserError
+from ..scenario.kinds import NAMES
 
-KINDS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
+KINDS = NAMES
 SHARED_DIMENSIONS = {"inverse_optimal": 11, "pd": 2, "pid": 3, "computed_torque": 1}
 PER_JOINT_DIMENSIONS = {"inverse_optimal": 2, "pd": 1, "pid": 1, "computed_torque": 1}
 

@@ -10,6 +10,7 @@ import statistics
 from pathlib import Path
 
 from ...logs.mcap_sink import versions
+from ...scenario.kinds import KINDS as BUILTIN
 from ..tuning import Protocol
 
 # a tracking error within this factor of the identification error: identification limits it
@@ -17,13 +18,7 @@ IDENTIFICATION_BOUND = 1.5
 METRICS = ("worst_rms_mrad", "mean_rms_mrad", "worst_identification_mrad", "max_torque_share")
 
 
-SHORT_NAMES = {
-    "inverse_optimal": "neural",
-    "pd": "PD",
-    "pid": "PID",
-    "computed_torque": "computed torque",
-    "slotine_li": "Slotine-Li",
-}
+SHORT_NAMES = {k.name: k.display for k in BUILTIN}
 
 
 def kind_name(kind: str) -> str:

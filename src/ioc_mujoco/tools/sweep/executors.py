@@ -1,5 +1,5 @@
-"""Where a sweep's runs go. ``local`` (default): threads for the compiled loop, a pool of
-processes, one per core, for the rest; ``dask`` hands the runs to a Dask distributed cluster
+"""Where a sweep's runs go. ``local`` (default): threads for the runs of the C engine, a pool
+of processes, one per core, for the rest; ``dask`` hands the runs to a Dask distributed cluster
 (``--executor dask`` starts a local one on loopback, ``--executor dask://HOST:PORT`` uses a
 running scheduler)."""
 
@@ -26,9 +26,9 @@ def execute(todo: list[RunSpec], executor: str, workers: int | None, logs: str |
             for run in todo:
                 yield run_one(run, logs)
             return
-        # The batched loop where it applies: runs of the compiled loop share one process on a
-        # pool of threads (ctypes releases the GIL), as in simulate_batch; the rest (baselines,
-        # the Euler plant, runs that keep logs) go to a pool of processes.
+        # Runs of the C engine share one process on a pool of threads (ctypes releases the
+        # GIL), as in simulate_batch; the rest (a user's Python class, the Euler plant, runs
+        # that keep logs) go to a pool of processes.
         lockstep = [r for r in todo if logs is None and _lockstep(r)]
         if lockstep:  # batched controllers: one object per class and params, arms in lockstep
             from ...batch import simulate_many
@@ -86,7 +86,7 @@ def _watch_parent(parent: int) -> None:
 
 
 def _compiled(run: RunSpec) -> bool:
-    """Whether the run goes through the compiled loop (and may share a process on threads)."""
+    """Whether the run goes through the C engine (and may share a process on threads)."""
     from ...run import kernel
 
     try:

@@ -55,7 +55,7 @@ def _summaries(base, overrides: list[list[str]]) -> list[dict]:
 
 class Evaluator:
     """Runs a batch of override lists on one base scenario, on every core: threads for the
-    compiled loop (it releases the GIL), processes for a user's Python class, or Dask."""
+    C engine (it releases the GIL), processes for a user's Python class, or Dask."""
 
     def __init__(self, executor: str = "local", workers: int | None = None):
         self.executor, self.workers = executor, workers or os.cpu_count() or 1

@@ -14,7 +14,7 @@
   parameters (the neural controller's w'2, x and EKF values trade off against each other):
   CMA-ES learns that correlation; TPE models each parameter separately and stalled on both
   arms (docs/study_arms.md). Trials are asked in batches, run on every core (threads for the
-  compiled loop, processes for a user's Python class, or a Dask cluster), then told in order;
+  C engine, processes for a user's Python class, or a Dask cluster), then told in order;
   the sampler is re-seeded from (seed, trials done) before each batch, so a rerun, and a
   resumed run, give the same trials.
 - Resumable: with an output folder, each search is an Optuna study in DIR/journal.log
@@ -35,6 +35,7 @@ from ... import api
 from ...errors import UserError
 from ...logs import outdir
 from ...run.metrics import evaluation_window
+from ...scenario.kinds import KINDS as BUILTIN
 from .. import plant_sets
 from ..spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
 from ..spaces import user_space as user_space
@@ -49,13 +50,7 @@ JOURNAL = "journal.log"
 TRAINING = plant_sets.PELICAN_TRAINING
 START = PELICAN_START
 space = pelican_space
-SHORT = {
-    "inverse_optimal": "neural",
-    "pd": "pd",
-    "pid": "pid",
-    "computed_torque": "ct",
-    "slotine_li": "sl",
-}
+SHORT = {k.name: k.short for k in BUILTIN}
 
 
 @dataclass
