@@ -14,3 +14,12 @@ ioc-mujoco tune --write
 ioc-mujoco sweep studies/test_set.toml --out runs/test_set
 ioc-mujoco table runs/test_set/results.csv --figure docs/results/test_set.png
 ioc-mujoco table --startup runs/test_set/results.csv
+ioc-mujoco table --matrix "(nominal)" runs/test_set/results.csv
+ioc-mujoco table --matrix "(robust)" runs/test_set/results.csv
+
+# docs/guide/chain.md: the signal chain
+python experiments/mujoco_delay.py
+python experiments/chain_cost.py
+ioc-mujoco margins --scenario tuned --scenario tuned_robust --scenario tuned_pd --scenario tuned_pd_robust --scenario tuned_pid --scenario tuned_pid_robust --scenario tuned_ct --scenario tuned_ct_robust --scenario tuned_sl --scenario tuned_sl_robust
+ioc-mujoco margins --model seven_joint_arm
+ioc-mujoco margins --chain lab

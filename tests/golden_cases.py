@@ -259,7 +259,20 @@ def _window(text: str) -> str:
 
 
 def _study():
-    from ioc_mujoco.tools import study, tuning
+    from ioc_mujoco.tools import plant_sets, study, tuning
+
+    # the test set as 246c674 had it: without the signal-chain cases it gained later
+    chain_cases = getattr(plant_sets, "CHAIN_CASES", None)
+    if chain_cases is not None:
+        plant_sets.CHAIN_CASES = ()
+    try:
+        return _tiny_study(study, tuning)
+    finally:
+        if chain_cases is not None:
+            plant_sets.CHAIN_CASES = chain_cases
+
+
+def _tiny_study(study, tuning):
 
     proto = tuning.protocol(model=str(ARMS / "vertical.xml"), sets=("duration=6.0",))
     with tempfile.TemporaryDirectory() as tmp:

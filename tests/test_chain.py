@@ -74,6 +74,13 @@ def test_a_command_delay_is_an_exact_shift(engine):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_the_drives_gain_scales_the_command(engine):
+    u = torques(100)
+    a = open_loop(["chain.torque_gain=[0.5, 1.5]", "chain.command_delay=1"], u, engine)
+    assert np.array_equal(a["u_applied"][1:], u[:-1] * [0.5, 1.5])
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_the_drive_is_a_first_order_lag(engine):
     bandwidth = 50.0
     u = np.tile([10.0, -1.0], (200, 1))

@@ -231,30 +231,34 @@ def cmd_run(args) -> int:
         )
     from .verdict import verdict
 
-    judged = verdict(scenario)  # one line at most: a warning if unstable, a note if unknown
-    if judged.verdict == "unstable":
-        print(
-            f"ioc-mujoco: warning: predicted unstable: {judged.reason} (ioc-mujoco check)",
-            file=sys.stderr,
-        )
-    elif judged.verdict == "unknown" and judged.covered:
-        print(
-            f"ioc-mujoco: note: stability unknown: {judged.reason} (ioc-mujoco check)",
-            file=sys.stderr,
-        )
-    from .run.metrics import evaluation_window
-
-    start, end, clipped = evaluation_window(scenario)
-    if clipped:
-        w0, w1 = scenario.evaluation.window
-        print(
-            f"ioc-mujoco: note: the evaluation window [{w0:g}, {w1:g}] s does not fit the "
-            f"{scenario.duration:g} s run; errors are taken over [{start:g}, {end:g}] s",
-            file=sys.stderr,
-        )
-    observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
     flag = StopFlag()
-    with _Signals(flag) as signals:
+    with _Signals(flag) as signals:  # Ctrl-C and SIGTERM stop the verdict's start run too
+        try:
+            judged = verdict(scenario, stop=flag)  # a warning if unstable, a note if unknown
+        except KeyboardInterrupt:
+            print("ioc-mujoco: interrupted before the run began; nothing written", file=sys.stderr)
+            return signals.code or EXIT_SIGINT
+        if judged.verdict == "unstable":
+            print(
+                f"ioc-mujoco: warning: predicted unstable: {judged.reason} (ioc-mujoco check)",
+                file=sys.stderr,
+            )
+        elif judged.verdict == "unknown" and judged.covered:
+            print(
+                f"ioc-mujoco: note: stability unknown: {judged.reason} (ioc-mujoco check)",
+                file=sys.stderr,
+            )
+        from .run.metrics import evaluation_window
+
+        start, end, clipped = evaluation_window(scenario)
+        if clipped:
+            w0, w1 = scenario.evaluation.window
+            print(
+                f"ioc-mujoco: note: the evaluation window [{w0:g}, {w1:g}] s does not fit the "
+                f"{scenario.duration:g} s run; errors are taken over [{start:g}, {end:g}] s",
+                file=sys.stderr,
+            )
+        observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
         result = api.simulate(
             scenario,
             out=out,
@@ -354,6 +358,14 @@ def cmd_check(args) -> int:
     return judged.exit_code
 
 
+def cmd_margins(args) -> int:
+    from .tools.margins import main_margins
+
+    if not (args.duration > 0 and args.factor > 1):
+        raise UserError("margins: --duration must be > 0 and --factor > 1")
+    return main_margins(args)
+
+
 def cmd_bench(args) -> int:
     from .tools.bench import main_bench
 
@@ -406,12 +418,7 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
         help="with --model: derive.py's bandwidth design at RAD_S",
     )
     p.add_argument("--scenario", help="base scenario (default: default)")
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="PATH=VALUE",
-        help="override a scenario field by its dotted path; repeat it for more",
-    )
+    _set_arg(p)
     _chain_arg(p)
     p.add_argument("--seed", type=int, default=0, help="the searches' seed")
     p.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
@@ -419,6 +426,15 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="go on with the search in --out")
     again.add_argument("--overwrite", action="store_true", help="start again in --out")
+
+
+def _set_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="PATH=VALUE",
+        help="override a scenario field by its dotted path; repeat it for more",
+    )
 
 
 def _chain_arg(p: argparse.ArgumentParser) -> None:
@@ -499,18 +515,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", metavar="DIR", help="output folder (default: runs/<scenario>-<timestamp>)"
     )
     run.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
-    run.add_argument(
-        "--set",
-        action="append",
-        metavar="PATH=VALUE",
-        help="override a scenario field by its dotted path; repeat it for more",
-    )
+    _set_arg(run)
     _chain_arg(run)
     run.add_argument(
         "--engine",
         choices=("auto", "c", "python"),
         default="auto",
-        help="c: the compiled loop; python: the reference loop; auto: the "
+        help="c: the C engine; python: the Python reference engine; auto: the "
         "compiled one where it applies",
     )
     run.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
@@ -627,12 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
         "or no diagnosis for the controller kind); 2 bad input",
     )
     chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
-    chk.add_argument(
-        "--set",
-        action="append",
-        metavar="PATH=VALUE",
-        help="override a scenario field by its dotted path; repeat it for more",
-    )
+    _set_arg(chk)
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     _chain_arg(chk)
     chk.add_argument(
@@ -713,6 +719,33 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", help="output folder (default: studies_out/<arm>-<timestamp>)")
     st.set_defaults(func=cmd_study)
 
+    mg = sub.add_parser(
+        "margins",
+        help="the delay, gain, encoder and drive bandwidth a controller survives",
+        description="Margins of one or more scenarios (docs/guide/chain.md): the largest "
+        "command delay, the interval of drive gains, the coarsest encoder and the smallest "
+        "drive bandwidth that still track, each by bisection on short runs. Default: the "
+        "shipped tuned scenario of each kind; with --model, each kind's derived design on "
+        "that arm.",
+    )
+    mg.add_argument(
+        "--scenario", action="append", help="shipped name or TOML path; repeat it for more"
+    )
+    mg.add_argument("--model", metavar="ARM.xml", help="derive each kind's scenario for this arm")
+    mg.add_argument("--kinds", "--kind", nargs="+", help="with --model: the kinds (default: all)")
+    _set_arg(mg)
+    _chain_arg(mg)
+    mg.add_argument(
+        "--duration", type=float, default=10.0, metavar="S", help="each run's length (10 s)"
+    )
+    mg.add_argument(
+        "--factor",
+        type=float,
+        default=10.0,
+        help="tracks: the worst RMS error within FACTOR times the scenario's own (10)",
+    )
+    mg.set_defaults(func=cmd_margins)
+
     bench = sub.add_parser(
         "bench",
         help="closed loop against MuJoCo's own speed, one process",
@@ -757,9 +790,45 @@ def build_parser() -> argparse.ArgumentParser:
 SWITCH_INTERVAL_S = 0.0005
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside a run's own handler: stopped as Ctrl-C stops, exit 143."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
+class _Deferred:
+    """A signal while the command's modules load is noted, and acted on once they have: an
+    extension module interrupted in its initialization (MuJoCo's) fails with an ImportError."""
+
+    def __init__(self):
+        self.code = None
+
+    def __call__(self, signum, frame):
+        self.code = EXIT_SIGTERM if signum == signal.SIGTERM else EXIT_SIGINT
+
+
+def _start(argv: list[str] | None) -> tuple[argparse.Namespace, int | None]:
+    """The arguments parsed and MuJoCo, numpy and the API loaded, signals held meanwhile; the
+    exit code of a signal that came then, or None."""
+    deferred = _Deferred()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, deferred)
+    try:
+        args = build_parser().parse_args(argv)
+        from . import api  # noqa: F401 - numpy, MuJoCo and the package's core with it
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _terminate)  # until a run installs its own (_Signals)
+    return args, deferred.code
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args, code = _start(argv)
+    if code is not None:
+        print("ioc-mujoco: interrupted", file=sys.stderr)
+        return code
     if getattr(args, "chain", None):  # the chain first: --set chain.FIELD changes it
         args.set = [f"chain={json.dumps(args.chain)}", *(args.set or [])]
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -770,11 +839,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"ioc-mujoco: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if args.debug:
             raise
         print("ioc-mujoco: interrupted", file=sys.stderr)
-        return EXIT_SIGINT
+        return EXIT_SIGTERM if isinstance(exc, Terminated) else EXIT_SIGINT
     except OSError as exc:  # an output folder that cannot be written, a full disk, ...
         if args.debug:
             raise

@@ -70,13 +70,16 @@ def nominal(s: scn.Scenario, duration: float | None = None) -> scn.Scenario:
     )
 
 
-def start_run(s: scn.Scenario) -> dict:
+def start_run(s: scn.Scenario, stop=None) -> dict:
     """The first second (at most) of the loop on the nominal arm: divergence, peak speed and
-    each joint's largest error over its last quarter."""
+    each joint's largest error over its last quarter. A stop (``stop``, a ``StopFlag`` set by
+    a signal, or Ctrl-C) raises KeyboardInterrupt: no verdict comes from a start cut short."""
     from .api import simulate
 
     short = nominal(s, min(START_S, s.duration))
-    res = simulate(short, mcap=False, rrd=False, keep="all")
+    res = simulate(short, mcap=False, rrd=False, keep="all", stop=stop)
+    if res.interrupted:
+        raise KeyboardInterrupt("the verdict's start run was interrupted")
     out = {
         "duration_s": short.duration,
         "diverged_at_step": res.diverged_at,
@@ -89,24 +92,24 @@ def start_run(s: scn.Scenario) -> dict:
     return out
 
 
-def verdict(s: scn.Scenario) -> Verdict:
-    """The verdict for any scenario (module docstring)."""
+def verdict(s: scn.Scenario, stop=None) -> Verdict:
+    """The verdict for any scenario (module docstring); ``stop`` as ``start_run``'s."""
     kind = s.control.kind
     if kind == "inverse_optimal":
-        return _neural(s)
+        return _neural(s, stop)
     if kind in ("pd", "pid"):
         return _pd(s)
     return Verdict("unknown", f"no diagnosis for controller kind {kind}", kind, covered=False)
 
 
-def _neural(s: scn.Scenario) -> Verdict:
+def _neural(s: scn.Scenario, stop=None) -> Verdict:
     from .plants import make_plant
 
     plant = make_plant(nominal(s))
     from .run.kernel import ekf_gain_path
 
     linear = lin.linear_part(s, plant.model, plant.layout, ekf_gain_path)
-    start = start_run(s)
+    start = start_run(s, stop)
     v = Verdict(
         "unknown",
         "",

@@ -3,8 +3,9 @@ reference of ``kernel/engine.c``'s ``chain_sense`` and ``chain_actuate``, bit fo
 
     sense    (the true state, the scenario's noise added) -> encoder quantization ->
              velocity source -> measurement delay -> what the controller reads
-    actuate  the controller's torque -> command delay -> torque rate limit -> first-order
-             drive -> DC motor's torque-speed limits -> the torque that reaches the joint
+    actuate  the controller's torque -> the drive's gain -> command delay -> torque rate
+             limit -> first-order drive -> DC motor's torque-speed limits -> the torque that
+             reaches the joint
 
 Every stage works at the control rate, once per period, and is skipped where it is ideal, so
 an ideal chain changes no number. The stages are the engine's own rather than MuJoCo's
@@ -37,6 +38,7 @@ class ChainParams:
     sensor_delay: int
     velocity: int  # VELOCITY
     velocity_alpha: float  # the filtered difference's gain per period
+    gain: tuple | None  # torque per unit of command
     command_delay: int
     rate_step: tuple | None  # N m per period
     drive_beta: tuple | None  # the drive's gain per period
@@ -48,6 +50,7 @@ class ChainParams:
             self.quantum is None
             and self.sensor_delay == 0
             and self.velocity == 0
+            and self.gain is None
             and self.command_delay == 0
             and self.rate_step is None
             and self.drive_beta is None
@@ -64,6 +67,7 @@ def chain_params(spec, period: float, torque_limit=None) -> ChainParams:
     quantum = None
     if any(math.isfinite(c) for c in counts):
         quantum = tuple(2.0 * math.pi / c if math.isfinite(c) else 0.0 for c in counts)
+    gain = tuple(spec.torque_gain) if any(g != 1.0 for g in spec.torque_gain) else None
     rate = None
     if any(math.isfinite(r) for r in spec.torque_rate):
         rate = tuple(r * period for r in spec.torque_rate)
@@ -101,6 +105,7 @@ def chain_params(spec, period: float, torque_limit=None) -> ChainParams:
         sensor_delay=int(spec.sensor_delay),
         velocity=VELOCITY[spec.velocity],
         velocity_alpha=-math.expm1(-2.0 * math.pi * spec.velocity_cutoff * period),
+        gain=gain,
         command_delay=int(spec.command_delay),
         rate_step=rate,
         drive_beta=beta,
@@ -159,6 +164,8 @@ class ChainState:
         the joints' true speeds."""
         p = self.p
         x = u
+        if p.gain is not None:
+            x = u = [g * v for g, v in zip(p.gain, u, strict=True)]
         if p.command_delay:
             ring = p.command_delay + 1
             self.cmd[k % ring] = u

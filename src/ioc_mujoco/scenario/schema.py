@@ -19,12 +19,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
+from . import kinds
 from . import reference as ref
 
 PLANTS = ("mujoco", "euler")
 ACTUATIONS = ("motor", "torque")
 INTEGRATORS = ("Euler", "implicit", "implicitfast", "RK4")
-CONTROLLERS = ("inverse_optimal", "pd", "pid", "computed_torque", "slotine_li")
+CONTROLLERS = kinds.NAMES
 DISTURBANCES = ("none", "step")
 EVENTS = ("payload",)
 MAX_STEPS = 2.0**53
@@ -35,6 +36,13 @@ LAWS = ("eq9", "hamiltonian_min")
 
 def _meta(**kw: Any) -> dict:
     return {"metadata": kw}
+
+
+def _joints(default: float, unit: str, doc: str, **checks: bool) -> Any:
+    """A per-joint field that one number fills for every joint."""
+    return field(
+        default=default, **_meta(shape=("N",), broadcast=True, unit=unit, doc=doc, **checks)
+    )
 
 
 @dataclass(frozen=True)
@@ -371,27 +379,19 @@ class ChainSpec:
     ``[chain]`` table whose ``base`` names one and whose other keys change it."""
 
     name: str = field(default="ideal", **_meta(unit="", doc="the chain's name, in logs"))
-    encoder_counts: tuple = field(
-        default=float("inf"),
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            allow_inf=True,
-            unit="counts/rev",
-            doc="the encoder's counts per revolution of its shaft (inf: exact positions)",
-        ),
+    encoder_counts: tuple = _joints(
+        float("inf"),
+        "counts/rev",
+        "the encoder's counts per revolution of its shaft (inf: exact positions)",
+        positive=True,
+        allow_inf=True,
     )
-    encoder_gear: tuple = field(
-        default=1.0,
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            unit="1",
-            doc="revolutions of the encoder's shaft per joint revolution (a motor-side "
-            "encoder: the gear ratio)",
-        ),
+    encoder_gear: tuple = _joints(
+        1.0,
+        "1",
+        "revolutions of the encoder's shaft per joint revolution (a motor-side "
+        "encoder: the gear ratio)",
+        positive=True,
     )
     sensor_delay: int = field(
         default=0,
@@ -410,72 +410,46 @@ class ChainSpec:
         default=100.0,
         **_meta(positive=True, unit="Hz", doc="the filtered difference's first-order cutoff"),
     )
+    torque_gain: tuple = _joints(
+        1.0,
+        "1",
+        "the torque the drive makes per unit of command (a torque constant's error; "
+        "the margins' gain scale)",
+        positive=True,
+    )
     command_delay: int = field(
         default=0,
         **_meta(
             nonnegative=True, unit="periods", doc="a torque command reaches the drive this late"
         ),
     )
-    torque_rate: tuple = field(
-        default=float("inf"),
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            allow_inf=True,
-            unit="N m/s",
-            doc="the drive's largest rate of change of torque (inf: none)",
-        ),
+    torque_rate: tuple = _joints(
+        float("inf"),
+        "N m/s",
+        "the drive's largest rate of change of torque (inf: none)",
+        positive=True,
+        allow_inf=True,
     )
-    drive_bandwidth: tuple = field(
-        default=float("inf"),
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            allow_inf=True,
-            unit="Hz",
-            doc="the first-order current (torque) loop's bandwidth (inf: the torque at once)",
-        ),
+    drive_bandwidth: tuple = _joints(
+        float("inf"),
+        "Hz",
+        "the first-order current (torque) loop's bandwidth (inf: the torque at once)",
+        positive=True,
+        allow_inf=True,
     )
-    motor_constant: tuple = field(
-        default=0.0,
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            nonnegative=True,
-            unit="N m/A",
-            doc="the DC motor's torque constant seen at the joint, gear ratio times Kt "
-            "(= back-EMF constant in V s/rad; 0: no motor model)",
-        ),
+    motor_constant: tuple = _joints(
+        0.0,
+        "N m/A",
+        "the DC motor's torque constant seen at the joint, gear ratio times Kt "
+        "(= back-EMF constant in V s/rad; 0: no motor model)",
+        nonnegative=True,
     )
-    motor_resistance: tuple = field(
-        default=1.0,
-        **_meta(
-            shape=("N",), broadcast=True, positive=True, unit="ohm", doc="its winding's resistance"
-        ),
+    motor_resistance: tuple = _joints(1.0, "ohm", "its winding's resistance", positive=True)
+    motor_voltage: tuple = _joints(
+        float("inf"), "V", "the drive's supply voltage", positive=True, allow_inf=True
     )
-    motor_voltage: tuple = field(
-        default=float("inf"),
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            allow_inf=True,
-            unit="V",
-            doc="the drive's supply voltage",
-        ),
-    )
-    motor_current: tuple = field(
-        default=float("inf"),
-        **_meta(
-            shape=("N",),
-            broadcast=True,
-            positive=True,
-            allow_inf=True,
-            unit="A",
-            doc="the drive's current limit",
-        ),
+    motor_current: tuple = _joints(
+        float("inf"), "A", "the drive's current limit", positive=True, allow_inf=True
     )
 
     def is_ideal(self) -> bool:

@@ -139,6 +139,14 @@ def training(facts: ArmFacts) -> dict[str, list[str]]:
     }
 
 
+# Every arm's test set ends with a real arm's signal chain (chains/lab.toml), as it is and with
+# twice its command delay; the Pelican's are in studies/test_set.toml
+CHAIN_CASES = (
+    ("lab chain", ('chain="lab"',)),
+    ("lab chain, twice its delay", ('chain="lab"', "chain.command_delay=2")),
+)
+
+
 @dataclass(frozen=True)
 class TestCase:
     name: str
@@ -181,6 +189,7 @@ def test_set(facts: ArmFacts) -> list[TestCase]:
             [f'event=[{{kind = "payload", t = 10.0, mass = {0.25 * m:.6g}}}]'],
         ),
     ]
+    cases += [(name, list(ov)) for name, ov in CHAIN_CASES]
     return [
         TestCase(name, tuple(ov), NOISE_SEEDS if "noise" in name else (0,)) for name, ov in cases
     ]

@@ -10,7 +10,7 @@
  *
  * run/engine.py states the same period in Python (the readable reference, and the engine of
  * Euler plants and of a single Python controller); both give the same doubles
- * (tests/test_engine.py). Arms with a built-in law run whole blocks in one call
+ * (tests/test_kernel.py, tests/test_chain.py). Arms with a built-in law run whole blocks in one call
  * (ioc_run_block); arms driven by the caller (a batched controller, a Gymnasium agent) run one
  * period per call for all of them, on a small pool of threads (ioc_period). mj_step and
  * mj_inverse are reached through pointers that the caller hands over, so nothing here links
@@ -60,11 +60,11 @@ static void chain_sense(ioc_chain *c, int64_t n, int64_t k, double *m) {
  * the torque x that reaches the joints, at their true speeds w. */
 static void chain_actuate(ioc_chain *c, int64_t n, int64_t k, const double *u, const double *w,
                           double *x) {
-    for (int64_t j = 0; j < n; j++) x[j] = u[j];
+    for (int64_t j = 0; j < n; j++) x[j] = c->gain ? c->gain[j] * u[j] : u[j];
     if (c->command_delay) {
         int64_t ring = c->command_delay + 1;
         double *slot = c->cmd + (k % ring) * n;
-        for (int64_t j = 0; j < n; j++) slot[j] = u[j];
+        for (int64_t j = 0; j < n; j++) slot[j] = x[j];
         if (k >= c->command_delay) {
             const double *out = c->cmd + ((k - c->command_delay) % ring) * n;
             for (int64_t j = 0; j < n; j++) x[j] = out[j];

@@ -49,6 +49,7 @@ typedef struct {
     const double *quantum;      /* (n) rad per count; 0: exact */
     int64_t sensor_delay, velocity;
     double velocity_alpha, period;
+    const double *gain;         /* (n) torque per unit of command */
     int64_t command_delay;
     const double *rate_step;    /* (n) N m per period */
     const double *drive_beta;   /* (n) */

@@ -16,12 +16,13 @@ import os
 import numpy as np
 
 from ...errors import UserError
+from ...scenario.kinds import KINDS as BUILTIN
 from ..arms import BLOCK, Arms
 from . import load, why_not_built
 
 _P, _I, _D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
 # the kinds with a C transcription (kernel/controllers.c): class name -> engine.h's KIND_*
-KINDS = {"InverseOptimalNeural": 0, "PD": 1, "PID": 2, "ComputedTorque": 3, "SlotineLi": 4}
+KINDS = {k.class_name: k.engine for k in BUILTIN}
 MAX_JOINTS = 16  # a built-in law's scratch arrays (engine.h)
 # A thread per this many caller-driven arms at most: a period of a few arms' physics (about
 # 6 us an arm on the two-link arm with RK4) is no longer than a worker's wake-up.
@@ -56,7 +57,7 @@ Arm = _struct(
 )
 Chain = _struct(
     "Chain",
-    """quantum:p sensor_delay:i velocity:i velocity_alpha:d period:d command_delay:i
+    """quantum:p sensor_delay:i velocity:i velocity_alpha:d period:d gain:p command_delay:i
     rate_step:p drive_beta:p motor:p meas:p cmd:p q_prev:p v_filt:p u_prev:p y:p""",
 )
 CHAIN_STATE = ("meas", "cmd", "q_prev", "v_filt", "u_prev", "y")
@@ -218,6 +219,8 @@ class CEngine(Arms):
         }
         if p.quantum is not None:
             keep["quantum"] = _f64(p.quantum)
+        if p.gain is not None:
+            keep["gain"] = _f64(p.gain)
         if p.rate_step is not None:
             keep["rate_step"] = _f64(p.rate_step)
         if p.drive_beta is not None:
