@@ -16,6 +16,8 @@ from .report import METRICS, figure, kind_name, report_md, write_csv
 
 # trials per kind: (nominal, robust); batch: trials asked at once
 BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
+MARGINS = True  # the report's margins table of every tuned built-in controller
+MARGINS_S = 10.0  # its runs' length at most (the base scenario's duration if shorter)
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,9 @@ def run_study(
                 _ablation(proto, studies, evaluator, show) if "inverse_optimal" in kinds else []
             )
             times["test set and ablation"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            margin_rows = _margins(proto, entries[1:], workers) if MARGINS else []
+            times["margins"] = time.perf_counter() - t0
         finally:
             evaluator.close()
         times["total"] = time.perf_counter() - t_all
@@ -155,11 +160,45 @@ def run_study(
             (trials, robust_trials, batch),
             png.name,
         )
+        if margin_rows:
+            text += _margins_section(margin_rows)
         (out / "report.md").write_text(text)
         (out / "timings.json").write_text(
             json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
         )
     return out / "report.md"
+
+
+def _margins(proto, entries, workers) -> list:
+    """``tools.margins`` of every tuned built-in controller, on threads (the C engine)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..margins import measure
+
+    builtin = [e for e in entries if ":" not in e.kind]
+    duration = min(MARGINS_S, proto.base.duration)
+
+    def one(e):
+        s = api.resolve(proto.base, overrides=list(e.overrides))
+        m = measure(s, duration)
+        m.name = e.name
+        return m
+
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        return list(pool.map(one, builtin))
+
+
+def _margins_section(rows) -> str:
+    from ..margins import table
+
+    return (
+        "\n## Margins\n\n"
+        "How far each stage of a real arm's signal chain can go before the tuned controller "
+        "stops tracking (`ioc-mujoco margins`, docs/guide/chain.md), on the nominal plant:\n\n"
+        + table(rows).replace("| scenario |", "| controller |")
+        + "\n"
+    )
 
 
 def _test(proto, entries, cases, evaluator, show) -> list[dict]:
