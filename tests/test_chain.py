@@ -53,6 +53,26 @@ def test_the_encoder_reads_the_last_count_passed(engine):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_backlash_is_a_dead_band_between_joint_and_motor(engine):
+    """A motor-side reading through a gap of width b: it stays put while the joint turns
+    within the gap, and trails the joint by b/2 once it pushes on either side."""
+    b = 0.02
+    u = np.vstack([np.tile([8.0, 1.0], (60, 1)), np.tile([-8.0, -1.0], (140, 1))])
+    a = open_loop([f"chain.backlash={b}"], u, engine)
+    q, m = a["q"], a["q_meas"]
+    want, motor = [], q[0].copy()  # the play operator, written out
+    for x in q:
+        motor = np.where(
+            x - b / 2 > motor, x - b / 2, np.where(x + b / 2 < motor, x + b / 2, motor)
+        )
+        want.append(motor)
+    assert np.array_equal(m, np.array(want))
+    assert np.all(np.abs(q - m) <= b / 2 + 1e-15)
+    turn = np.argmax(a["dq"][60:, 0] < 0) + 60  # the joint reverses: the reading holds still
+    assert np.ptp(m[turn : turn + 3, 0]) == 0.0 and np.ptp(q[turn : turn + 3, 0]) > 0
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_a_measurement_delay_is_an_exact_shift(engine):
     ideal = open_loop(["chain.drive_bandwidth=1e9"], torques(), engine)  # chain columns on
     late = open_loop(["chain.sensor_delay=3"], torques(), engine)

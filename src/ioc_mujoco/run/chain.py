@@ -1,8 +1,9 @@
 """A real arm's signal chain, as the engine runs it around the controller (the Python
 reference of ``kernel/engine.c``'s ``chain_sense`` and ``chain_actuate``, bit for bit).
 
-    sense    (the true state, the scenario's noise added) -> encoder quantization ->
-             velocity source -> measurement delay -> what the controller reads
+    sense    (the true state, the scenario's noise added) -> backlash (the play a motor-side
+             encoder reads through) -> encoder quantization -> velocity source ->
+             measurement delay -> what the controller reads
     actuate  the controller's torque -> the drive's gain -> command delay -> torque rate
              limit -> first-order drive -> DC motor's torque-speed limits -> the torque that
              reaches the joint
@@ -34,6 +35,7 @@ class ChainParams:
 
     n: int
     period: float
+    play: tuple | None  # backlash, rad: the gap's width
     quantum: tuple | None  # rad per encoder count, at the joint
     sensor_delay: int
     velocity: int  # VELOCITY
@@ -47,7 +49,8 @@ class ChainParams:
     @property
     def ideal(self) -> bool:
         return (
-            self.quantum is None
+            self.play is None
+            and self.quantum is None
             and self.sensor_delay == 0
             and self.velocity == 0
             and self.gain is None
@@ -98,9 +101,11 @@ def chain_params(spec, period: float, torque_limit=None) -> ChainParams:
                     f"{stall:.4g} N m (motor_constant x min(motor_voltage / motor_resistance, "
                     f"motor_current)) is below plant.torque_limit {torque_limit[j]:.4g} N m"
                 )
+    play = tuple(spec.backlash) if any(b > 0 for b in spec.backlash) else None
     return ChainParams(
         n=n,
         period=period,
+        play=play,
         quantum=quantum,
         sensor_delay=int(spec.sensor_delay),
         velocity=VELOCITY[spec.velocity],
@@ -135,6 +140,7 @@ class ChainState:
         self.meas = [[0.0] * (2 * n) for _ in range(p.sensor_delay + 1)]
         self.cmd = [[0.0] * n for _ in range(p.command_delay + 1)]
         self.q_prev = [0.0] * n
+        self.motor_q = [0.0] * n
         self.v_filt = [0.0] * n
         self.u_prev = [0.0] * n
         self.y = [0.0] * n
@@ -142,6 +148,14 @@ class ChainState:
     def sense(self, k: int, q: list, dq: list) -> tuple[list, list]:
         """What the controller reads at step k, from the measured (noisy) q and dq."""
         p, n = self.p, self.p.n
+        if p.play is not None:  # the motor's angle: it follows once the joint crosses the gap
+            if k == 0:
+                self.motor_q = list(q)
+            out = []
+            for v, m, b in zip(q, self.motor_q, p.play, strict=True):
+                half = 0.5 * b
+                out.append(v - half if v - half > m else (v + half if v + half < m else m))
+            q = self.motor_q = out
         if p.quantum is not None:  # an incremental count: the last line passed
             q = [c * math.floor(v / c) if c > 0.0 else v for v, c in zip(q, p.quantum, strict=True)]
         if p.velocity:

@@ -393,6 +393,13 @@ class ChainSpec:
         "encoder: the gear ratio)",
         positive=True,
     )
+    backlash: tuple = _joints(
+        0.0,
+        "rad",
+        "the play between motor and link that a motor-side encoder reads through: the motor "
+        "angle follows the joint only once the joint has crossed the gap",
+        nonnegative=True,
+    )
     sensor_delay: int = field(
         default=0,
         **_meta(nonnegative=True, unit="periods", doc="what the controller reads is this old"),

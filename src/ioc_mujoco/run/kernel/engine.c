@@ -30,6 +30,14 @@ static double *row_of(const ioc_arm *a, int64_t k) { return a->rows + (k - a->lo
 /* The chain's sense stages (run/chain.py ChainState.sense): the measured q, dq in m (2n) at
  * step k become what the controller reads. */
 static void chain_sense(ioc_chain *c, int64_t n, int64_t k, double *m) {
+    if (c->play) { /* the motor's angle follows once the joint crosses the gap */
+        for (int64_t j = 0; j < n; j++) {
+            double v = m[j], mq = k == 0 ? v : c->motor_q[j], half = 0.5 * c->play[j];
+            mq = v - half > mq ? v - half : (v + half < mq ? v + half : mq);
+            c->motor_q[j] = mq;
+            m[j] = mq;
+        }
+    }
     if (c->quantum) {
         for (int64_t j = 0; j < n; j++) {
             double q = c->quantum[j];

@@ -46,6 +46,7 @@ typedef struct {
  * (NULL where a stage is ideal) and its state. */
 enum { VEL_TRUE = 0, VEL_DIFFERENCE = 1, VEL_FILTERED = 2 };
 typedef struct {
+    const double *play;         /* (n) backlash, rad */
     const double *quantum;      /* (n) rad per count; 0: exact */
     int64_t sensor_delay, velocity;
     double velocity_alpha, period;
@@ -56,7 +57,7 @@ typedef struct {
     const double *motor;        /* (n, 4): constant, resistance, voltage, current */
     double *meas;               /* (sensor_delay + 1, 2n) */
     double *cmd;                /* (command_delay + 1, n) */
-    double *q_prev, *v_filt, *u_prev, *y; /* (n) each */
+    double *q_prev, *v_filt, *u_prev, *y, *motor_q; /* (n) each */
 } ioc_chain;
 
 /* One arm. Its rows: state (q, dq) at col 0, torques at col_u, with a chain the applied

@@ -57,10 +57,10 @@ Arm = _struct(
 )
 Chain = _struct(
     "Chain",
-    """quantum:p sensor_delay:i velocity:i velocity_alpha:d period:d gain:p command_delay:i
-    rate_step:p drive_beta:p motor:p meas:p cmd:p q_prev:p v_filt:p u_prev:p y:p""",
+    """play:p quantum:p sensor_delay:i velocity:i velocity_alpha:d period:d gain:p command_delay:i
+    rate_step:p drive_beta:p motor:p meas:p cmd:p q_prev:p v_filt:p u_prev:p y:p motor_q:p""",
 )
-CHAIN_STATE = ("meas", "cmd", "q_prev", "v_filt", "u_prev", "y")
+CHAIN_STATE = ("meas", "cmd", "q_prev", "v_filt", "u_prev", "y", "motor_q")
 Engine = _struct("Engine", "B:i arms:p mj_step:p mj_inverse:p")
 
 
@@ -215,8 +215,10 @@ class CEngine(Arms):
         keep = {
             "meas": np.zeros((p.sensor_delay + 1) * 2 * n),
             "cmd": np.zeros((p.command_delay + 1) * n),
-            **{name: np.zeros(n) for name in ("q_prev", "v_filt", "u_prev", "y")},
+            **{name: np.zeros(n) for name in ("q_prev", "v_filt", "u_prev", "y", "motor_q")},
         }
+        if p.play is not None:
+            keep["play"] = _f64(p.play)
         if p.quantum is not None:
             keep["quantum"] = _f64(p.quantum)
         if p.gain is not None:
