@@ -439,6 +439,7 @@ def open_sinks(
                     signals=bool(signals),
                     model=plant.model,
                     neural=neural,
+                    steady=steady_start(s),
                 )
 
             sinks.append(
@@ -459,6 +460,15 @@ def open_sinks(
             sink.close()
         raise
     return sinks
+
+
+def steady_start(s: scn.Scenario) -> float | None:
+    """Where the recording's diagnostic panels open: the evaluation window's start within the
+    run, or None (the whole run) for a run that ends before it."""
+    from .run.metrics import evaluation_window
+
+    start, _, clipped = evaluation_window(s)
+    return start if start > 0 and not clipped else None
 
 
 def passive_parts(plant) -> dict:

@@ -7,12 +7,14 @@ import mujoco
 import rerun.blueprint as rrb
 
 
-def _series(name: str, origin: str) -> rrb.TimeSeriesView:
-    """A time series that shows the whole run, not a window that follows the cursor."""
-    whole = rrb.TimeRange(
-        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
-    )
-    return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=whole))
+def _series(name: str, origin: str, start: float | None = None) -> rrb.TimeSeriesView:
+    """A time series that shows the whole run (from ``start`` s on: the steady state), not a
+    window that follows the cursor."""
+    first = rrb.TimeRangeBoundary.infinite()
+    if start is not None:
+        first = rrb.TimeRangeBoundary.absolute(seconds=start)
+    span = rrb.TimeRange(start=first, end=rrb.TimeRangeBoundary.infinite())
+    return rrb.TimeSeriesView(name=name, origin=origin, axis_x=rrb.TimeAxis(view_range=span))
 
 
 def view_of(model: mujoco.MjModel | None) -> tuple[list[float], list[float]]:
@@ -36,22 +38,25 @@ def blueprint(
     signals: bool = False,
     eye=((0.0, -0.65, 0.91), (0.0, 0.0, 0.0)),
     neural: bool = True,
+    steady: float | None = None,
 ) -> rrb.Blueprint:
     """3D arm and torques on the left, Fig. 1 per joint in the middle, the controller's own
     signals on the right: the neural identifier's and Theorem 1's where it ran (``neural``),
-    a user's controller's signals."""
+    a user's controller's signals. The identifier's and the cost's panels open from ``steady``
+    seconds on (the evaluation window's start), so that the start's spikes, orders of
+    magnitude above the steady state, do not set their scale; zooming out shows the start."""
     eye = rrb.EyeControls3D(position=list(eye[0]), look_target=list(eye[1]), eye_up=[0, 0, 1])
     title = "q_ref, q, neural x̂ (Fig. 1)" if neural else "q_ref, q"
     right = []
     if neural:
         right = [
             rrb.Tabs(
-                _series("identification error", "/identifier/error"),
-                _series("weights", "/identifier/weights"),
+                _series("identification error", "/identifier/error", steady),
+                _series("weights", "/identifier/weights", steady),
                 *([_series("controller signals", "/controller/signals")] if signals else []),
             ),
-            _series("V (control Lyapunov function)", "/controller/V"),
-            _series("l(x): (10) holds where ≥ 0", "/controller/l"),
+            _series("V (control Lyapunov function)", "/controller/V", steady),
+            _series("l(x): (10) holds where ≥ 0", "/controller/l", steady),
         ]
     elif signals:
         right = [_series("controller signals", "/controller/signals")]

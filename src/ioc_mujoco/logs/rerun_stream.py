@@ -26,9 +26,10 @@ def open_stream(
     signals: bool = False,
     model: mujoco.MjModel | None = None,
     neural: bool = True,
+    steady: float | None = None,
 ) -> rr.RecordingStream:
     """A recording stream to an .rrd file and/or viewers (``viewer_sinks``), with the default
-    blueprint.
+    blueprint (``steady``: where its diagnostic panels open, in s).
 
     The file is written as RUN.rrd.partial; ``finish(stream, rrd)`` checks it and names it.
     """
@@ -43,7 +44,7 @@ def open_stream(
             raise LogWriteError(f"cannot write {rrd}: {exc.strerror or exc}") from None
         sinks.insert(0, rr.FileSink(str(partial(rrd))))
     if sinks:
-        view = blueprint(joint_names, signals, view_of(model), neural)
+        view = blueprint(joint_names, signals, view_of(model), neural, steady)
         bounded(lambda: stream.set_sinks(*sinks, default_blueprint=view), rrd)
     return stream
 

@@ -47,6 +47,16 @@ class Replayed:
     summary: dict | None
 
 
+def _steady(scenario: dict) -> float | None:
+    """The log's evaluation window's start, where the blueprint's diagnostic panels open
+    (``api.steady_start``), or None."""
+    try:
+        start, duration = float(scenario["evaluation"]["window"][0]), float(scenario["duration"])
+    except (KeyError, IndexError, TypeError, ValueError):
+        return None
+    return start if 0 < start < duration else None
+
+
 def replay(
     path: str | Path,
     rrd: Path | None = None,
@@ -87,6 +97,7 @@ def replay(
                     signals=bool(part.signal_names),
                     model=model,
                     neural=neural,
+                    steady=_steady(part.scenario),
                 )
                 logger = rerun_log.RerunLogger(
                     stream,
