@@ -242,3 +242,28 @@ def test_the_chain_flag_and_a_scenario_table_name_the_same_chain(tmp_path):
     a = api.resolve(scenario, duration=0.2)
     b = api.resolve("tuned_pd", duration=0.2, overrides=LAB_TWICE)
     assert a.chain == b.chain and a.chain.command_delay == 2 and a.chain.name == "lab"
+
+
+def test_the_margins_bisections_find_a_known_threshold():
+    from ioc_mujoco.tools import margins
+
+    assert margins._largest_int(lambda d: d <= 37, 64) == 37
+    assert margins._largest_int(lambda d: True, 64) == 64
+    assert margins._smallest_int(lambda e: e >= 11, 4, 30) == 11
+    assert margins._smallest_int(lambda e: False, 4, 30) is None
+    lo = margins._bisect_log(lambda g: g >= 0.3, 1.0, 1e-3)
+    assert 0.3 <= lo < 0.3 * 1.001
+    assert margins._bisect_log(lambda g: g <= 20.0, 1.0, 1e3) == pytest.approx(20.0, rel=1e-3)
+
+
+def test_margins_of_a_tuned_pid(capsys):
+    from ioc_mujoco import cli
+
+    assert cli.main(["margins", "--scenario", "tuned_pid", "--duration", "6"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("| tuned_pid |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "pid" and int(cells[3]) >= 0
+    lo, hi = (float(x) for x in cells[4].strip("[]").split(","))
+    assert 0 < lo < 1 < hi
+    assert "Tracks: no divergence" in out

@@ -12,7 +12,7 @@ import pytest
 from ioc_mujoco import cli
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
-COMMANDS = ("run", "replay", "plot", "sweep", "table", "check", "tune", "study", "bench")
+COMMANDS = ("run", "replay", "plot", "sweep", "table", "check", "tune", "study", "margins", "bench")
 
 
 def _commands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
