@@ -469,3 +469,36 @@ def test_foxglove_reader_stack_reads_the_log(logged):
     tf = got["tf"]
     assert tf["child_frame_id"] == "tip" and tf["timestamp"] == {"seconds": "20", "nanos": 0}
     assert got["metadata"] == ["scenario", "summary"] and got["attachments"] == ["model.xml"]
+
+
+def _topics(path) -> set[str]:
+    with open(path, "rb") as f:
+        return {c.topic for c in make_reader(f).get_summary().channels.values()}
+
+
+def test_each_controller_logs_its_own_columns(tmp_path):
+    """A PD run's MCAP has no neural topics; a user's controller's signals are logged under
+    their own names; a run with a signal chain adds what was measured and the torque applied."""
+    pd = tmp_path / "pd"
+    ioc_mujoco.simulate("tuned_pd", duration=0.5, out=pd, rrd=False)
+    topics = _topics(pd / "run.mcap")
+    assert "/arm/joint_state" in topics and "/arm/reference" in topics
+    assert not {t for t in topics if t.startswith(("/identifier", "/controller"))}
+    assert "/arm/applied_torque" not in topics
+    user = tmp_path / "user"
+    example = os.path.join(os.path.dirname(__file__), "..", "examples", "sliding_mode.py")
+    ioc_mujoco.simulate(
+        "default",
+        duration=0.5,
+        out=user,
+        rrd=False,
+        overrides=[f'control.kind="{example}:SlidingMode"'],
+    )
+    log = read_log(user / "run.mcap")
+    assert set(log.signal_names) >= {"s[0]", "s[1]", "switching_share[0]"}
+    assert not {t for t in _topics(user / "run.mcap") if t.startswith("/identifier")}
+    lab = tmp_path / "lab"
+    ioc_mujoco.simulate("tuned_pd", duration=0.5, out=lab, rrd=False, overrides=['chain="lab"'])
+    assert {"/arm/applied_torque", "/arm/measurement"} <= _topics(lab / "run.mcap")
+    arrays = read_log(lab / "run.mcap").arrays
+    assert np.isfinite(arrays["u_applied"][:-1]).all() and np.isnan(arrays["u_applied"][-1]).all()
