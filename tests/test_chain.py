@@ -267,3 +267,29 @@ def test_margins_of_a_tuned_pid(capsys):
     lo, hi = (float(x) for x in cells[4].strip("[]").split(","))
     assert 0 < lo < 1 < hi
     assert "Tracks: no divergence" in out
+
+
+def test_the_envs_observe_what_the_chain_measures():
+    pytest.importorskip("gymnasium")
+    from ioc_mujoco.env import TrackingEnv, TrackingVectorEnv
+
+    sets = ["chain.encoder_counts=1000", "chain.sensor_delay=1"]
+    s = api.resolve("default", duration=0.2, overrides=sets)
+    env = TrackingEnv(s, actions="torque")
+    obs, _ = env.reset(seed=0)
+    step = 2 * math.pi / 1000
+    seen = [obs]
+    for _ in range(20):
+        obs, *_ = env.step(np.array([20.0, -2.0]))
+        seen.append(obs)
+    q = np.array(seen)[:, :2]
+    assert np.allclose(q / step, np.round(q / step), rtol=0, atol=1e-9)  # counts, not angles
+    truth = env.arms.state[0, :2]
+    assert not np.array_equal(q[-1], truth)  # a period old, and quantized
+    vec = TrackingVectorEnv(2, s, actions="torque")
+    vobs, _ = vec.reset(seed=0)
+    for _ in range(20):
+        vobs, *_ = vec.step(np.tile([20.0, -2.0], (2, 1)))
+    assert np.array_equal(vobs[0], seen[-1]) and np.array_equal(vobs[1], seen[-1])
+    env.close()
+    vec.close()
