@@ -35,6 +35,9 @@ EXIT = re.compile(r"#[^\n]*?\bexit\s+(\d+)")
 # them; test_every_documented_command_parses covers all pages in the fast one
 SLOW_PAGES = {
     "README.md",
+    "running.md",
+    "study.md",
+    "chain.md",
     "commands.md",
     "controllers.md",
     "viewers.md",

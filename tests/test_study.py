@@ -203,6 +203,7 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tiny_study, tmp_path):
     assert f"| nominal | {study._fmt(table['neural (start)', 'nominal'])} |" in text
 
 
+@pytest.mark.slow  # a study (the other tiny-study test shares it)
 def test_a_tiny_study_reports_the_window_of_its_runs(tiny_study):
     """duration=6.0 clips the evaluation window [5, 20] s to [5, 6] s: the report, the figure's
     axis and the winners' headers say so."""
