@@ -261,22 +261,23 @@ def _window(text: str) -> str:
 def _study():
     from ioc_mujoco.tools import plant_sets, study, tuning
 
-    # the study as 246c674 made it: without the signal-chain cases and the margins table it
-    # gained later
+    # the study as 246c674 made it: without the signal-chain cases, the margins and the
+    # convergence tables it gained later
     protocol = getattr(study, "protocol", None)
     chain_cases = getattr(plant_sets, "CHAIN_CASES", None)
     margins = getattr(protocol, "MARGINS", None)
+    convergence = getattr(protocol, "CONVERGENCE", None)
     if chain_cases is not None:
         plant_sets.CHAIN_CASES = ()
     if margins is not None:
-        protocol.MARGINS = False
+        protocol.MARGINS = protocol.CONVERGENCE = False
     try:
         return _tiny_study(study, tuning)
     finally:
         if chain_cases is not None:
             plant_sets.CHAIN_CASES = chain_cases
         if margins is not None:
-            protocol.MARGINS = margins
+            protocol.MARGINS, protocol.CONVERGENCE = margins, convergence
 
 
 def _tiny_study(study, tuning):

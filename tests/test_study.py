@@ -240,3 +240,21 @@ def test_a_tune_on_dask_gives_the_local_trials():
     finally:
         ev.close()
     assert [t.value for t in remote.trials] == [t.value for t in local.trials]
+
+
+def test_a_searchs_convergence_is_its_last_quarters_gain():
+    from types import SimpleNamespace
+
+    from ioc_mujoco.tools.study import protocol as sp
+
+    def search(values):
+        return SimpleNamespace(trials=[SimpleNamespace(value=v) for v in values])
+
+    c = sp.convergence(search([-2.0, -3.0, -2.5, -3.5, -3.2, -4.0, -3.9, -4.004]))
+    assert c["trials"] == 8 and c["first"] == -2.0
+    assert c["three_quarters"] == -4.0 and c["best"] == -4.004  # best of the first 6, of all 8
+    assert c["gain"] == pytest.approx(0.004) and c["plateau"]
+    moving = sp.convergence(search([-1.0, -1.5, -2.0, -3.0]))
+    assert moving["three_quarters"] == -2.0 and moving["gain"] == pytest.approx(1.0)
+    assert not moving["plateau"]
+    assert sp.convergence(search([None, None]))["trials"] == 0

@@ -17,6 +17,8 @@ from .report import METRICS, figure, kind_name, report_md, write_csv
 # trials per kind: (nominal, robust); batch: trials asked at once
 BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
 MARGINS = True  # the report's margins table of every tuned built-in controller
+CONVERGENCE = True  # the report's table of how each search ended
+PLATEAU = 0.01  # log10: a search whose last quarter of trials gained less has plateaued
 MARGINS_S = 10.0  # its runs' length at most (the base scenario's duration if shorter)
 
 
@@ -160,6 +162,8 @@ def run_study(
             (trials, robust_trials, batch),
             png.name,
         )
+        if CONVERGENCE:
+            text += _convergence_section(studies, proto.window)
         if margin_rows:
             text += _margins_section(margin_rows)
         (out / "report.md").write_text(text)
@@ -187,6 +191,53 @@ def _margins(proto, entries, workers) -> list:
 
     with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         return list(pool.map(one, builtin))
+
+
+def convergence(study) -> dict:
+    """How a search ended: its trials, its best objective (log10 of the RMS error in rad) at
+    three quarters of them and at the end, and whether the last quarter gained less than
+    PLATEAU."""
+    values = [t.value for t in study.trials if t.value is not None]
+    if not values:
+        return {"trials": 0}
+    best = [min(values[: i + 1]) for i in range(len(values))]
+    quarter = best[max(len(best) * 3 // 4 - 1, 0)]
+    gain = quarter - best[-1]
+    return {
+        "trials": len(values),
+        "first": values[0],
+        "three_quarters": quarter,
+        "best": best[-1],
+        "gain": gain,
+        "plateau": gain < PLATEAU,
+    }
+
+
+def _convergence_section(studies, window: str) -> str:
+    lines = [
+        "",
+        "## Convergence",
+        "",
+        f"Each search's best objective (worst joint's RMS error over {window}, geometric mean "
+        "over its plants, mrad) after its first trial, after three quarters of its trials and at "
+        f"its end. A search whose last quarter gained less than a factor {10**PLATEAU:.3f} "
+        "(0.01 in log10) has plateaued; one that gained more may not have finished.",
+        "",
+        "| search | trials | first | at 3/4 | end | last quarter's gain | plateaued |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (kind, robust), st in studies.items():
+        c = convergence(st)
+        name = f"{kind_name(kind)} ({'robust' if robust else 'nominal'})"
+        if not c["trials"]:
+            lines.append(f"| {name} | 0 | — | — | — | — | — |")
+            continue
+        mrad = lambda v: f"{1e3 * 10**v:.3g}"  # noqa: E731
+        lines.append(
+            f"| {name} | {c['trials']} | {mrad(c['first'])} | {mrad(c['three_quarters'])} | "
+            f"{mrad(c['best'])} | ×{10 ** c['gain']:.3g} | {'yes' if c['plateau'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _margins_section(rows) -> str:
