@@ -38,11 +38,11 @@ def _meta(**kw: Any) -> dict:
     return {"metadata": kw}
 
 
-def _joints(default: float, unit: str, doc: str, **checks: bool) -> Any:
-    """A per-joint field that one number fills for every joint."""
-    return field(
-        default=default, **_meta(shape=("N",), broadcast=True, unit=unit, doc=doc, **checks)
-    )
+def _joints(default: Any, unit: str, doc: str, **checks: bool) -> Any:
+    """A per-joint field that one number fills for every joint (``default`` MISSING: the
+    scenario must give it)."""
+    given = {} if default is MISSING else {"default": default}
+    return field(**given, **_meta(shape=("N",), broadcast=True, unit=unit, doc=doc, **checks))
 
 
 @dataclass(frozen=True)
@@ -159,14 +159,8 @@ class PlantSpec:
 class IdentifierSpec:
     # The sigmoid S(x) = alpha / (1 + exp(-beta x)) - gamma of the neurons (eq. 37)
     alpha: float = field(**_meta(positive=True, unit="1", doc="the sigmoid's alpha"))
-    beta: tuple = field(
-        **_meta(
-            shape=("N",),
-            positive=True,
-            broadcast=True,
-            unit="1",
-            doc="the sigmoid's slope beta, on the state in SI units",
-        )
+    beta: tuple = _joints(
+        MISSING, "1", "the sigmoid's slope beta, on the state in SI units", positive=True
     )
     gamma: float = field(**_meta(unit="1", doc="the sigmoid's offset gamma"))
     w_fixed: tuple = field(
@@ -196,33 +190,14 @@ class IdentifierSpec:
         )
     )
     # P0, Q and R: one number for every joint, or one per joint
-    P0: tuple = field(
-        **_meta(
-            shape=("N",),
-            positive=True,
-            broadcast=True,
-            unit="rad², (rad/s)²",
-            doc="the EKF covariance at the start, P(0) = P0 I (neuron 1, neuron 2)",
-        )
+    P0: tuple = _joints(
+        MISSING,
+        "rad², (rad/s)²",
+        "the EKF covariance at the start, P(0) = P0 I (neuron 1, neuron 2)",
+        positive=True,
     )
-    Q: tuple = field(
-        **_meta(
-            shape=("N",),
-            nonnegative=True,
-            broadcast=True,
-            unit="rad², (rad/s)²",
-            doc="the EKF's process noise, Q I",
-        )
-    )
-    R: tuple = field(
-        **_meta(
-            shape=("N",),
-            positive=True,
-            broadcast=True,
-            unit="rad², (rad/s)²",
-            doc="the EKF's measurement noise",
-        )
-    )
+    Q: tuple = _joints(MISSING, "rad², (rad/s)²", "the EKF's process noise, Q I", nonnegative=True)
+    R: tuple = _joints(MISSING, "rad², (rad/s)²", "the EKF's measurement noise", positive=True)
     trace_max: float = field(
         **_meta(
             positive=True,
