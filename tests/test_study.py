@@ -209,7 +209,8 @@ def test_a_tiny_study_reports_the_window_of_its_runs(tiny_study):
     axis and the winners' headers say so."""
     text = tiny_study.read_text()
     assert "[5, 20]" not in text
-    assert text.count("over [5, 6] s") == 4  # objective, tuning note, both test-set tables
+    # objective, tuning note, both test-set tables, convergence
+    assert text.count("over [5, 6] s") == 5
     for path in sorted((tiny_study.parent / "scenarios").glob("*.toml")):
         head = path.read_text().splitlines()[1]
         assert "RMS error over [5, 6] s =" in head, path.name
