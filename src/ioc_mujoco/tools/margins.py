@@ -145,10 +145,11 @@ def _fmt(x: float | None, unit: str = "") -> str:
     return f"{x:.3g}{unit}"
 
 
-def table(rows: list[Margins], factor: float = FACTOR) -> str:
-    """The margins as a Markdown table, with its criterion."""
+def table(rows: list[Margins], factor: float = FACTOR, first: str = "scenario") -> str:
+    """The margins as a Markdown table, with its criterion; ``first`` heads the column of the
+    rows' names."""
     lines = [
-        "| scenario | kind | base RMS (mrad) | delay (periods) | gain interval | "
+        f"| {first} | kind | base RMS (mrad) | delay (periods) | gain interval | "
         "coarsest encoder (counts/rev) | smallest drive bandwidth (Hz) |",
         "|---|---|---|---|---|---|---|",
     ]

@@ -48,13 +48,16 @@ class Replayed:
 
 
 def _steady(scenario: dict) -> float | None:
-    """The log's evaluation window's start, where the blueprint's diagnostic panels open
-    (``api.steady_start``), or None."""
+    """Where the blueprint's diagnostic panels open for the log's scenario, as the live run's
+    (``api.steady_start``); None (the whole run) for a scenario that no longer validates."""
+    from .. import api
+    from ..errors import ScenarioError
+    from ..scenario_files import load
+
     try:
-        start, duration = float(scenario["evaluation"]["window"][0]), float(scenario["duration"])
-    except (KeyError, IndexError, TypeError, ValueError):
+        return api.steady_start(load(scenario))
+    except ScenarioError:
         return None
-    return start if 0 < start < duration else None
 
 
 def replay(

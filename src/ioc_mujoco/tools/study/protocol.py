@@ -247,7 +247,7 @@ def _margins_section(rows) -> str:
         "\n## Margins\n\n"
         "How far each stage of a real arm's signal chain can go before the tuned controller "
         "stops tracking (`ioc-mujoco margins`, docs/guide/chain.md), on the nominal plant:\n\n"
-        + table(rows).replace("| scenario |", "| controller |")
+        + table(rows, first="controller")
         + "\n"
     )
 
