@@ -5,6 +5,12 @@ The grids are studies/stability_grid.toml; the commands:
     python experiments/stability_grid.py --arm two_link --seed 3
     python experiments/stability_grid.py --arm seven_joint --seed 3
     python experiments/stability_grid.py --arm seven_joint_design --seed 3
+    python experiments/stability_grid.py --arm vertical --seed 3 --twins
+    python experiments/stability_grid.py --arm lite6 --seed 3 --twins --menagerie DIR
+
+``--twins`` runs each configuration again on a perturbed plant (the study's [perturb] table):
+the verdict is taken on the plant each run simulates. Beside the confusion table the script
+prints how the predicted RMS error of the stable runs that track compares with the measured one.
 
 Each run draws every joint at once (the study's [draw] table): w'2 log-uniform or b times a
 log-uniform factor, both laws, x = w'2^2 Pbar22, P's shape, K, P(0), Q, R, eta and beta. Every
@@ -37,11 +43,18 @@ def load_study(path: Path = STUDY) -> dict:
         return tomllib.load(f)
 
 
+MENAGERIE: Path | None = None  # --menagerie: the prepared copies' folder
+
+
 def base_scenario(study: dict, arm: str):
     from ioc_mujoco import api
 
     a = study["arms"][arm]
     model = str(ROOT / a["model"]) if a.get("model") else None
+    if a.get("menagerie"):
+        if MENAGERIE is None:
+            raise SystemExit(f"stability_grid: --arm {arm} needs --menagerie DIR")
+        model = str(MENAGERIE / a["menagerie"])
     return api.resolve(
         a["scenario"], duration=study["duration"], model=model, bandwidth=a.get("bandwidth")
     )
@@ -130,17 +143,48 @@ def draw_around(rng: np.random.Generator, d: dict, s) -> dict:
     }
 
 
-def grid(study: dict, arm: str, seed: int) -> tuple[object, list[dict]]:
-    """The base scenario and the arm's configurations for this seed, in order."""
+def perturbation(rng: np.random.Generator, d: dict, s) -> dict:
+    """A perturbed plant for the configuration: the scenario fields it sets."""
+    n = s.n_joints
+    limit = np.array(s.plant.torque_limit, dtype=float)
+    limit = np.where(np.isfinite(limit), limit, 0.0)
+    return {
+        "plant.mass_scale": [float(rng.uniform(*d["mass_scale"])) for _ in range(n)],
+        "plant.inertia_scale": [float(rng.uniform(*d["inertia_scale"])) for _ in range(n)],
+        "plant.damping_scale": [_log_uniform(rng, d["damping_log10"]) for _ in range(n)],
+        "plant.payload_mass": float(rng.uniform(*d["payload_kg"])),
+        "plant.coulomb_friction": [
+            float(rng.uniform(*d["coulomb_share"]) * lim) for lim in limit.tolist()
+        ],
+    }
+
+
+def grid(
+    study: dict, arm: str, seed: int, twins: bool = False, chain: str | None = None
+) -> tuple[object, list[dict]]:
+    """The base scenario and the arm's configurations for this seed, in order (``twins``:
+    each followed by its perturbed twin; ``chain``: every one with that signal chain)."""
     s = base_scenario(study, arm)
     a = study["arms"][arm]
     if a.get("draw") == "around":
-        return s, [
+        configs = [
             draw_around(np.random.default_rng([seed, k]), study["around"], s)
             for k in range(a["runs"])
         ]
-    b = start_gains(s)
-    return s, [draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(a["runs"])]
+    else:
+        b = start_gains(s)
+        configs = [
+            draw(np.random.default_rng([seed, k]), study["draw"], b) for k in range(a["runs"])
+        ]
+    if chain:
+        configs = [{**c, "chain": chain} for c in configs]
+    if not twins:
+        return s, configs
+    out = []
+    for k, c in enumerate(configs):
+        out.append(c)
+        out.append({**c, **perturbation(np.random.default_rng([seed, k, 1]), study["perturb"], s)})
+    return s, out
 
 
 def outcome(summary: dict, tracked_mrad: float) -> str:
@@ -150,12 +194,14 @@ def outcome(summary: dict, tracked_mrad: float) -> str:
     return "tracked" if np.isfinite(worst) and worst < tracked_mrad * 1e-3 else "neither"
 
 
-def run_grid(study: dict, arm: str, seed: int, cache: Path) -> list[dict]:
+def run_grid(
+    study: dict, arm: str, seed: int, cache: Path, twins: bool = False, chain: str | None = None
+) -> list[dict]:
     """Every configuration's 20 s run (cached in ``cache``): its overrides and outcome."""
     from ioc_mujoco import api
     from ioc_mujoco.batch import simulate_batch
 
-    base, configs = grid(study, arm, seed)
+    base, configs = grid(study, arm, seed, twins, chain)
     if cache.exists():
         rows = [json.loads(line) for line in cache.read_text().splitlines()]
         if [r["set"] for r in rows] == json.loads(json.dumps(configs)):
@@ -197,15 +243,21 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
     try:
         for r in rows:
             v = verdict(api.resolve(base, overrides=r["set"]))
-            out.append({"verdict": v.verdict, "reason": v.reason})
+            out.append({"verdict": v.verdict, "reason": v.reason, "predicted": v.predicted_rms})
             if f:
                 figures = {
                     "index": r["index"],
                     "outcome": r["outcome"],
                     "verdict": v.verdict,
                     "reason": v.reason,
-                    "linear": v.linear,
-                    "start": v.start,
+                    "radius": v.radius,
+                    "start": {
+                        k: v.start.get(k) for k in ("diverged_at_step", "peak_speed", "end_error")
+                    }
+                    if v.start
+                    else None,
+                    "predicted": v.predicted_rms,
+                    "measured": r["rms_error_rad"],
                 }
                 f.write(json.dumps(json_safe(figures)) + "\n")
     finally:
@@ -219,6 +271,35 @@ def confusion(rows: list[dict], judged: list[dict]) -> dict:
     for r, j in zip(rows, judged, strict=True):
         table[j["verdict"]][r["outcome"]] += 1
     return table
+
+
+def prediction(rows: list[dict], judged: list[dict]) -> dict:
+    """How the predicted RMS error compares with the measured one on the stable runs that
+    track: the share within a factor of 3 (worst joint against worst joint, and every joint),
+    and the ratios' quartiles."""
+    ratios, every = [], []
+    for r, j in zip(rows, judged, strict=True):
+        if j["verdict"] != "stable" or r["outcome"] != "tracked" or not j.get("predicted"):
+            continue
+        got, want = np.array(r["rms_error_rad"]), np.array(j["predicted"])
+        ratios.append(float(got.max() / max(want.max(), 1e-300)))
+        every.append(
+            bool(
+                np.all(
+                    (got / np.maximum(want, 1e-300) <= 3)
+                    & (got / np.maximum(want, 1e-300) >= 1 / 3)
+                )
+            )
+        )
+    if not ratios:
+        return {"runs": 0}
+    a = np.array(ratios)
+    return {
+        "runs": len(a),
+        "within_3": float(np.mean((a <= 3) & (a >= 1 / 3))),
+        "every_joint_within_3": float(np.mean(every)),
+        "quartiles": [float(v) for v in np.quantile(a, [0.25, 0.5, 0.75])],
+    }
 
 
 def markdown(table: dict) -> str:
@@ -251,20 +332,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=str(ROOT / "runs" / "stability_grid"))
     p.add_argument("--reasons", action="store_true", help="also count the verdicts' reasons")
     p.add_argument("--dump", action="store_true", help="keep every verdict's figures in --out")
+    p.add_argument(
+        "--twins", action="store_true", help="each configuration on a perturbed twin too"
+    )
+    p.add_argument("--menagerie", help="the folder of prepare.py's Menagerie copies")
+    p.add_argument("--runs", type=int, help="the first RUNS configurations only")
+    p.add_argument("--chain", help="every configuration with this signal chain (e.g. lab)")
     args = p.parse_args(argv)
+    global MENAGERIE
+    MENAGERIE = Path(args.menagerie) if args.menagerie else None
     study = load_study()
     if args.arm not in study["arms"]:
         print(f"stability_grid: --arm must be one of {', '.join(study['arms'])}", file=sys.stderr)
         return 2
     seed = study["validate_seed"] if args.seed is None else args.seed
-    rows = run_grid(study, args.arm, seed, Path(args.out) / f"{args.arm}-seed{seed}.jsonl")
+    if args.runs:
+        study["arms"][args.arm]["runs"] = min(args.runs, study["arms"][args.arm]["runs"])
+    tag = f"{args.arm}-seed{seed}-{study['arms'][args.arm]['runs']}" + (
+        "-twins" if args.twins else ""
+    )
+    tag += f"-{args.chain}" if args.chain else ""
+    rows = run_grid(study, args.arm, seed, Path(args.out) / f"{tag}.jsonl", args.twins, args.chain)
     start = time.perf_counter()
-    dump = Path(args.out) / f"{args.arm}-seed{seed}-verdicts.jsonl" if args.dump else None
+    dump = Path(args.out) / f"{tag}-verdicts.jsonl" if args.dump else None
     judged = verdicts(study, args.arm, rows, dump)
     took = time.perf_counter() - start
     table = confusion(rows, judged)
     print(
-        f"{args.arm}, seed {seed}: {len(rows)} runs of {study['duration']:g} s; verdicts in "
+        f"{args.arm}{', chain ' + args.chain if args.chain else ''}, seed {seed}: {len(rows)} "
+        f"runs of {study['duration']:g} s; verdicts in "
         f"{took:.0f} s ({1e3 * took / len(rows):.0f} ms each)"
     )
     print(markdown(table))
@@ -274,6 +370,27 @@ def main(argv: list[str] | None = None) -> int:
         f"{100 * f['tracked_unstable']:.0f} %, stable {100 * f['tracked_stable']:.0f} %; "
         f"unknown {100 * f['unknown']:.0f} % of all"
     )
+    for name, part in (("nominal", slice(0, None, 2)), ("perturbed", slice(1, None, 2))):
+        if not args.twins:
+            break
+        sub = confusion(rows[part], judged[part])
+        g = figures(sub)
+        print(f"\n{name} plants:")
+        print(markdown(sub))
+        print(
+            f"predicted stable and diverged: {g['stable_diverged']}; tracked runs called "
+            f"unstable {100 * g['tracked_unstable']:.0f} %, stable "
+            f"{100 * g['tracked_stable']:.0f} %; unknown {100 * g['unknown']:.0f} % of all"
+        )
+    pr = prediction(rows, judged)
+    if pr["runs"]:
+        q = pr["quartiles"]
+        print(
+            f"predicted RMS error on {pr['runs']} stable runs that track: measured / predicted "
+            f"(worst joints) within a factor of 3 for {100 * pr['within_3']:.0f} % "
+            f"(every joint: {100 * pr['every_joint_within_3']:.0f} %); quartiles "
+            f"{q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}"
+        )
     if args.reasons:
         from collections import Counter
 

@@ -12,7 +12,9 @@ skips elsewhere.
 A case's digest is one SHA-256 per named array (its float64 bytes) or text: the Result's
 arrays that are not all NaN (a baseline's empty neural columns are not numbers it made), the
 summary's fields but the wall-clock ones, an env's observations, rewards and flags, a study's
-results.csv and report.md.
+results.csv and report.md. The summary's stability fields (``VERDICT_FIELDS``) are the
+verdict's figures, not the stepping code's: ``differing`` leaves them out (the verdict's own
+tests check them against independent computations and runs).
 """
 
 from __future__ import annotations
@@ -29,6 +31,24 @@ ROOT = Path(__file__).resolve().parents[1]
 ARMS = ROOT / "tests" / "data" / "arms"
 EXAMPLES = ROOT / "examples"
 WALL = ("wall_time_s", "real_time_factor")
+VERDICT_FIELDS = (
+    "stability_x",
+    "stability_radius",
+    "stability_condition_holds",
+    "stability_peak_speed",
+    "input_gain_ratio_min",
+    "input_gain_ratio_max",
+    "verdict",
+)
+
+
+def differing(want: dict, got: dict) -> list[str]:
+    """The digests that differ, the verdict's fields left out."""
+    keys = set(want) | set(got)
+    keys = {k for k in keys if not any(k.endswith("summary." + f) for f in VERDICT_FIELDS)}
+    return sorted(k for k in keys if want.get(k) != got.get(k))
+
+
 ARRAYS = (
     "t",
     "q",
@@ -454,7 +474,7 @@ def main(argv: list[str]) -> int:
         except Exception as exc:
             got = {"error": f"{type(exc).__name__}: {exc}"[:300]}
         want = golden[name]
-        diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+        diff = differing(want, got)
         if diff:
             bad += 1
             why = f" ({got['error']})" if "error" in got else ""

@@ -110,7 +110,7 @@ def test_digests_equal_the_tree_before_the_engine(request, golden, name):
         pytest.skip(f"{name}: its arm is not on this machine")
     want = golden[name]
     got = all_cases[name]()
-    diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+    diff = golden_cases.differing(want, got)
     assert not diff, f"{name}: {', '.join(diff)} differ"
 
 

@@ -120,6 +120,7 @@ class RunPlan:
     observers: tuple = ()
     stop: StopFlag | None = None
     engine: str = "auto"
+    verdict: object = None  # the run's stability verdict (``verdict.Verdict``), if computed
 
     @property
     def layout(self) -> RowLayout:
@@ -142,6 +143,7 @@ def simulate(
     observers: tuple[Callable, ...] = (),
     overwrite: bool = False,
     background_sinks: bool = True,
+    verdict=None,
     **log_options,
 ) -> Result:
     """Run a scenario in closed loop and return its Result (arrays + ``summary``).
@@ -163,7 +165,9 @@ def simulate(
     object following ``control.protocol`` (it replaces ``control.kind``). ``model``: derive the
     scenario for that MJCF arm (``derive``), ``scenario`` being its base. ``observers``: called
     with each block of rows (``run.engine.Block``); ``stop``: a ``StopFlag`` that ends the run
-    between steps.
+    between steps. ``verdict``: the scenario's stability verdict (``verdict.verdict(s)``), which
+    the summary (and the MCAP's summary metadata) then records under ``verdict``, its legacy
+    ``stability_*`` fields taken from it; without one they hold the linear model's call alone.
     """
     unknown = set(log_options) - LOG_KEYWORDS
     if unknown:
@@ -191,6 +195,7 @@ def simulate(
         tuple(observers),
         stop,
         engine,
+        verdict,
     )
     plan.every = keep_rule(keep, s.steps + 1, plan.layout.width + 2 * s.n_joints)
     if logs.out is None:
@@ -206,7 +211,8 @@ def _run(plan: RunPlan) -> Result:
     layout = plan.layout
     if logs.out is not None:
         check_disk(s, logs.out, logs.mcap, logs.rrd, logs.mcap_rate, logs.rrd_rate)
-    sinks = open_sinks(s, plant, logs, layout, plan.signals)
+    verdict = None if plan.verdict is None else json_safe(plan.verdict.record())
+    sinks = open_sinks(s, plant, logs, layout, plan.signals, verdict)
     workers = []
     running, keeper = RunningSummary(s), Keeper(plan.every)
     # first: it hands each block's contact points on to the sinks (block.contacts)
@@ -216,9 +222,10 @@ def _run(plan: RunPlan) -> Result:
         # does as little as it can while holding the GIL.
         workers = [SinkWorker([contacts, running, keeper, *sinks], max_pending=MAX_LAG)]
     feeds = tuple(workers) if workers else (contacts, running, keeper, *sinks)
-    diagnosis: list = []
+    diagnosis: list = [] if plan.verdict is None else verdict_diagnosis(s, plan.verdict)
     aside = None
-    if not s.event:  # it reads the model, which an event would change meanwhile
+    # it reads the model, which an event would change meanwhile
+    if plan.verdict is None and not s.event:
         # The stability diagnosis (a third of a 20 s two-link run's time) depends on the
         # scenario only: on the writer thread, or a thread of its own, it overlaps the loop,
         # whose compiled blocks release the GIL, instead of adding to it.
@@ -252,6 +259,8 @@ def _run(plan: RunPlan) -> Result:
             contacts,
         )
         summary = result.summary
+        if verdict is not None:
+            summary["verdict"] = verdict
     except BaseException as exc:
         failure = exc
         raise
@@ -365,7 +374,7 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
     """The linear model's diagnosis per joint on this plant, for a run's summary (x, b/w'2,
     the worst radius, ``holds``: True / False / None where too close to call or no model for
     the kind). The full verdict, start included, is ``verdict.verdict``."""
-    from .control.stability import linear_call, linear_part
+    from .control.stability import linear_call, linear_part, linearizations, sample_steps
 
     if s.control.kind != "inverse_optimal":
         return [
@@ -379,10 +388,34 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
             }
             for i in range(s.n_joints)
         ]
-    lin = linear_part(s, plant.model, plant.layout, kernel.ekf_gain_path)
+    from .verdict import chain_blocks
+
+    ks = sample_steps(s)
+    maps = linearizations(s, plant.model, plant.layout, ks * s.control.period)
+    sense, act, _, _ = chain_blocks(s, plant.torque_limit)
+    lin = linear_part(s, ks, maps, kernel.ekf_gain_path, sense, act)
     holds = linear_call(lin)[0]
     return [
         {**d, "radius": lin["radius"], "peak_speed": None, "holds": holds} for d in lin["joints"]
+    ]
+
+
+def verdict_diagnosis(s: scn.Scenario, v) -> list[dict]:
+    """The summary's per-joint ``stability_*`` fields from the run's verdict (``holds``: True
+    stable, False unstable, None unknown), so that they never disagree with it."""
+    holds = {"stable": True, "unstable": False}.get(v.verdict)
+    peak = v.start.get("peak_speed") if v.start else None
+    by_joint = {d["joint"]: d for d in v.joints}
+    return [
+        {
+            "joint": i,
+            "x": by_joint.get(i, {}).get("x"),
+            "ratio": by_joint.get(i, {}).get("ratio", [None, None]),
+            "radius": v.radius,
+            "peak_speed": peak,
+            "holds": holds,
+        }
+        for i in range(s.n_joints)
     ]
 
 
@@ -396,10 +429,16 @@ def build_controller(s: scn.Scenario, plant, controller=None):
 
 
 def open_sinks(
-    s: scn.Scenario, plant, logs: LogOptions, layout: RowLayout, signals: list | None = None
+    s: scn.Scenario,
+    plant,
+    logs: LogOptions,
+    layout: RowLayout,
+    signals: list | None = None,
+    verdict: dict | None = None,
 ) -> list:
     """The sinks of a run's logs (``logs``): the MCAP file, the Rerun recording or viewer;
-    their topics and panels follow the rows' ``layout`` (a controller's own columns)."""
+    their topics and panels follow the rows' ``layout`` (a controller's own columns).
+    ``verdict``: the run's stability verdict (its ``record``), which the MCAP keeps."""
     sinks: list = []
     recording_id = str(uuid.uuid4())
     out, signals = logs.out, signals or []
@@ -421,6 +460,7 @@ def open_sinks(
                     signals=signals,
                     neural=neural,
                     chain=layout.has("measured"),
+                    verdict=verdict,
                 )
             )
         rrd_path = out / "run.rrd" if out is not None and logs.rrd else None
@@ -453,6 +493,7 @@ def open_sinks(
                     rrd=rrd_path,
                     neural=neural,
                     chain=layout.has("measured"),
+                    verdict=verdict,
                 )
             )
     except BaseException:

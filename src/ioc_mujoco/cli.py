@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import time
@@ -273,6 +274,7 @@ def cmd_run(args) -> int:
             mcap_rate=args.mcap_rate,
             rrd_rate=args.rrd_rate,
             overwrite=args.overwrite,
+            verdict=judged,  # computed once: the summary records this one
         )
     print_summary(result.summary, out)
     from .logs.contacts import contact_note
@@ -352,10 +354,31 @@ def cmd_check(args) -> int:
     from .plants import make_plant
     from .verdict import format_verdict, verdict
 
-    s = api.resolve(args.scenario, overrides=args.set, model=args.model)
-    judged = verdict(s)
-    print(format_verdict(s, judged, make_plant(s).joint_names))
+    scenario, measured = args.scenario, None
+    if args.log:
+        scenario, measured = _logged_run(Path(args.log), args.scenario)
+    s = api.resolve(scenario or "default", overrides=args.set, model=args.model)
+    judged = verdict(s, nominal_arm=args.nominal)
+    print(format_verdict(s, judged, make_plant(s).joint_names, measured))
     return judged.exit_code
+
+
+def _logged_run(folder: Path, scenario: str | None) -> tuple[str, list]:
+    """``check --log``: the run's scenario (its run.mcap, unless one is named) and its
+    measured RMS errors (its summary.json)."""
+    summary = folder / "summary.json"
+    if not summary.is_file():
+        raise UserError(f"check --log: {folder} holds no summary.json (not a run's folder)")
+    try:
+        rms = json.loads(summary.read_text(encoding="utf-8"))["rms_error_rad"]
+    except (ValueError, KeyError, UnicodeDecodeError) as exc:
+        raise UserError(f"check --log: {summary} is not a run's summary ({exc})") from None
+    if scenario is None:
+        log = folder / "run.mcap"
+        if not log.is_file():
+            raise UserError(f"check --log: {folder} has no run.mcap; name the scenario")
+        scenario = str(log)
+    return scenario, [math.nan if v is None else float(v) for v in rms]
 
 
 def cmd_margins(args) -> int:
@@ -632,15 +655,30 @@ def build_parser() -> argparse.ArgumentParser:
         "check",
         help="predict whether a scenario's loop is stable, without running it",
         description="The stability verdict (docs/guide/stability.md): stable, unstable or unknown, "
-        "with its reason. It reads the scenario and the nominal arm, and runs at most the "
-        "loop's first second on the nominal arm.",
+        "with its reason, and the RMS error it predicts when stable. It judges the plant the "
+        "scenario states (perturbations, payload, friction, disturbance, events, signal "
+        "chain), and runs at most the run's first second.",
         epilog="exit codes: 0 stable; 3 unstable; 4 unknown (outside what the model covers, "
         "or no diagnosis for the controller kind); 2 bad input",
     )
-    chk.add_argument("scenario", nargs="?", default="default", help="shipped name or TOML path")
+    chk.add_argument(
+        "scenario", nargs="?", default=None, help="shipped name or TOML path (default: default)"
+    )
     _set_arg(chk)
     chk.add_argument("--model", metavar="ARM.xml", help="derive the scenario for this arm")
     _chain_arg(chk)
+    chk.add_argument(
+        "--nominal",
+        action="store_true",
+        help="judge the ideal nominal arm instead: no perturbation, noise, disturbance, event "
+        "or chain",
+    )
+    chk.add_argument(
+        "--log",
+        metavar="DIR",
+        help="a run's folder: its measured RMS errors (summary.json) beside the predicted ones; "
+        "without a scenario, the run's own scenario (its run.mcap) is judged",
+    )
     chk.add_argument(
         "--fields",
         action="store_true",

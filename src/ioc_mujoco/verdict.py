@@ -1,17 +1,25 @@
-"""The stability verdict of a scenario: stable, unstable or unknown, with its reason.
+"""The stability verdict of a scenario: stable, unstable or unknown, with its reason and, when
+stable, the error it predicts per joint.
 
-It is computed from the scenario alone, on the testbed's side (it reads the nominal MJCF, which
-no controller is given), and it never runs the configuration it judges beyond its first second:
+It judges the plant the scenario states (its perturbations, payload, Coulomb friction,
+disturbance, events and signal chain), on the testbed's side: it reads the MJCF the run
+compiles, which no controller is given. ``nominal_arm=True`` (``check --nominal``) judges the
+ideal nominal arm instead: no perturbation, noise, disturbance, event or chain.
 
 1. **The linear model** (``control.stability``): the arm linearized by MuJoCo along the
-   reference, the identifier's error dynamics with the gains its EKF will have along the
-   reference (trace resets included), the law. Its worst spectral radius over the run.
+   reference on each plant the run goes through (before and after each event), the signal
+   chain's linear stages as states of their own, the identifier's error dynamics with the gains
+   its EKF will have along the reference (trace resets included), the law. Its worst spectral
+   radius over the run.
 2. **The start**: the identifier starts from its initial weights, far from the arm, and the
-   first steps kick. The first second (at most) of the loop runs on the nominal model (no
-   perturbation, no noise): a start that diverges there is unstable, one that is still far
-   from settled is unknown.
-3. **Coverage**: where the model's assumptions fail the verdict is unknown, never a false
-   alarm (docs/guide/stability.md lists the zones, docs/results/stability.md how they were set).
+   first steps kick. The first second (at most) of the run itself is simulated, with
+   everything the scenario states: a start that diverges there is unstable, one that is still
+   far from settled is unknown.
+3. **The predicted error**: the linear model driven by the reference (the arm's one-step
+   defect along it, any step disturbance), over the evaluation window, plus the measurement
+   errors (sensor noise, quantization, backlash) through the loop's stationary covariance.
+4. **Coverage**: where the model's assumptions fail the verdict is unknown, with the reason
+   (docs/guide/stability.md lists the zones, docs/results/stability.md how they were checked).
 
 PD and PID get the linearized arm's closed loop under their law and the hold; other kinds get
 no diagnosis (verdict unknown, saying so).
@@ -27,9 +35,11 @@ import numpy as np
 from . import scenario as scn
 from .control import stability as lin
 
-START_S = 1.0  # the start transient's run on the nominal model, at most this long
-# Coverage zones (docs/results/stability.md, "Random grids": tuned on grid seed 1)
+START_S = 1.0  # the start transient's run, at most this long
+# Coverage (docs/results/stability.md, "Random grids": set on grid seeds 1 and 2, checked on 3)
 START_SETTLED = 1.0  # rad: the start must have brought every joint's error below this by 1 s
+PREDICT_STEPS = 20_000  # the forced linear model runs at most this many steps (bounded cost)
+LEAD_S = 2.0  # it starts this long before the evaluation window (its transient dies there)
 
 
 @dataclasses.dataclass
@@ -42,15 +52,31 @@ class Verdict:
     joints: list = dataclasses.field(default_factory=list)  # per joint: x, b/w'2, ...
     start: dict = dataclasses.field(default_factory=dict)  # the start run's figures
     linear: dict = dataclasses.field(default_factory=dict)  # the linear model's figures
+    predicted_rms: list | None = None  # rad per joint, over the evaluation window
+    plant: str = "scenario"  # "scenario": the plant the run simulates; "nominal": the ideal arm
 
     @property
     def exit_code(self) -> int:
         """``ioc-mujoco check``'s exit code: 0 stable, 3 unstable, 4 unknown."""
         return {"stable": 0, "unstable": 3, "unknown": 4}[self.verdict]
 
+    def record(self) -> dict:
+        """What a run's summary.json (and its MCAP's summary metadata) keeps of the verdict."""
+        return {
+            "verdict": self.verdict,
+            "reason": self.reason,
+            "kind": self.kind,
+            "plant": self.plant,
+            "radius": self.radius,
+            "predicted_rms_error_rad": self.predicted_rms,
+            "window_s": self.linear.get("window_s"),
+            "start": self.start or None,
+        }
+
 
 def nominal(s: scn.Scenario, duration: float | None = None) -> scn.Scenario:
-    """The scenario on its nominal arm: no perturbation, sensor noise, disturbance or event."""
+    """The scenario on its ideal nominal arm: no perturbation, sensor noise, disturbance, event
+    or signal chain."""
     n = s.n_joints
     plant = dataclasses.replace(
         s.plant,
@@ -66,17 +92,19 @@ def nominal(s: scn.Scenario, duration: float | None = None) -> scn.Scenario:
         sensor=scn.SensorSpec(),
         disturbance=scn.DisturbanceSpec(),
         event=(),
+        chain=None,
         duration=s.duration if duration is None else duration,
     )
 
 
 def start_run(s: scn.Scenario, stop=None) -> dict:
-    """The first second (at most) of the loop on the nominal arm: divergence, peak speed and
-    each joint's largest error over its last quarter. A stop (``stop``, a ``StopFlag`` set by
-    a signal, or Ctrl-C) raises KeyboardInterrupt: no verdict comes from a start cut short."""
+    """The first second (at most) of the run itself: divergence, peak speed and each joint's
+    largest position and speed errors over its last quarter. A stop (``stop``, a ``StopFlag``
+    set by a signal, or Ctrl-C) raises KeyboardInterrupt: no verdict comes from a start cut
+    short."""
     from .api import simulate
 
-    short = nominal(s, min(START_S, s.duration))
+    short = dataclasses.replace(s, duration=min(START_S, s.duration))
     res = simulate(short, mcap=False, rrd=False, keep="all", stop=stop)
     if res.interrupted:
         raise KeyboardInterrupt("the verdict's start run was interrupted")
@@ -87,28 +115,142 @@ def start_run(s: scn.Scenario, stop=None) -> dict:
     }
     if res.diverged_at is None:
         tail = slice(max(len(res.t) * 3 // 4, 0), None)
-        err = np.abs(res.q[tail] - res.q_ref[tail]).max(axis=0)
-        out["end_error"] = [float(e) for e in err]
+        out["end_error"] = [float(e) for e in np.abs(res.q[tail] - res.q_ref[tail]).max(axis=0)]
+        out["end_speed_error"] = [
+            float(e) for e in np.abs(res.dq[tail] - res.dq_ref[tail]).max(axis=0)
+        ]
     return out
 
 
-def verdict(s: scn.Scenario, stop=None) -> Verdict:
+def verdict(s: scn.Scenario, stop=None, nominal_arm: bool = False) -> Verdict:
     """The verdict for any scenario (module docstring); ``stop`` as ``start_run``'s."""
+    judged = nominal(s) if nominal_arm else s
     kind = s.control.kind
     if kind == "inverse_optimal":
-        return _neural(s, stop)
-    if kind in ("pd", "pid"):
-        return _pd(s)
-    return Verdict("unknown", f"no diagnosis for controller kind {kind}", kind, covered=False)
+        v = _neural(judged, stop)
+    elif kind in ("pd", "pid"):
+        v = _pd(judged)
+    else:
+        v = Verdict("unknown", f"no diagnosis for controller kind {kind}", kind, covered=False)
+    v.plant = "nominal" if nominal_arm else "scenario"
+    return v
+
+
+# ---------------------------------------------------------------------------- the plants
+
+
+@dataclasses.dataclass
+class Piece:
+    """One plant of the run: from t0 to t1 (s), its payload; ``smooth`` compiled without
+    Coulomb friction (for A, B: the friction's derivative is nil while a joint slides),
+    ``full`` as the run compiles it (for the defect)."""
+
+    t0: float
+    t1: float
+    smooth: object
+    full: object
+
+
+def pieces(s: scn.Scenario) -> list[Piece]:
+    """The plants the run goes through: its own, then one after each event."""
+    from .plants import make_plant
+
+    events = sorted(s.event, key=lambda e: e.t)
+    masses = [s.plant.payload_mass] + [e.mass for e in events]
+    bounds = [0.0] + [e.t for e in events] + [s.duration]
+    out = []
+    for m, t0, t1 in zip(masses, bounds[:-1], bounds[1:], strict=True):
+        if t1 <= t0:
+            continue
+        plant = dataclasses.replace(s.plant, payload_mass=m)
+        full = dataclasses.replace(s, plant=plant, event=())
+        smooth = dataclasses.replace(
+            full, plant=dataclasses.replace(plant, coulomb_friction=(0.0,) * s.n_joints)
+        )
+        out.append(Piece(t0, t1, make_plant(smooth), make_plant(full)))
+    return out
+
+
+def _piece_of(ps: list[Piece], t: float) -> int:
+    for j, p in enumerate(ps):
+        if t < p.t1:
+            return j
+    return len(ps) - 1
+
+
+def samples(s: scn.Scenario, ps: list[Piece]) -> np.ndarray:
+    """The steps where the arm is linearized: lin.SAMPLES after the start, and at least two
+    on each plant."""
+    T, steps = s.control.period, s.steps
+    first = min(steps, int(round(START_S / T)))
+    ks = list(np.linspace(first, steps, lin.SAMPLES).astype(int))
+    for p in ps:
+        lo, hi = max(first, int(math.ceil(p.t0 / T))), min(steps, int(p.t1 / T))
+        if hi > lo:
+            ks += [lo, (lo + hi) // 2]
+    return np.unique(np.array(ks, dtype=int))
+
+
+def linearize(s: scn.Scenario, ps: list[Piece], ks: np.ndarray) -> list:
+    """(A, B) at each sample step, each on the plant of its time."""
+    from .arms.linearize import maps_along
+
+    T = s.control.period
+    sub = int(round(T / s.plant.timestep))
+    q, dq, _ = s.reference_at(ks * T)
+    which = np.array([_piece_of(ps, k * T) for k in ks])
+    maps: list = [None] * len(ks)
+    for j, p in enumerate(ps):
+        idx = np.flatnonzero(which == j)
+        if idx.size:
+            got = maps_along(p.smooth.model, p.smooth.layout, q[idx], dq[idx], sub)
+            for i, m in zip(idx, got, strict=True):
+                maps[i] = m
+    return maps
+
+
+def chain_blocks(s: scn.Scenario, torque_limit) -> tuple:
+    """The chain's linear stages (``lin.sense_blocks``, ``lin.actuate_blocks``; None: ideal),
+    the measurement errors' variances per joint on the position, and the saturating stages'
+    names (what the linear model leaves to the start run)."""
+    n = s.n_joints
+    var_q = np.zeros(n)
+    if s.chain is None or s.chain.is_ideal():
+        return None, None, var_q, []
+    from .run.chain import chain_params
+
+    p = chain_params(s.chain, s.control.period, torque_limit)
+    sense = None
+    if p.velocity or p.sensor_delay:
+        sense = lin.sense_blocks(n, p.period, p.velocity, p.velocity_alpha, p.sensor_delay)
+    act = None
+    if p.gain is not None or p.command_delay or p.drive_beta is not None:
+        gain = np.array(p.gain if p.gain is not None else (1.0,) * n)
+        beta = None if p.drive_beta is None else np.array(p.drive_beta)
+        act = lin.actuate_blocks(gain, p.command_delay, beta)
+    # a count is within one quantum of the position, the play within half its gap: uniform
+    # errors of those widths
+    if p.quantum is not None:
+        var_q += np.array(p.quantum) ** 2 / 12.0
+    if p.play is not None:
+        var_q += np.array(p.play) ** 2 / 12.0
+    saturating = [name for name, on in (("torque rate", p.rate_step), ("motor", p.motor)) if on]
+    return sense, act, var_q, saturating
+
+
+# ---------------------------------------------------------------------------- the neural loop
 
 
 def _neural(s: scn.Scenario, stop=None) -> Verdict:
-    from .plants import make_plant
-
-    plant = make_plant(nominal(s))
     from .run.kernel import ekf_gain_path
 
-    linear = lin.linear_part(s, plant.model, plant.layout, ekf_gain_path)
+    ps = pieces(s)
+    ks = samples(s, ps)
+    maps = linearize(s, ps, ks)
+    sense, act, var_q, saturating = chain_blocks(s, ps[0].full.torque_limit)
+    linear = lin.linear_part(s, ks, maps, ekf_gain_path, sense, act)
+    linear["saturating"] = saturating
+    _stopped(stop)
     start = start_run(s, stop)
     v = Verdict(
         "unknown",
@@ -119,50 +261,165 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
         start=start,
         linear=linear,
     )
-    v.verdict, v.reason = decide(linear, start)
+    v.verdict, v.reason = decide(linear, start, s)
+    if v.verdict == "stable" and linear["radius"] < 1.0:
+        v.predicted_rms, window = predicted_error(s, ps, ks, linear, var_q, stop)
+        linear["window_s"] = window
     return v
 
 
-def decide(linear: dict, start: dict) -> tuple[str, str]:
-    """The verdict and its reason from the linear model's figures and the start's."""
+def _stopped(stop) -> None:
+    """Between the verdict's parts: a stop set by a signal ends it (no verdict from a part)."""
+    if stop is not None and stop.set:
+        raise KeyboardInterrupt("the verdict was interrupted")
+
+
+def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
+    """The verdict and its reason from the linear model's figures and the start's.
+
+    A radius above 1 is unstable only where its growth over the run after the start can take
+    the start's end error to the divergence bound (``plant.max_speed``): a mode that grows by
+    rho^N cannot take an error of size a to max_speed when a rho^N < max_speed. That is the
+    only tie rule; it needs no threshold of its own.
+    """
+    where = "" if not s.event else f" (on {len(s.event) + 1} plants: before and after each event)"
     if start["diverged_at_step"] is not None:
         return "unstable", (
-            f"start transient: the loop diverges on the nominal arm at step "
-            f"{start['diverged_at_step']} (peak speed {start['peak_speed']:.3g} rad/s)"
+            f"start transient: the loop diverges at step {start['diverged_at_step']} "
+            f"(peak speed {start['peak_speed']:.3g} rad/s)"
         )
-    call, why = lin.linear_call(linear)
     r = linear["radius"]
-    unsettled = max(start["end_error"]) > START_SETTLED
     settle = (
         f"an error of {max(start['end_error']):.3g} rad remains after {start['duration_s']:g} s"
     )
-    if call is False:
-        return "unstable", why
-    if unsettled and call is None and r > 1.0 + linear["margin"]:
-        return "unstable", (
-            f"start transient: {settle}, and the linear model (radius {r:.6f}) "
-            "has no stable mode to bring it back"
-        )
-    if unsettled:
+    if max(start["end_error"]) > START_SETTLED:
+        if r > 1.0 and not linear["w2_below_b"]:
+            return "unstable", (
+                f"start transient: {settle}, and the linear model (radius {r:.6f}) "
+                "has no stable mode to bring it back"
+            )
         return "unknown", f"start transient: {settle}, outside the linear model's reach"
-    if call:
-        return "stable", f"{why}, and the start settles"
-    return "unknown", why
+    if r < 1.0:
+        return "stable", f"linear model: spectral radius {r:.6f} < 1{where}, and the start settles"
+    growth = linear["span"] * math.log(r)
+    a0 = max(max(start["end_speed_error"]), 1e-300)
+    reach = math.log(s.plant.max_speed / a0)
+    if growth < reach:
+        return "stable", (
+            f"linear model: spectral radius {r:.6f}{where}, a growth of e^{growth:.3g} over the "
+            f"run, too slow to take the start's speed error {a0:.3g} rad/s to "
+            f"{s.plant.max_speed:g} rad/s before the run ends"
+        )
+    limited = all(math.isfinite(v) for v in s.plant.torque_limit)
+    if linear["w2_below_b"] and linear["alternating"] and limited:
+        return "stable", (
+            f"linear model: spectral radius {r:.6f}{where}, from modes that alternate in sign "
+            "every period only (w'2 below b: the bias weight over-correcting), which the "
+            "torque limits clip to a bounded chatter, and the start settles"
+        )
+    if linear["w2_below_b"]:
+        return "unknown", (
+            f"linear model: spectral radius {r:.6f} > 1{where}, with w'2 below b on a joint: "
+            "the growing mode is the bias weight over-correcting, and not a sign alternation "
+            "that the torque limits would clip"
+        )
+    return "unstable", f"linear model: spectral radius {r:.6f} > 1{where}"
+
+
+def predicted_error(
+    s: scn.Scenario, ps: list[Piece], ks: np.ndarray, linear: dict, var_q, stop=None
+):
+    """The RMS error per joint (rad) the linear model predicts over the evaluation window, and
+    the window it covered: the model at the slope end with the smaller radius, driven by the
+    reference for at most PREDICT_STEPS steps from LEAD_S before the window, plus the
+    measurement errors' stationary share."""
+    from .arms.linearize import free_next
+    from .run.metrics import evaluation_window
+
+    n, T = s.n_joints, s.control.period
+    w0, w1, _ = evaluation_window(s)
+    k_first = int(round(min(START_S, s.duration) / T))
+    k0 = max(k_first, int(round((w0 - LEAD_S) / T)))
+    k1 = min(s.steps, int(round(w1 / T)), k0 + PREDICT_STEPS)
+    kw = max(int(round(w0 / T)), k0)
+    if k1 <= kw + 1:
+        return None, None
+    steps = np.arange(k0, k1 + 1)
+    q, dq, _ = s.reference_at(steps * T)
+    x = np.hstack([q, dq])
+    sub = int(round(T / s.plant.timestep))
+    which = np.array([_piece_of(ps, k * T) for k in steps[:-1]])
+    nxt = np.empty((len(steps) - 1, 2 * n))
+    for j, p in enumerate(ps):
+        idx = np.flatnonzero(which == j)
+        if idx.size:
+            nxt[idx] = free_next(p.full.model, p.full.layout, q[idx], dq[idx], sub)
+    r = nxt - x[1:]
+    slope = linear["slope"]
+    models = linear["models"][slope]
+    piece = np.searchsorted(ks, steps[:-1], side="right") - 1
+    piece = np.clip(piece, 0, len(ks) - 1)
+    d = s.disturbance
+    if d.kind == "step":
+        t = steps[:-1] * T
+        on = (t >= d.t0) & (t < d.t0 + d.duration)
+        tau = np.broadcast_to(np.array(d.torque, dtype=float), (n,))
+        for j in np.unique(piece[on]):
+            B = linear["maps"][j][1]
+            r[on & (piece == j)] += B @ tau
+    w = np.hstack([r, x[:-1], x[1:]])
+    maps = [(m["M"], m["F"]) for m in models]
+    _stopped(stop)
+    e1 = lin.forced_response(maps, piece, w, tick=lambda: _stopped(stop))[:, :n]
+    tail = e1[kw - k0 :]
+    mean_sq = (tail**2).mean(axis=0)
+    noise = _noise_share(s, models, var_q)
+    return [float(v) for v in np.sqrt(mean_sq + noise)], [kw * T, k1 * T]
+
+
+def _noise_share(s: scn.Scenario, models: list, var_q: np.ndarray) -> np.ndarray:
+    """The position error's stationary variance per joint from white measurement errors (the
+    sensor noise, and quantization and backlash as uniform errors), averaged over the samples."""
+    n = s.n_joints
+    sq, sv = s.sensor.noise_std
+    cov = np.diag(np.concatenate([sq * sq + var_q, np.full(n, sv * sv)]))
+    if not cov.any():
+        return np.zeros(n)
+    out = np.zeros(n)
+    for m in models:
+        M, N, N1 = m["M"], m["N"], m["N1"]
+        dz = M.shape[0]
+        # (z, nu)' = [[M, N], [0, 0]] (z, nu) + [[N1], [I]] nu'
+        Mz = np.zeros((dz + 2 * n, dz + 2 * n))
+        Mz[:dz, :dz], Mz[:dz, dz:] = M, N
+        Nz = np.vstack([N1, np.eye(2 * n)])
+        P = lin.stationary_covariance(Mz, Nz, cov)
+        out += np.diag(P)[:n]
+    return out / len(models)
+
+
+# ---------------------------------------------------------------------------- PD and PID
 
 
 def _pd(s: scn.Scenario) -> Verdict:
-    from .plants import make_plant
-
-    plant = make_plant(nominal(s))
+    ps = pieces(s)
+    ks = samples(s, ps)
     ctl = s.control
-    ks = np.linspace(0.0, s.duration, lin.SAMPLES)
     ki = np.array(ctl.ki) if ctl.kind == "pid" else np.zeros(s.n_joints)
     radii = [
         lin.spectral_radius(lin.pd_loop(A, B, np.array(ctl.kp), np.array(ctl.kd), ki, ctl.period))
-        for A, B in lin.linearizations(s, plant.model, plant.layout, ks)
+        for A, B in linearize(s, ps, ks)
     ]
     lo, hi = float(min(radii)), float(max(radii))
     head = f"linearized arm under {ctl.kind.upper()} and the hold: spectral radius"
+    if s.chain is not None and not s.chain.is_ideal():
+        return Verdict(
+            "unknown",
+            f"{head} {hi:.6f} on the ideal chain; the signal chain is modelled for the "
+            "neural loop only",
+            ctl.kind,
+            radius=hi,
+        )
     if hi < 1.0:
         return Verdict("stable", f"{head} {hi:.8f} < 1 along the reference", ctl.kind, radius=hi)
     if lo > 1.0:
@@ -178,9 +435,13 @@ def _pd(s: scn.Scenario) -> Verdict:
     )
 
 
-def format_verdict(s: scn.Scenario, v: Verdict, joint_names: tuple[str, ...]) -> str:
-    """``ioc-mujoco check``'s report: the verdict and its reason first, then the figures."""
-    lines = [f"scenario {s.name} ({v.kind}): {v.verdict.upper()}: {v.reason}"]
+def format_verdict(
+    s: scn.Scenario, v: Verdict, joint_names: tuple[str, ...], measured: list | None = None
+) -> str:
+    """``ioc-mujoco check``'s report: the verdict and its reason first, then the figures;
+    ``measured``: a log's RMS errors (rad per joint), beside the predicted ones."""
+    on = "the nominal arm" if v.plant == "nominal" else "the scenario's plant"
+    lines = [f"scenario {s.name} ({v.kind}, on {on}): {v.verdict.upper()}: {v.reason}"]
     for d in v.joints:
         lo, hi = d["ratio"]
         lines.append(
@@ -191,12 +452,31 @@ def format_verdict(s: scn.Scenario, v: Verdict, joint_names: tuple[str, ...]) ->
     if v.start:
         st = v.start
         lines.append(
-            f"  start ({st['duration_s']:g} s on the nominal arm): peak speed "
-            f"{st['peak_speed']:.3g} rad/s"
+            f"  start (its first {st['duration_s']:g} s): peak speed {st['peak_speed']:.3g} rad/s"
             + (
                 f", largest error at its end {max(st['end_error']):.3g} rad"
                 if "end_error" in st
                 else ""
             )
+        )
+    if v.linear.get("saturating"):
+        lines.append(
+            "  left to the start run (saturations the linear model does not hold): "
+            + ", ".join(v.linear["saturating"])
+        )
+    if v.predicted_rms is not None:
+        w0, w1 = v.linear["window_s"]
+        lines.append(f"  predicted RMS error over [{w0:g}, {w1:g}] s:")
+        for i, p in enumerate(v.predicted_rms):
+            got = "" if measured is None else f", measured {1e3 * measured[i]:.4g} mrad"
+            ratio = "" if measured is None or p <= 0 else f" (x{measured[i] / p:.2f})"
+            lines.append(f"    {joint_names[i]}: {1e3 * p:.4g} mrad{got}{ratio}")
+    elif measured is not None:
+        lines.append(
+            "  measured RMS error: "
+            + ", ".join(
+                f"{j} {1e3 * m:.4g} mrad" for j, m in zip(joint_names, measured, strict=True)
+            )
+            + " (no prediction: the verdict is not stable)"
         )
     return "\n".join(lines)

@@ -93,3 +93,34 @@ def maps_along(
         B = (diff[k, 2 * n :] / (2 * du)).T
         maps.append((A, B))
     return maps
+
+
+def free_next(
+    model: mujoco.MjModel,
+    lay: ArmLayout,
+    q: np.ndarray,
+    dq: np.ndarray,
+    substeps: int,
+    d: mujoco.MjData | None = None,
+) -> np.ndarray:
+    """Where the arm goes over one period from each row of (q, dq) with no torque: [q, dq] at
+    the period's end, (rows, 2n), every row stepped in one rollout (as ``maps_along``'s)."""
+    d = mujoco.MjData(model) if d is None else d
+    qadr, dadr = list(lay.qpos_adr), list(lay.dof_adr)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    oq, ov = _state_offsets(model, d)
+    mujoco.mj_resetData(model, d)
+    d.qpos[:] = home_qpos(model)[0]
+    rest = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d, rest, spec)
+    states = np.tile(rest, (len(q), 1))
+    states[:, [oq + a for a in qadr]] = q
+    states[:, [ov + a for a in dadr]] = dq
+    control = np.zeros((len(q), 1, model.nu))
+    # grippers and other actuators no controller drives hold their stated ctrl, as in a run
+    control[:, 0, list(lay.passive_actuator_ids)] = list(lay.passive_ctrl)
+    out, _ = rollout.rollout(
+        model, d, states, control, nstep=substeps, initial_warmstart=np.zeros((1, model.nv))
+    )
+    end = out[:, -1, :]
+    return np.concatenate([end[:, [oq + a for a in qadr]], end[:, [ov + a for a in dadr]]], axis=1)

@@ -41,10 +41,6 @@ from ..scenario import Scenario
 SAMPLES = 24  # poses along the reference where the arm is linearized
 START_S = 1.0  # the start transient's span: the linear model covers the run after it
 PIECE = 20_000  # steps of the reference at a time, for the EKF's gains
-# A mode that grows or decays by less than e^CLOSE over the run after the start is too close
-# to 1 to call: whether it diverges depends on its amplitude, which the model does not know.
-CLOSE = 3.0
-FLIP_ANGLE = 2.0 * np.pi / 3.0  # a mode turning by more than this per step flips its sign
 
 
 def ekf_gain_path(
@@ -168,21 +164,11 @@ def linearizations(s: Scenario, model, lay, times: np.ndarray) -> list:
     return maps_along(model, lay, q, dq, int(round(s.control.period / s.plant.timestep)))
 
 
-def linear_part(s: Scenario, model, lay, fast=None) -> dict:
-    """The linear model's figures for the neural loop on the arm ``model`` (its ``lay``out).
-
-    The radius is the worst over the run (the arm linearized at SAMPLES poses of the
-    reference after the start, each with the EKF gains of that step) for two slopes of the
-    sigmoid terms: s = 0 (nothing learned) and s = 1 (the local slope learned). Where the
-    sigmoid weights settle lies between; the loop is called stable when either end is.
-    ``radius`` is the smaller of the two. Per joint: x, b/w'2, the EKF gains' range and resets.
-    ``fast``: the compiled EKF recursion (``ekf_gain_path``).
-    """
-    idf, ctl = s.identifier, s.control
-    T, n, steps = ctl.period, s.n_joints, s.steps
-    ks = np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
-    # the gains at the samples, the reference taken a piece at a time: memory stays constant
-    # whatever the duration
+def ekf_gains(s: Scenario, ks: np.ndarray, fast=None) -> tuple[np.ndarray, np.ndarray]:
+    """The EKF's gains lam (2 neurons, n joints, len(ks)) at the steps ``ks`` and each neuron's
+    trace resets over the run (2, n), the reference taken a piece at a time: memory stays
+    constant whatever the duration. ``fast``: the compiled recursion (``ekf_gain_path``)."""
+    idf, T, n, steps = s.identifier, s.control.period, s.n_joints, s.steps
     lam = np.empty((2, n, len(ks)))
     resets = np.zeros((2, n), dtype=int)
     states = [[None, None] for _ in range(n)]
@@ -209,23 +195,57 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
                 )
                 lam[j, i, here] = got[ks[here] - lo]
                 resets[j, i] += count
+    return lam, resets
+
+
+def linear_part(
+    s: Scenario, ks: np.ndarray, maps: list, fast=None, sense=None, actuate=None
+) -> dict:
+    """The linear model's figures for the neural loop, the arm's (A, B) ``maps`` at the steps
+    ``ks`` and the chain's blocks (``sense_blocks``, ``actuate_blocks``; None: ideal).
+
+    The radius is the worst over the samples (each with the EKF gains of its step) for two
+    slopes of the sigmoid terms: s = 0 (nothing learned) and s = 1 (the local slope learned).
+    Where the sigmoid weights settle lies between; the loop is called stable when either end
+    is: ``radius`` is the smaller of the two, ``slope`` its end, ``models`` each sample's
+    ``neural_map`` at both ends. Per joint: x, b/w'2, the EKF gains' range and resets.
+    ``fast``: the compiled EKF recursion (``ekf_gain_path``).
+    """
+    idf, ctl = s.identifier, s.control
+    T, n, steps = ctl.period, s.n_joints, s.steps
+    lam, resets = ekf_gains(s, ks, fast)
     w = np.array(idf.w_fixed)
     bars = [pbar(np.array(P), np.array(K)) for P, K in zip(ctl.P, ctl.K, strict=True)]
     b12 = np.array([b[0, 1] for b in bars])
     b22 = np.array([b[1, 1] for b in bars])
     gain = LAW_GAINS[ctl.law]
-    radii = {0.0: [], 1.0: []}
-    gains, flip = [], True
-    for m, (A, B) in enumerate(linearizations(s, model, lay, ks * T)):
-        for slope, out in radii.items():
+    models: dict = {0.0: [], 1.0: []}
+    radii: dict = {0.0: [], 1.0: []}
+    gains, alternating = [], True
+    for m, (A, B) in enumerate(maps):
+        for slope in models:
             sl = np.full(n, slope)
-            M = neural_loop(
-                A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, m], lam[1, :, m], sl, sl
+            got = neural_map(
+                A,
+                B,
+                T,
+                w[:, 0],
+                w[:, 1],
+                b12,
+                b22,
+                gain,
+                lam[0, :, m],
+                lam[1, :, m],
+                sl,
+                sl,
+                sense,
+                actuate,
             )
-            ev = np.linalg.eigvals(M)
-            out.append(float(np.max(np.abs(ev))))
-            if slope == 1.0:  # is every growing mode a step-to-step sign flip?
-                flip &= bool(np.all(np.abs(np.angle(ev[np.abs(ev) > 1.0])) > FLIP_ANGLE))
+            models[slope].append(got)
+            ev = np.linalg.eigvals(got["M"])
+            radii[slope].append(float(np.max(np.abs(ev))))
+            if slope == 1.0:
+                alternating &= alternates(ev)
         gains.append(np.diag(B[n:]))
     gains = np.array(gains)
     joints = [
@@ -239,44 +259,226 @@ def linear_part(s: Scenario, model, lay, fast=None) -> dict:
         for i in range(n)
     ]
     worst = {slope: float(max(r)) for slope, r in radii.items()}
-    span = max(steps - min(steps, int(round(START_S / T))), 1)
+    slope = min(worst, key=worst.get)
     return {
-        "margin": float(np.expm1(CLOSE / span)),
-        "radius": min(worst.values()),
+        "span": max(steps - min(steps, int(round(START_S / T))), 1),
+        "radius": worst[slope],
         "radius_unlearned": worst[0.0],
         "radius_learned": worst[1.0],
+        "slope": slope,
         "joints": joints,
         "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints),
-        "flip_only": flip,
+        "alternating": alternating,
+        "models": models,
+        "maps": maps,
     }
 
 
-def linear_call(lin: dict) -> tuple[bool | None, str]:
-    """The linear model's own call: True stable, False unstable, None (and why) not covered.
+def alternates(ev: np.ndarray) -> bool:
+    """Whether every growing mode among the eigenvalues ``ev`` is real and negative: a
+    sequence whose sign alternates from one period to the next (period 2)."""
+    big = ev[np.abs(ev) > 1.0]
+    return bool(np.all((big.real < 0.0) & (np.abs(big.imag) <= 1e-9 * np.abs(big))))
 
-    Where some joint has w'2 below b, the bias loop's model is not reliable above 1: it
-    calls loops that track unstable (docs/stability.md). There, when every growing mode at the
-    learned slope is a step-to-step sign flip (the bias weight over-correcting (b - w'2) u),
-    the grids show no divergence: the flip either does not arise or the torque limit holds it
-    to a chatter of +-limit, which moves the joint by about b limit T per step. That is called
-    stable; any other growing mode there is no call.
-    """
-    r, margin = lin["radius"], lin["margin"]
-    if r < 1.0 - margin:
+
+def sample_steps(s: Scenario) -> np.ndarray:
+    """SAMPLES steps from the start's end to the run's end, where the arm is linearized."""
+    T, steps = s.control.period, s.steps
+    return np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
+
+
+def linear_call(lin: dict) -> tuple[bool | None, str]:
+    """The linear model's own call, without the start: True stable (radius below 1), False
+    unstable (above 1), None where w'2 lies below b on a joint and the radius is above 1 (the
+    bias weight over-correcting, which the torque limit, outside the model, may hold)."""
+    r = lin["radius"]
+    if r < 1.0:
         return True, f"linear model: spectral radius {r:.6f} < 1"
-    if r <= 1.0 + margin:
-        return None, (
-            f"linear model: spectral radius {r:.6f}, too close to 1 to call (its mode "
-            f"changes by less than e^{CLOSE:g} over the run)"
-        )
-    if lin["w2_below_b"] and lin["flip_only"]:
-        return True, (
-            f"linear model: w'2 below b, spectral radius {r:.6f} > 1 from step-to-step "
-            "sign flips only, which the torque limits bound"
-        )
     if lin["w2_below_b"]:
         return None, (
-            f"linear model: spectral radius {r:.6f} > 1, but w'2 lies below b on a "
-            "joint, where the model is not reliable"
+            f"linear model: spectral radius {r:.6f} > 1, with w'2 below b on a joint, "
+            "where the torque limit may hold the growing mode"
         )
     return False, f"linear model: spectral radius {r:.6f} > 1"
+
+
+# ------------------------------------------------------------- the plant that runs, and its chain
+#
+# The signal chain (run/chain.py) works once per control period, and each of its linear stages is
+# an exact discrete system: a velocity from the backward difference of the positions, its
+# first-order filter, a delay of d periods (d registers), the drive's gain and its first-order
+# lag. Each side is written as y = C s + D x, s' = A s + B x. Its nonlinear stages stay out of the
+# matrices: backlash and the encoder's quantization are bounded measurement errors (the play
+# operator's output lies within half the gap of its input, a count within one quantum), which
+# enter the predicted error; the torque rate limit and the DC motor's torque-speed limits are
+# saturations, like the torque limit, which only the start run exercises.
+
+
+def sense_blocks(n: int, T: float, velocity: int, alpha: float, delay: int):
+    """(A, B, C, D) of the sense side, from the true (q, dq) (2n) to what the controller reads
+    (2n). ``velocity``: 0 true, 1 backward difference, 2 filtered difference (gain ``alpha`` per
+    period); ``delay``: the measurement's age in periods (``run/chain.ChainState.sense``)."""
+    eye, zero = np.eye(n), np.zeros((n, n))
+    # the undelayed reading r = Cr s0 + Dr x, and the states s0 before the delay line
+    if velocity == 0:
+        A0, B0 = np.zeros((0, 0)), np.zeros((0, 2 * n))
+        Cr, Dr = np.zeros((2 * n, 0)), np.eye(2 * n)
+    elif velocity == 1:  # s0 = the last position read
+        A0, B0 = zero.copy(), np.hstack([eye, zero])
+        Cr = np.vstack([zero, -eye / T])
+        Dr = np.block([[eye, zero], [eye / T, zero]])
+    else:  # s0 = (the last position read, the filter's output)
+        A0 = np.block([[zero, zero], [-alpha * eye / T, (1 - alpha) * eye]])
+        B0 = np.block([[eye, zero], [alpha * eye / T, zero]])
+        Cr = np.block([[zero, zero], [-alpha * eye / T, (1 - alpha) * eye]])
+        Dr = np.block([[eye, zero], [alpha * eye / T, zero]])
+    if delay == 0:
+        return A0, B0, Cr, Dr
+    m0, k = A0.shape[0], 2 * n
+    size = m0 + k * delay
+    A, B = np.zeros((size, size)), np.zeros((size, 2 * n))
+    A[:m0, :m0], B[:m0] = A0, B0
+    A[m0 : m0 + k, :m0], B[m0 : m0 + k] = Cr, Dr  # the newest register takes this reading
+    for j in range(1, delay):  # and each older one the register before it
+        A[m0 + j * k : m0 + (j + 1) * k, m0 + (j - 1) * k : m0 + j * k] = np.eye(k)
+    C = np.zeros((k, size))
+    C[:, m0 + (delay - 1) * k :] = np.eye(k)  # what is read: the reading ``delay`` periods old
+    return A, B, C, np.zeros((k, 2 * n))
+
+
+def actuate_blocks(gain: np.ndarray, delay: int, beta: np.ndarray | None):
+    """(A, B, C, D) of the actuation side, from the command (n) to the torque at the joints (n):
+    the drive's gain, ``delay`` periods, the first-order drive (gain ``beta`` per period; None:
+    none) (``run/chain.ChainState.actuate``)."""
+    n = len(gain)
+    G = np.diag(gain)
+    A, B = np.zeros((n * delay, n * delay)), np.zeros((n * delay, n))
+    if delay:
+        B[:n] = G
+        for j in range(1, delay):
+            A[j * n : (j + 1) * n, (j - 1) * n : j * n] = np.eye(n)
+        C, D = np.zeros((n, n * delay)), np.zeros((n, n))
+        C[:, (delay - 1) * n :] = np.eye(n)
+    else:
+        C, D = np.zeros((n, 0)), G
+    if beta is None:
+        return A, B, C, D
+    # the drive y' = y + beta (x - y) applies y': one more state, a feedthrough of beta
+    b = np.diag(beta)
+    m = A.shape[0]
+    A2 = np.zeros((m + n, m + n))
+    A2[:m, :m] = A
+    A2[m:, :m], A2[m:, m:] = b @ C, np.eye(n) - b
+    B2 = np.vstack([B, b @ D])
+    C2 = np.hstack([b @ C, np.eye(n) - b])
+    return A2, B2, C2, b @ D
+
+
+def neural_map(
+    A: np.ndarray,
+    B: np.ndarray,
+    T: float,
+    w1: np.ndarray,
+    w2: np.ndarray,
+    b12: np.ndarray,
+    b22: np.ndarray,
+    gain: float,
+    lam1: np.ndarray,
+    lam2: np.ndarray,
+    s1: np.ndarray,
+    s2: np.ndarray,
+    sense=None,
+    actuate=None,
+) -> dict:
+    """The neural loop's step around the reference, chain included:
+    z' = M z + F w + N nu + N1 nu', u = U (z, w, nu).
+
+    z = (e, s, t, d2, d1): the arm's true error e = (q - q_ref, dq - dq_ref) (2n), the sense
+    side's states s and the actuation side's t (``sense_blocks``, ``actuate_blocks``; None:
+    ideal), d2, d1 as in ``neural_loop``. w = (r, x_ref, x_ref') (6n) is what drives it: r the
+    arm's one-step defect on the reference (where the arm, untorqued, goes from x_ref_k, minus
+    x_ref_{k+1}, plus B times any external torque), x_ref and x_ref' the reference's states at k
+    and k+1. nu, nu' (2n each): a measurement error on the true state as the sense side takes it
+    in, at k and k+1. The identifier and the law see only what the sense side reads, and the arm
+    only the torque the actuation side gives. Without a chain, at w = 0 and nu = 0, M is
+    ``neural_loop``'s. Returns M, F, N, N1, U and the state's ``sizes`` (e, s, t, d2, d1).
+    """
+    n = len(w2)
+    sense = sense or (np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((2 * n, 0)), np.eye(2 * n))
+    actuate = actuate or (np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n))
+    As, Bs, Cs, Ds = sense
+    Aa, Ba, Ca, Da = actuate
+    ns, na = As.shape[0], Aa.shape[0]
+    # e, s, t, d2, d1 | r, x_ref, x_ref' | nu, nu'
+    sizes = [2 * n, ns, na, n, n, 2 * n, 2 * n, 2 * n, 2 * n, 2 * n]
+    cuts = np.cumsum([0, *sizes])
+    eye = np.eye(int(cuts[-1]))
+    E, S, Tt, D2, D1, R, XR, XR1, NU, NU1 = (
+        eye[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)
+    )
+    col = lambda v: v[:, None]  # noqa: E731 - per-joint numbers scale rows
+    x = XR + E  # the true state
+    y = Cs @ S + Ds @ (x + NU)  # what the controller reads
+    qm, vm = y[:n], y[n:]
+    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
+    # eq. (38): u = -G [Pbar12 (f1 - q_ref') + Pbar22 (f2 - dq_ref')], f1 = q + T dq - d1,
+    # f2 = dq - d2, all of what is read
+    u = -col(G * b12) * (qm + T * vm - D1 - XR1[:n]) - col(G * b22) * (vm - D2 - XR1[n:])
+    torque = Ca @ Tt + Da @ u
+    e_next = A @ E + B @ torque + R
+    s_next = As @ S + Bs @ (x + NU)
+    t_next = Aa @ Tt + Ba @ u
+    y_next = Cs @ s_next + Ds @ (XR1 + e_next + NU1)
+    dq_, dv = y_next[:n] - qm, y_next[n:] - vm
+    eps = dq_ - T * vm
+    d2n = col(1 - lam2) * D2 + col(1 - s2 - lam2) * dv + col(lam2 * w2) * u
+    d1n = col(1 - lam1) * D1 + col((1 - s1) * T) * vm + col(1 - s1 - lam1) * eps + col(T - w1) * dv
+    full = np.vstack([e_next, s_next, t_next, d2n, d1n])
+    dz, dw = int(cuts[5]), int(cuts[8])
+    return {
+        "M": full[:, :dz],
+        "F": full[:, dz:dw],
+        "N": full[:, dw : dw + 2 * n],
+        "N1": full[:, dw + 2 * n :],
+        "U": u[:, :dw],
+        "U_nu": u[:, dw : dw + 2 * n],
+        "sizes": sizes[:5],
+    }
+
+
+def forced_response(
+    maps: list, pieces: np.ndarray, w: np.ndarray, z0: np.ndarray | None = None, tick=None
+) -> np.ndarray:
+    """z_k along z_{k+1} = M_j z_k + F_j w_k over the steps of ``w`` (steps x 6n), M_j, F_j =
+    ``maps[j]`` for the steps where ``pieces`` (one index per step) is j, from z0 (None: 0).
+    ``tick``: called every 1000 steps (a stop check)."""
+    dz = maps[0][0].shape[0]
+    fw = np.empty((len(w), dz))
+    for j in np.unique(pieces):  # the forcing of every step at once, a piece at a time
+        at = pieces == j
+        fw[at] = w[at] @ maps[j][1].T
+    z = np.zeros(dz) if z0 is None else np.array(z0, dtype=float)
+    out = np.empty((len(w), dz))
+    Ms = [M for M, _ in maps]
+    for k, j in enumerate(pieces.tolist()):
+        if tick is not None and k % 1000 == 0:
+            tick()
+        out[k] = z
+        z = Ms[j] @ z + fw[k]
+    return out
+
+
+def stationary_covariance(
+    M: np.ndarray, N: np.ndarray, cov: np.ndarray, iters: int = 60
+) -> np.ndarray:
+    """The stationary covariance of z' = M z + N v, v white with covariance ``cov``: the sum
+    of M^k N cov N' M'^k, by doubling (M's spectral radius below 1)."""
+    S = N @ cov @ N.T
+    P = M.copy()
+    for _ in range(iters):
+        S_next = S + P @ S @ P.T
+        P = P @ P
+        if np.allclose(S_next, S, rtol=1e-12, atol=0.0):
+            return S_next
+        S = S_next
+    return S

@@ -31,6 +31,7 @@ from .topics import (
 PROFILE = ""  # no well-known profile fits; the `scenario` metadata marks an ioc log
 SCENARIO_METADATA = "scenario"
 SUMMARY_METADATA = "summary"
+VERDICT_METADATA = "verdict"  # the run's stability verdict (verdict.Verdict.record), as JSON
 MODEL_ATTACHMENT = "model.xml"
 SIGNALS_TOPIC = "/controller/signals"
 ASSET_PREFIX = "asset/"  # the model's mesh and texture files, by the names its XML uses
@@ -77,9 +78,11 @@ class McapSink:
         signals: list[tuple[str, int]] | None = None,
         neural: bool = True,
         chain: bool = False,
+        verdict: dict | None = None,
     ):
         self.path = Path(path)
         self.neural = neural
+        self.verdict = verdict  # the run's stability verdict, known before its first step
         self.chain = chain  # a signal chain: what was measured and the applied torque
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # written as run.mcap.partial, renamed by close(): the name appears once it is whole
@@ -171,6 +174,8 @@ class McapSink:
                 **versions(),
             },
         )
+        if self.verdict is not None:  # at the start: a torn log keeps it too
+            self.w.add_metadata(VERDICT_METADATA, {"json": json.dumps(self.verdict)})
         self.w.add_attachment(MODEL_ATTACHMENT, "application/xml", model_xml.encode())
         for name, data in (assets or {}).items():  # meshes and textures the model reads
             self.w.add_attachment(ASSET_PREFIX + name, "application/octet-stream", data)
