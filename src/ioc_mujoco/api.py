@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import threading
 import uuid
@@ -484,8 +483,12 @@ def passive_parts(plant) -> dict:
 
 
 def write_summary(result: Result, out: Path) -> Path:
-    """DIR/summary.json, written under a temporary name and renamed."""
+    """DIR/summary.json, written under a temporary name and renamed; its ``files`` holds the
+    SHA-256 of each log the run wrote, read once the writers closed them, and its ``sha256``
+    seals the rest (``logs.digests``)."""
+    from .logs import digests
+
     out.mkdir(parents=True, exist_ok=True)
-    return outdir.write_text(
-        out / "summary.json", json.dumps(json_safe(result.summary), indent=2) + "\n"
-    )
+    files = digests.digests(out, digests.run_files(out))
+    text = digests.sealed({**json_safe(result.summary), digests.KEY: files})
+    return outdir.write_text(out / "summary.json", text)

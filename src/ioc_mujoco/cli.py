@@ -1,4 +1,5 @@
-"""The ``ioc-mujoco`` command: run, replay, plot, sweep, table, check, tune, study and bench.
+"""The ``ioc-mujoco`` command: run, replay, plot, sweep, table, check, tune, study, margins,
+bench and verify.
 
 Exit codes: 0 success; 2 bad input (one line on stderr; ``--debug`` shows the traceback);
 3 the run diverged; 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -301,10 +302,27 @@ def _warn_recovered(log, states: int, last_step: int) -> None:
         )
 
 
+def _warn_digest(path: Path) -> None:
+    """One line if the file differs from the digest recorded beside it; the command goes on
+    (a damaged log may still be partly readable, and its reader says what it recovers)."""
+    from .logs.digests import mismatch
+
+    if not path.is_file():
+        return  # the reader's own error names it
+    problem = mismatch(path)
+    if problem:
+        print(
+            f"ioc-mujoco: warning: {path}: not the file its run wrote ({problem}); "
+            f"going on (ioc-mujoco verify {path.parent})",
+            file=sys.stderr,
+        )
+
+
 def cmd_replay(args) -> int:
     from .tools.replay import replay
 
     path = Path(args.log)
+    _warn_digest(path)
     rrd = Path(args.rrd) if args.rrd else None
     if rrd is None and not args.spawn and not args.connect:
         rrd = path.with_name(path.stem + "-replay.rrd")
@@ -321,6 +339,7 @@ def cmd_plot(args) -> int:
     from .tools.plot import plot_log
 
     path = Path(args.log)
+    _warn_digest(path)
     log = require_topics(
         read_log_thinned(path)
     )  # a figure needs no more than 200,000 states of a long run
@@ -400,6 +419,12 @@ def cmd_tune(args) -> int:
         per_joint=args.per_joint,
         bandwidth=args.bandwidth,
     )
+
+
+def cmd_verify(args) -> int:
+    from .tools.verify import main_verify
+
+    return main_verify(args)
 
 
 def cmd_study(args) -> int:
@@ -773,6 +798,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--arms", type=int, default=64, help="arms of --vector (default 64)")
     bench.set_defaults(func=cmd_bench)
+
+    ver = sub.add_parser(
+        "verify",
+        help="check a run, sweep or study folder: digests, MCAP CRCs, rerun rrd verify",
+        description="Check every file of a run, sweep, study or tune folder (and of the run "
+        "folders inside it) against the SHA-256 its summary.json or manifest.json records, "
+        "every MCAP log by its CRCs, and every .rrd with 'rerun rrd verify' where Rerun is "
+        "installed; one line per file, then a summary line.",
+        epilog="exit codes: 0 every file ok; 1 a file is wrong (damaged, altered, missing or "
+        "unfinished); 2 bad input (no such folder, not a folder ioc-mujoco wrote)",
+    )
+    ver.add_argument("dir", metavar="DIR", help="a run, sweep, study or tune folder")
+    ver.set_defaults(func=cmd_verify)
     for command in sub.choices.values():  # --debug after the command too
         command.add_argument(
             "--debug",

@@ -28,7 +28,12 @@ import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.stream_reader import (
+    CRCValidationError,
+    StreamReader,
+    breakup_chunk,
+    get_chunk_data_stream,
+)
 from mcap.writer import RecordBuilder
 
 from ..errors import LogError
@@ -458,6 +463,40 @@ def read_log_thinned(path: str | Path, max_rows: int = 200_000) -> RunLog:
     steps = np.concatenate([p[0] for p in parts])
     arrays = {k: np.concatenate([p[1][k] for p in parts]) for k in parts[0][1]}
     return dataclasses.replace(last, steps=steps, arrays=arrays, counts=kept)
+
+
+class _CrcScan(_Scan):
+    """A _Scan that checks every chunk's CRC and keeps no message: a file's integrity in
+    constant memory, whatever its size."""
+
+    def _feed(self, record) -> bool:
+        if isinstance(record, Chunk):
+            get_chunk_data_stream(record, validate_crc=True)  # raises CRCValidationError
+            return True
+        if isinstance(record, Message):
+            return True
+        return super()._feed(record)
+
+
+def check_log(path: str | Path) -> str | None:
+    """What is wrong with an MCAP file by its own CRCs (those ``read_log`` checks), or None.
+
+    The file is read once, piece by piece. A damage that ``read_log`` recovers from (a torn
+    file, a chunk or the summary section failing its CRC) is returned as its ``problem``; one
+    it refuses (bad magic bytes, a metadata map, an attachment or the data section failing its
+    CRC) as the LogError's message.
+    """
+    path = Path(path)
+    try:
+        _check_file(path)
+        scan = _CrcScan()
+        for _ in scan.records(path):
+            pass
+    except LogError as exc:
+        return str(exc).removeprefix(f"{path}: ")
+    if not scan.complete:
+        return scan.problem or "truncated: the file ends before its footer"
+    return None
 
 
 def log_header(path: str | Path) -> dict:

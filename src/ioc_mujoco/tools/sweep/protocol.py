@@ -3,7 +3,8 @@ summary metric; a failing or diverging run is recorded as such and never stops t
 are appended to ``DIR/partial.jsonl`` as runs finish, so a sweep is resumable: ``--resume``
 skips the runs already done (a second sweep into a folder that holds one is refused without
 it). At the end results.csv is written in spec order (timings go to ``timings.csv``), so the
-same spec gives the same results.csv whatever the executor or the order of completion."""
+same spec gives the same results.csv whatever the executor or the order of completion; last,
+``DIR/manifest.json`` records the SHA-256 of every file of the sweep (``logs.digests``)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from ...logs import outdir
+from ...logs import digests, outdir
 from .executors import execute
 from .report import plot_results, write_results
 from .runs import check_runs
@@ -40,10 +41,14 @@ def sweep(
     check_runs(spec_path, runs)
     out = Path(out)
     with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT):
-        return _sweep(spec_path, spec, runs, out, executor, workers, logs, progress)
+        digests.drop_manifest(out)  # stale once the sweep goes on; written again at its end
+        results = _sweep(spec_path, spec, runs, out, executor, workers, logs, progress)
+        digests.write_manifest(out)
+        return results
 
 
 SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs")
+SWEEP_FILES += (digests.MANIFEST,)
 SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
 
 

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from ... import api
 from ...errors import UserError
-from ...logs import outdir
+from ...logs import digests, outdir
 from ...run.metrics import evaluation_window
 from ...scenario.kinds import KINDS as BUILTIN
 from .. import plant_sets
@@ -290,11 +290,15 @@ def finished(study) -> int:
 @contextmanager
 def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Iterator[None]:
     """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); a folder that already
-    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first)."""
-    names = [JOURNAL, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
+    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first).
+    When the body ends without an error, ``manifest.json`` records the SHA-256 of every file
+    of the folder (``logs.digests``); until then the folder has none."""
+    names = [JOURNAL, digests.MANIFEST, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
     flags = "--resume to go on with it, --overwrite to start again"
     with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags):
+        digests.drop_manifest(out)  # stale once the search goes on
         yield
+        digests.write_manifest(out)
 
 
 def check_kinds(kinds: list[str]) -> None:
