@@ -12,7 +12,19 @@ import pytest
 from ioc_mujoco import cli
 
 CLI = [sys.executable, "-m", "ioc_mujoco"]
-COMMANDS = ("run", "replay", "plot", "sweep", "table", "check", "tune", "study", "margins", "bench")
+COMMANDS = (
+    "run",
+    "replay",
+    "plot",
+    "sweep",
+    "table",
+    "check",
+    "tune",
+    "study",
+    "margins",
+    "bench",
+    "verify",
+)
 
 
 def _commands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:

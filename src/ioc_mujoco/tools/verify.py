@@ -82,8 +82,14 @@ def rrd_problem(path: Path, rerun: str) -> str | None:
         return None
     said = [ANSI.sub("", ln).strip() for ln in (done.stderr + "\n" + done.stdout).splitlines()]
     said = [ln for ln in said if ln and not ln.startswith("Error: Verification failed")]
-    why = said[0] if said else f"exit code {done.returncode}"
-    return "rerun rrd verify: " + why.replace(f'"{path}": ', "")
+    if not said:
+        return f"rerun rrd verify: exit code {done.returncode}"
+    why = said[0].removeprefix("Error: ").replace(f'"{path}"', "").replace(" -- skipping", "")
+    kept: list[str] = []  # Rerun repeats a cause at each level of its chain: once each here
+    for part in why.split(": "):
+        if part.strip() and part.strip() not in kept:
+            kept.append(part.strip())
+    return "rerun rrd verify: " + ": ".join(kept)
 
 
 def run_folders(folder: Path) -> list[Path]:
