@@ -2,7 +2,9 @@
 an untouched run, sweep or study folder verifies, and replay and plot warn of a log that is not
 the one its run wrote."""
 
+import hashlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -51,6 +53,28 @@ def test_a_run_records_its_logs_digests_and_seals_its_summary(run_dir):
         assert (entry["sha256"], entry["bytes"]) == digests.sha256(run_dir / name)
     assert list(summary)[-1] == "sha256" and digests.seal_holds(summary) is True
     assert digests.seal_holds({**summary, "steps": summary["steps"] + 1}) is False
+
+
+def test_a_run_digests_the_files_it_wrote_and_no_other(tmp_path):
+    (tmp_path / "notes.txt").write_text("the user's, there before the run\n")
+    before = {p.name for p in tmp_path.iterdir()}
+    for name in (
+        "run.mcap",
+        "run.rrd",
+        "view.rbl",
+        "extra.bin",
+        "summary.json",
+        "run.mcap.partial",
+    ):
+        (tmp_path / name).write_bytes(name.encode())
+    (tmp_path / ".lock").write_text("1\n")
+    assert digests.run_files(tmp_path, before) == ["extra.bin", "run.mcap", "run.rrd", "view.rbl"]
+    assert digests.run_files(tmp_path) == ["run.mcap", "run.rrd", "view.rbl"]
+    big = os.urandom(5 * digests.PIECE // 2)  # read in three pieces, the last a half
+    (tmp_path / "extra.bin").write_bytes(big)
+    assert digests.digests(tmp_path, ["extra.bin"]) == {
+        "extra.bin": {"sha256": hashlib.sha256(big).hexdigest(), "bytes": len(big)}
+    }
 
 
 def test_an_untouched_run_verifies(run_dir, capsys):

@@ -203,8 +203,10 @@ def _run(plan: RunPlan) -> Result:
     """The run of ``simulate`` once its folder is claimed: sinks, engine, summary."""
     s, plant, controller, logs = plan.s, plan.plant, plan.controller, plan.logs
     layout = plan.layout
+    before: set[str] = set()  # the folder's files before the run: the rest are its own
     if logs.out is not None:
         check_disk(s, logs.out, logs.mcap, logs.rrd, logs.mcap_rate, logs.rrd_rate)
+        before = {p.name for p in logs.out.iterdir()}
     sinks = open_sinks(s, plant, logs, layout, plan.signals)
     workers = []
     running, keeper = RunningSummary(s), Keeper(plan.every)
@@ -269,7 +271,7 @@ def _run(plan: RunPlan) -> Result:
         if closing and failure is None:
             raise closing[0]
     if logs.out is not None:
-        write_summary(result, logs.out)
+        write_summary(result, logs.out, before)
     return result
 
 
@@ -482,13 +484,14 @@ def passive_parts(plant) -> dict:
     }
 
 
-def write_summary(result: Result, out: Path) -> Path:
+def write_summary(result: Result, out: Path, before: set[str] | None = None) -> Path:
     """DIR/summary.json, written under a temporary name and renamed; its ``files`` holds the
-    SHA-256 of each log the run wrote, read once the writers closed them, and its ``sha256``
+    SHA-256 of each file the run wrote (its logs, and any file not in ``before``, the names
+    the folder held when it began), read once the writers closed them, and its ``sha256``
     seals the rest (``logs.digests``)."""
     from .logs import digests
 
     out.mkdir(parents=True, exist_ok=True)
-    files = digests.digests(out, digests.run_files(out))
+    files = digests.digests(out, digests.run_files(out, before))
     text = digests.sealed({**json_safe(result.summary), digests.KEY: files})
     return outdir.write_text(out / "summary.json", text)

@@ -51,12 +51,17 @@ def digests(folder: Path, names: Iterable[str]) -> dict[str, dict]:
     return out
 
 
-def run_files(folder: Path) -> list[str]:
-    """The finished logs of a run folder: ``RUN_LOGS`` and any blueprint (``*.rbl``)."""
+def run_files(folder: Path, before: Iterable[str] | None = None) -> list[str]:
+    """The finished files a run wrote into its folder: its logs (``RUN_LOGS``, a blueprint
+    ``*.rbl``) and, given ``before`` (the names the folder held when the run began), every
+    other file that is new since; never summary.json, the lock or a ``.partial`` file."""
     folder = Path(folder)
     names = {n for n in RUN_LOGS if (folder / n).is_file()}
     names |= {p.name for p in folder.glob("*.rbl") if p.is_file()}
-    return sorted(names)
+    if before is not None:
+        old = set(before)
+        names |= {p.name for p in folder.iterdir() if p.is_file() and p.name not in old}
+    return sorted(n for n in names if n != SUMMARY and not skipped(n))
 
 
 def skipped(name: str) -> bool:

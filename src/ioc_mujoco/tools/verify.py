@@ -141,7 +141,7 @@ def check_folder(folder: Path, rerun: str | None, out: dict[Path, Checked]) -> N
             if rec.name and not rec.unreadable
             else f"{rec.name} is unreadable"
             if rec.name
-            else "no summary.json or manifest.json (its command did not finish)"
+            else "the folder has no summary.json or manifest.json (its command did not finish)"
         )
     files = rec.files or {}
     names = set(digests.folder_files(folder, rec.name or digests.MANIFEST)) | set(files)
@@ -154,7 +154,7 @@ def check_folder(folder: Path, rerun: str | None, out: dict[Path, Checked]) -> N
         if rec.files is None:
             c.absent = absent
         elif not isinstance(entry, dict):
-            c.absent = f"not in {rec.name}, written after it"
+            c.absent = f"not in {rec.name}: not written by its command"
         else:
             problem = digests.compare(c.path, entry, rec.name)
             if problem:
