@@ -226,3 +226,28 @@ def test_a_study_folder_verifies(tmp_path, capsys, monkeypatch):
     assert [ln for ln in lines if "WRONG" in ln] == [
         f"{out}/scenarios/tuned_pd.toml: WRONG: its SHA-256 differs from the one in manifest.json"
     ]
+
+
+def test_a_search_folder_has_a_manifest_only_once_its_command_ended(tmp_path, capsys):
+    """tune and study hold their folder through ``tuning.claimed``: the manifest is written when
+    the body ends, and removed when a resume begins, so a stopped resume leaves none."""
+    from ioc_mujoco.tools import tuning
+
+    out = tmp_path / "tune"
+    with tuning.claimed(out, resume=False, overwrite=False):
+        (out / tuning.JOURNAL).write_text("one\n")
+        assert not (out / "manifest.json").exists()
+    files = json.loads((out / "manifest.json").read_text())["files"]
+    assert files == {"journal.log": {"sha256": hashlib.sha256(b"one\n").hexdigest(), "bytes": 4}}
+    assert _verify(out, capsys)[0] == 0
+    with pytest.raises(KeyboardInterrupt), tuning.claimed(out, resume=True, overwrite=False):
+        assert not (out / "manifest.json").exists()
+        (out / tuning.JOURNAL).write_text("one\ntwo\n")
+        raise KeyboardInterrupt
+    assert not (out / "manifest.json").exists()
+    code, lines = _verify(out, capsys)
+    assert code == 0 and lines == [
+        f"{out}/journal.log: ok (no digest: the folder has no summary.json or manifest.json "
+        "(its command did not finish))",
+        f"verify {out} (tune): 1 file, all ok; 1 without a recorded digest",
+    ]

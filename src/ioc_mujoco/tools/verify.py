@@ -198,5 +198,6 @@ def main_verify(args) -> int:
     absent = sum(c.absent is not None and not c.wrong for c in checked)
     verdict = f"{wrong} wrong" if wrong else "all ok"
     note = f"; {absent} without a recorded digest" if absent else ""
-    print(f"verify {folder} ({kind}): {len(checked)} files, {verdict}{note}")
+    files = f"{len(checked)} file{'s' if len(checked) != 1 else ''}"
+    print(f"verify {folder} ({kind}): {files}, {verdict}{note}")
     return EXIT_WRONG if wrong else EXIT_OK
