@@ -1,7 +1,7 @@
 """SHA-256 digests of the files a command wrote, recorded where the command ends.
 
-A run records its logs' digests in ``summary.json`` under ``files``; a sweep, a study and a
-tune record theirs in ``manifest.json`` (same key), written last. Each entry is
+A run records the digests of the files it wrote in ``summary.json`` under ``files``; a sweep,
+a study and a tune record theirs in ``manifest.json`` (same key), written last. Each entry is
 ``{"sha256": HEX, "bytes": N}``, keyed by the file's path relative to the folder. Files are
 read in pieces of ``PIECE`` bytes, so a log of any size is digested in constant memory.
 
