@@ -494,7 +494,6 @@ def open_sinks(
                     rrd=rrd_path,
                     neural=neural,
                     chain=layout.has("measured"),
-                    verdict=verdict,
                 )
             )
     except BaseException:
