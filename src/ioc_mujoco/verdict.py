@@ -36,6 +36,9 @@ from . import scenario as scn
 from .control import stability as lin
 
 START_S = 1.0  # the start transient's run, at most this long
+# A start that has not settled by START_S runs again, up to this long: more of the run decides
+# between a loop that diverges, one that settles late and one that does not settle.
+START_LONG_S = 4.0
 # Coverage (docs/results/stability.md, "Random grids": set on grid seeds 1 and 2, checked on 3)
 START_SETTLED = 1.0  # rad: the start must have brought every joint's error below this by 1 s
 PREDICT_STEPS = 20_000  # the forced linear model runs at most this many steps (bounded cost)
@@ -97,14 +100,14 @@ def nominal(s: scn.Scenario, duration: float | None = None) -> scn.Scenario:
     )
 
 
-def start_run(s: scn.Scenario, stop=None) -> dict:
-    """The first second (at most) of the run itself: divergence, peak speed and each joint's
-    largest position and speed errors over its last quarter. A stop (``stop``, a ``StopFlag``
-    set by a signal, or Ctrl-C) raises KeyboardInterrupt: no verdict comes from a start cut
-    short."""
+def start_run(s: scn.Scenario, stop=None, span: float = START_S) -> dict:
+    """The first ``span`` seconds (at most) of the run itself: divergence, peak speed and each
+    joint's largest position and speed errors over its last quarter. A stop (``stop``, a
+    ``StopFlag`` set by a signal, or Ctrl-C) raises KeyboardInterrupt: no verdict comes from a
+    start cut short."""
     from .api import simulate
 
-    short = dataclasses.replace(s, duration=min(START_S, s.duration))
+    short = dataclasses.replace(s, duration=min(span, s.duration))
     res = simulate(short, mcap=False, rrd=False, keep="all", stop=stop)
     if res.interrupted:
         raise KeyboardInterrupt("the verdict's start run was interrupted")
@@ -252,6 +255,8 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
     linear["saturating"] = saturating
     _stopped(stop)
     start = start_run(s, stop)
+    if _unsettled(start) and s.duration > START_S:
+        start = start_run(s, stop, START_LONG_S)
     v = Verdict(
         "unknown",
         "",
@@ -266,6 +271,10 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
         v.predicted_rms, window = predicted_error(s, ps, ks, linear, var_q, stop)
         linear["window_s"] = window
     return v
+
+
+def _unsettled(start: dict) -> bool:
+    return start["diverged_at_step"] is None and max(start["end_error"]) > START_SETTLED
 
 
 def _stopped(stop) -> None:
@@ -292,7 +301,7 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
     settle = (
         f"an error of {max(start['end_error']):.3g} rad remains after {start['duration_s']:g} s"
     )
-    if max(start["end_error"]) > START_SETTLED:
+    if _unsettled(start):
         if r > 1.0 and not linear["w2_below_b"]:
             return "unstable", (
                 f"start transient: {settle}, and the linear model (radius {r:.6f}) "
