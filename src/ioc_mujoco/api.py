@@ -389,11 +389,11 @@ def diagnose(s: scn.Scenario, plant) -> list[dict]:
             }
             for i in range(s.n_joints)
         ]
-    from .verdict import chain_blocks
+    from .run.chain import linear_blocks
 
     ks = sample_steps(s)
     maps = linearizations(s, plant.model, plant.layout, ks * s.control.period)
-    sense, act, _, _ = chain_blocks(s, plant.torque_limit)
+    sense, act, _, _ = linear_blocks(s, plant.torque_limit)
     lin = linear_part(s, ks, maps, kernel.ekf_gain_path, sense, act)
     holds = linear_call(lin)[0]
     return [

@@ -212,35 +212,6 @@ def linearize(s: scn.Scenario, ps: list[Piece], ks: np.ndarray) -> list:
     return maps
 
 
-def chain_blocks(s: scn.Scenario, torque_limit) -> tuple:
-    """The chain's linear stages (``lin.sense_blocks``, ``lin.actuate_blocks``; None: ideal),
-    the measurement errors' variances per joint on the position, and the saturating stages'
-    names (what the linear model leaves to the start run)."""
-    n = s.n_joints
-    var_q = np.zeros(n)
-    if s.chain is None or s.chain.is_ideal():
-        return None, None, var_q, []
-    from .run.chain import chain_params
-
-    p = chain_params(s.chain, s.control.period, torque_limit)
-    sense = None
-    if p.velocity or p.sensor_delay:
-        sense = lin.sense_blocks(n, p.period, p.velocity, p.velocity_alpha, p.sensor_delay)
-    act = None
-    if p.gain is not None or p.command_delay or p.drive_beta is not None:
-        gain = np.array(p.gain if p.gain is not None else (1.0,) * n)
-        beta = None if p.drive_beta is None else np.array(p.drive_beta)
-        act = lin.actuate_blocks(gain, p.command_delay, beta)
-    # a count is within one quantum of the position, the play within half its gap: uniform
-    # errors of those widths
-    if p.quantum is not None:
-        var_q += np.array(p.quantum) ** 2 / 12.0
-    if p.play is not None:
-        var_q += np.array(p.play) ** 2 / 12.0
-    saturating = [name for name, on in (("torque rate", p.rate_step), ("motor", p.motor)) if on]
-    return sense, act, var_q, saturating
-
-
 # ---------------------------------------------------------------------------- the neural loop
 
 
@@ -250,7 +221,9 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
     ps = pieces(s)
     ks = samples(s, ps)
     maps = linearize(s, ps, ks)
-    sense, act, var_q, saturating = chain_blocks(s, ps[0].full.torque_limit)
+    from .run.chain import linear_blocks
+
+    sense, act, var_q, saturating = linear_blocks(s, ps[0].full.torque_limit)
     linear = lin.linear_part(s, ks, maps, ekf_gain_path, sense, act)
     linear["saturating"] = saturating
     _stopped(stop)

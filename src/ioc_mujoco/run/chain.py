@@ -217,3 +217,35 @@ def chain_states(plants, scenarios, layout) -> list:
         ChainState(chain_params(s.chain, s.control.period, p.torque_limit))
         for p, s in zip(plants, scenarios, strict=True)
     ]
+
+
+def linear_blocks(s, torque_limit) -> tuple:
+    """The linear stages of the scenario ``s``'s chain, for the verdict's model
+    (``control.stability.sense_blocks``, ``actuate_blocks``; None: ideal),
+    the measurement errors' variances per joint on the position, and the saturating stages'
+    names (what the linear model leaves to the start run)."""
+    import numpy as np
+
+    from ..control.stability import actuate_blocks, sense_blocks
+
+    n = s.n_joints
+    var_q = np.zeros(n)
+    if s.chain is None or s.chain.is_ideal():
+        return None, None, var_q, []
+    p = chain_params(s.chain, s.control.period, torque_limit)
+    sense = None
+    if p.velocity or p.sensor_delay:
+        sense = sense_blocks(n, p.period, p.velocity, p.velocity_alpha, p.sensor_delay)
+    act = None
+    if p.gain is not None or p.command_delay or p.drive_beta is not None:
+        gain = np.array(p.gain if p.gain is not None else (1.0,) * n)
+        beta = None if p.drive_beta is None else np.array(p.drive_beta)
+        act = actuate_blocks(gain, p.command_delay, beta)
+    # a count is within one quantum of the position, the play within half its gap: uniform
+    # errors of those widths
+    if p.quantum is not None:
+        var_q += np.array(p.quantum) ** 2 / 12.0
+    if p.play is not None:
+        var_q += np.array(p.play) ** 2 / 12.0
+    saturating = [name for name, on in (("torque rate", p.rate_step), ("motor", p.motor)) if on]
+    return sense, act, var_q, saturating
