@@ -240,7 +240,7 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
         linear=linear,
     )
     v.verdict, v.reason = decide(linear, start, s)
-    if v.verdict == "stable" and linear["radius"] < 1.0:
+    if v.verdict == "stable":
         v.predicted_rms, window = predicted_error(s, ps, ks, linear, var_q, stop)
         linear["window_s"] = window
     return v
@@ -312,9 +312,10 @@ def predicted_error(
     s: scn.Scenario, ps: list[Piece], ks: np.ndarray, linear: dict, var_q, stop=None
 ):
     """The RMS error per joint (rad) the linear model predicts over the evaluation window, and
-    the window it covered: the model at the slope end with the smaller radius, driven by the
-    reference for at most PREDICT_STEPS steps from LEAD_S before the window, plus the
-    measurement errors' stationary share."""
+    the window it covered: the model at the slope end with the smaller radius (its growing
+    modes left out, where a rule of ``decide`` bounds them), driven by the reference for at
+    most PREDICT_STEPS steps from LEAD_S before the window, plus the measurement errors'
+    stationary share."""
     from .arms.linearize import free_next
     from .run.metrics import evaluation_window
 
@@ -339,6 +340,8 @@ def predicted_error(
     r = nxt - x[1:]
     slope = linear["slope"]
     models = linear["models"][slope]
+    if linear["radius"] >= 1.0:  # stable by a rule that bounds the growing modes: drop them
+        models = [{**m, "M": lin.bounded_part(m["M"])} for m in models]
     piece = np.searchsorted(ks, steps[:-1], side="right") - 1
     piece = np.clip(piece, 0, len(ks) - 1)
     d = s.disturbance

@@ -446,6 +446,17 @@ def neural_map(
     }
 
 
+def bounded_part(M: np.ndarray) -> np.ndarray:
+    """M with its modes outside the unit circle removed (their eigenvalues set to 0): the map
+    of the part of the state that the growing modes leave, for a loop whose growing modes
+    something outside the model bounds."""
+    ev, vec = np.linalg.eig(M)
+    if np.all(np.abs(ev) <= 1.0):
+        return M
+    kept = np.where(np.abs(ev) > 1.0, 0.0, ev)
+    return (vec @ np.diag(kept) @ np.linalg.inv(vec)).real
+
+
 def forced_response(
     maps: list, pieces: np.ndarray, w: np.ndarray, z0: np.ndarray | None = None, tick=None
 ) -> np.ndarray:
