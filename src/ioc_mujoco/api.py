@@ -148,10 +148,11 @@ def simulate(
 
     ``out=None`` writes nothing; ``out=DIR`` writes summary.json and, unless turned off,
     DIR/run.mcap and DIR/run.rrd, under a lock on DIR (``logs.outdir``); a DIR that holds a
-    run already is refused unless ``overwrite`` (its old files are removed first). How the
-    logs are written is ``logs`` (``LogOptions``), or its fields as keywords (``mcap=False``,
-    ``rrd_rate=50.0``, ``spawn=True`` ...). Sinks are passive: they read the engine's rows and
-    change no number of the run.
+    run already is refused unless ``overwrite`` (the new run is written beside it and replaces
+    it whole when it ends; a run stopped by ``stop`` then raises KeyboardInterrupt and DIR
+    keeps the old run). How the logs are written is ``logs`` (``LogOptions``), or its fields
+    as keywords (``mcap=False``, ``rrd_rate=50.0``, ``spawn=True`` ...). Sinks are passive:
+    they read the engine's rows and change no number of the run.
 
     ``keep``: which rows the Result's arrays hold: "all", "none", or K (every K-th step and the
     last). By default all of them, up to ``result.KEEP_LIMIT_BYTES``; a longer run must say.
@@ -195,9 +196,16 @@ def simulate(
     plan.every = keep_rule(keep, s.steps + 1, plan.layout.width + 2 * s.n_joints)
     if logs.out is None:
         return _run(plan)
-    # one writer at a time, and an old run's files never left beside (or under) the new ones
-    with outdir.claim(logs.out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
-        return _run(plan)
+    # one writer at a time, and an old run's files never left beside (or under) the new ones:
+    # an overwrite writes beside DIR and swaps the whole new run in at the end
+    with outdir.claim(logs.out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT) as c:
+        plan.logs = dataclasses.replace(logs, out=c.work)
+        result = _run(plan)
+        if c.replacing and result.interrupted:  # a stopped overwrite keeps the old run
+            c.abandon()
+    if c.abandoned:
+        raise outdir.interrupted(KeyboardInterrupt(), logs.out)
+    return result
 
 
 def _run(plan: RunPlan) -> Result:

@@ -259,21 +259,28 @@ def cmd_run(args) -> int:
                 file=sys.stderr,
             )
         observers = (_progress(scenario.steps),) if sys.stderr.isatty() else ()
-        result = api.simulate(
-            scenario,
-            out=out,
-            observers=observers,
-            mcap=mcap,
-            rrd=rrd,
-            spawn=args.viewer_port if args.spawn else False,
-            connect=args.connect,
-            stop=flag,
-            engine=args.engine,
-            keep="none",  # the CLI keeps no per-step arrays: the logs hold them
-            mcap_rate=args.mcap_rate,
-            rrd_rate=args.rrd_rate,
-            overwrite=args.overwrite,
-        )
+        try:
+            result = api.simulate(
+                scenario,
+                out=out,
+                observers=observers,
+                mcap=mcap,
+                rrd=rrd,
+                spawn=args.viewer_port if args.spawn else False,
+                connect=args.connect,
+                stop=flag,
+                engine=args.engine,
+                keep="none",  # the CLI keeps no per-step arrays: the logs hold them
+                mcap_rate=args.mcap_rate,
+                rrd_rate=args.rrd_rate,
+                overwrite=args.overwrite,
+            )
+        except KeyboardInterrupt as exc:
+            if not str(exc):
+                raise
+            # a stopped --overwrite: the folder keeps its old run, and the message says so
+            print(f"ioc-mujoco: interrupted; {exc}", file=sys.stderr)
+            return signals.code or EXIT_SIGINT
     print_summary(result.summary, out)
     from .logs.contacts import contact_note
 
@@ -842,7 +849,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         if args.debug:
             raise
-        print("ioc-mujoco: interrupted", file=sys.stderr)
+        # an overwrite's interruption says what its folder holds
+        print("ioc-mujoco: interrupted" + (f"; {exc}" if str(exc) else ""), file=sys.stderr)
         return EXIT_SIGTERM if isinstance(exc, Terminated) else EXIT_SIGINT
     except OSError as exc:  # an output folder that cannot be written, a full disk, ...
         if args.debug:

@@ -84,7 +84,14 @@ def run_study(
             + "; ".join(f"{k}: {why}" for k, why in skipped.items())
             + ")"
         )
-    with tuning.claimed(out, resume, overwrite, "study"):
+    record = proto.inputs()  # a --resume with any of these changed is refused
+    for kind in kinds:
+        if kind.partition(":")[0].endswith(".py"):
+            record.file("controller file", kind.partition(":")[0])
+    record.setting("--budget", budget)
+    record.setting("--seed", seed)
+    record.setting("--kinds", list(kinds))
+    with tuning.claimed(out, resume, overwrite, "study", record) as work:
         cases = proto.test_set()
         runs_per_ctl = sum(len(c.seeds) for c in cases)
         todo = [(k, r) for k in kinds for r in (False, True)]
@@ -116,11 +123,11 @@ def run_study(
                     batch,
                     progress=show,
                     proto=proto,
-                    journal=out / tuning.JOURNAL,
+                    journal=work / tuning.JOURNAL,
                     evaluator=evaluator,
                 )
                 studies[kind, robust] = st
-                tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
+                tuning.write_winner(proto, kind, robust, st, work / "scenarios", n, seed, "cmaes")
                 times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
             entries = [
                 Entry(
@@ -147,8 +154,8 @@ def run_study(
         finally:
             evaluator.close()
         times["total"] = time.perf_counter() - t_all
-        write_csv(out / "results.csv", rows)
-        png = figure(out / "test_set.png", rows, entries, cases, proto.label, proto.window)
+        write_csv(work / "results.csv", rows)
+        png = figure(work / "test_set.png", rows, entries, cases, proto.label, proto.window)
         text = report_md(
             proto,
             studies,
@@ -166,8 +173,8 @@ def run_study(
             text += _convergence_section(studies, proto.window)
         if margin_rows:
             text += _margins_section(margin_rows)
-        (out / "report.md").write_text(text)
-        (out / "timings.json").write_text(
+        (work / "report.md").write_text(text)
+        (work / "timings.json").write_text(
             json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
         )
     return out / "report.md"

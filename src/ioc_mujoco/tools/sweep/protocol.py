@@ -8,15 +8,17 @@ same spec gives the same results.csv whatever the executor or the order of compl
 from __future__ import annotations
 
 import csv
+import io
 import json
 import sys
 import time
 from pathlib import Path
 
 from ...logs import outdir
+from ..inputs import NAME, Inputs
 from .executors import execute
-from .report import plot_results, write_results
-from .runs import check_runs
+from .report import META, plot_results, write_results
+from .runs import check_runs, scenario_of
 from .spec import load_spec
 
 
@@ -33,17 +35,23 @@ def sweep(
     """Run a sweep; returns DIR/results.csv.
 
     DIR is locked while the sweep writes it. A DIR that holds a sweep is refused unless
-    ``resume`` (the same spec goes on: the runs done are skipped) or ``overwrite`` (its old
-    files are removed first).
+    ``resume`` (the same spec goes on: the runs done are skipped) or ``overwrite`` (the new
+    sweep is built beside it and replaces it whole when it ends, ``logs.outdir.claim``).
     """
     spec, runs = load_spec(spec_path)
     check_runs(spec_path, runs)
     out = Path(out)
-    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT):
-        return _sweep(spec_path, spec, runs, out, executor, workers, logs, progress)
+    record = Inputs()  # what its rows depend on: a resume with any of it changed is refused
+    record.file("spec file", spec_path)
+    for run in runs:
+        record.scenario(run.scenario, run.overrides, scenario_of(run))
+    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT) as c:
+        record.check(c.work, out, "sweep", resumed=bool(c.present))
+        _sweep(spec_path, spec, runs, c.work, executor, workers, logs, progress)
+    return out / "results.csv"
 
 
-SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs")
+SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs", NAME)
 SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
 
 
@@ -88,19 +96,45 @@ def _sweep(spec_path, spec, runs, out, executor, workers, logs, progress) -> Pat
 
 
 def _read_done(csv_path: Path) -> dict[str, dict]:
-    if not csv_path.exists():
+    """The rows of a results.csv a resume goes on from. A torn last row is dropped with a note
+    (the file cut back to its last whole row); a file that is not a sweep's results.csv (not
+    UTF-8, another header, a row of another width) is refused and left as it is."""
+    try:
+        data = csv_path.read_bytes()
+    except FileNotFoundError:
         return {}
-    with open(csv_path, newline="") as f:
-        return {r["run_id"]: r for r in csv.DictReader(f) if r.get("run_id")}
+
+    def refuse(why: str):
+        raise outdir.OutputError(
+            f"{csv_path}: {why}: not a sweep's results.csv, or a damaged one; it is left as it "
+            "is (--overwrite starts anew)"
+        )
+
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        refuse(f"not UTF-8 (byte {exc.start})")
+    header = next(csv.reader([text.split("\n", 1)[0]]), [])
+    if header[: len(META)] != META:
+        refuse("its header is not index, run_id, controller, ...")
+    end = len(text) if text.endswith("\n") else text.rfind("\n") + 1
+    if end < len(text):  # a row cut by a kill or a full disk: that run is redone
+        with open(csv_path, "r+b") as f:
+            f.truncate(len(text[:end].encode()))
+        print(
+            f"ioc-mujoco: note: {csv_path}: dropped its torn last row "
+            f"({len(text) - end} characters); that run is redone",
+            file=sys.stderr,
+        )
+    rows = list(csv.reader(io.StringIO(text[:end], newline="")))[1:]
+    for k, row in enumerate(rows, start=2):
+        if len(row) != len(header):
+            refuse(f"row {k} has {len(row)} fields, its header {len(header)}")
+    return {r["run_id"]: r for r in (dict(zip(header, row, strict=True)) for row in rows)}
 
 
 def _load_partial(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:  # a line torn by a kill: that run is redone
-            continue
-    return rows
+    """The rows of the sweep's journal (a torn last line dropped, a garbage file refused)."""
+    return outdir.complete_records(
+        path, "a row of a sweep", lambda r: isinstance(r, dict) and "run_id" in r
+    )

@@ -56,7 +56,21 @@ def main_tune(
             f"{proto.label} go to --out"
         )
     folder = Path(out) if out else Path("tunes") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}"
-    with claimed(folder, resume, overwrite):
+    record = proto.inputs()  # a --resume with any of these changed is refused
+    for kind in kinds:
+        if kind.partition(":")[0].endswith(".py"):
+            record.file("controller file", kind.partition(":")[0])
+    for name, value in (
+        ("--kinds", list(kinds)),
+        ("--tunings", list(tunings)),
+        ("--trials", trials),
+        ("--robust-trials", robust_trials),
+        ("--seed", seed),
+        ("--batch", batch),
+        ("--sampler", sampler),
+    ):
+        record.setting(name, value)
+    with claimed(folder, resume, overwrite, record=record) as work:
         todo = [(k, t == "robust") for k in kinds for t in tunings]
         for kind, _ in todo:
             why = proto.supports(kind)
@@ -81,11 +95,12 @@ def main_tune(
                     progress=show,
                     sampler=sampler,
                     proto=proto,
-                    journal=folder / JOURNAL,
+                    journal=work / JOURNAL,
                     evaluator=evaluator,
                 )
                 best = 10**study.best_value * 1e3
-                path = write_winner(proto, kind, robust, study, folder, n, seed, sampler)
+                path = write_winner(proto, kind, robust, study, work, n, seed, sampler)
+                path = folder / path.relative_to(work)  # where it is once the tune ends
                 print(
                     f"{scenario_name(kind, robust)}: objective {study.best_value:.4f} "
                     f"({best:.4g} mrad): {path}"

@@ -37,6 +37,8 @@ from ...logs import outdir
 from ...run.metrics import evaluation_window
 from ...scenario.kinds import KINDS as BUILTIN
 from .. import plant_sets
+from ..inputs import NAME as INPUTS
+from ..inputs import Inputs
 from ..spaces import KINDS, PELICAN_START, arm_space, arm_start, dimensions, pelican_space
 from ..spaces import user_space as user_space
 from .evaluator import Evaluator
@@ -63,6 +65,24 @@ class Protocol:
     per_joint: bool = False
     label: str = "two_link_planar"
     _training: dict = field(default_factory=dict, repr=False)
+    # what it was made of: (scenario, model, --set, bandwidth), for the inputs a resume checks
+    sources: tuple = (None, None, (), None)
+
+    def inputs(self) -> Inputs:
+        """The record of what its searches depend on (``tools.inputs``): the base scenario's
+        files, the model, ``--set`` and ``--bandwidth``; a command adds its own settings."""
+        scenario, model, sets, bandwidth = self.sources
+        record = Inputs()
+        record.scenario(scenario or BASE, sets, self.base)
+        if model is not None:
+            from ...plants.mujoco_arm import model_file
+
+            record.file("model file", model_file(str(model)))
+        record.setting("--scenario", scenario or BASE)
+        record.setting("--set", list(sets))
+        record.setting("--bandwidth", bandwidth)
+        record.setting("--per-joint", self.per_joint)
+        return record
 
     @property
     def pelican(self) -> bool:
@@ -142,7 +162,7 @@ def protocol(
     )
     facts = plant_sets.arm_facts(base)
     label = facts.name if not facts.pelican else "two_link_planar"
-    p = Protocol(base, facts, per_joint, label)
+    p = Protocol(base, facts, per_joint, label, sources=(scenario, model, tuple(sets), bandwidth))
     _PROTOCOLS[key] = p
     return p
 
@@ -203,6 +223,9 @@ def tune(
     storage = None
     if journal is not None:
         from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        # a torn last record is dropped before Optuna appends after it; garbage is refused
+        outdir.complete_records(journal, "a record of an Optuna journal", _journal_record)
 
         storage = JournalStorage(JournalFileBackend(str(journal)))
     config = {
@@ -274,6 +297,10 @@ def tune(
     return study
 
 
+def _journal_record(record) -> bool:
+    return isinstance(record, dict) and "op_code" in record
+
+
 def runs_of(proto: Protocol, todo, trials: int, robust_trials: int) -> int:
     """The runs a list of (kind, robust) searches costs."""
     plants = len(proto.training())
@@ -287,14 +314,27 @@ def finished(study) -> int:
     return sum(t.state in ok for t in study.get_trials(deepcopy=False))
 
 
+STUDY_FILES = ("results.csv", "report.md", "test_set.png", "timings.json", "scenarios")
+
+
 @contextmanager
-def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Iterator[None]:
-    """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); a folder that already
-    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first)."""
-    names = [JOURNAL, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
+def claimed(
+    out: Path, resume: bool, overwrite: bool, what: str = "tune", record: Inputs | None = None
+) -> Iterator[Path]:
+    """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); yields the folder to
+    write into. A folder that already holds a search is refused unless ``resume`` or
+    ``overwrite`` (the new search is then built beside it, and replaces it whole at the end).
+    ``record``: its inputs, written into the folder, and compared on a resume."""
+    out = Path(out)
+    names = [JOURNAL, INPUTS, *(p.name for p in out.glob(JOURNAL + ".lock*"))]
+    names += [p.name for p in out.glob("tuned*.toml")]  # a tune's winners
+    if what == "study":
+        names += STUDY_FILES
     flags = "--resume to go on with it, --overwrite to start again"
-    with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags):
-        yield
+    with outdir.claim(out, names, f"a {what}", overwrite, resume, flags) as c:
+        if record is not None:  # a resume of changed inputs is refused before any trial
+            record.check(c.work, out, what, resumed=bool(c.present))
+        yield c.work
 
 
 def check_kinds(kinds: list[str]) -> None:
