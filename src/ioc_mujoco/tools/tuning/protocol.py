@@ -334,6 +334,8 @@ def claimed(
     with outdir.claim(out, names, f"a {what}", overwrite, resume, flags) as c:
         if record is not None:  # a resume of changed inputs is refused before any trial
             record.check(c.work, out, what, resumed=bool(c.present))
+        # a torn journal is repaired, a garbage one refused, before the command says anything
+        outdir.complete_records(c.work / JOURNAL, "a record of an Optuna journal", _journal_record)
         yield c.work
 
 
