@@ -357,3 +357,31 @@ def test_a_tune_resume_refuses_a_garbage_journal(tune_dir, tmp_path, capsys):
     shutil.copytree(whole, out)
     (out / tuning.JOURNAL).write_bytes(b"\x00\x01\x02 not a journal\n")
     refused(_tune(out, model, "--resume"), capsys, "journal.log: line 1 is not a record", out)
+
+
+def test_a_models_included_files_are_among_its_inputs(tmp_path):
+    shutil.copytree(ROOT / "tests" / "data" / "arms", tmp_path / "arms")
+    model = tmp_path / "arms" / "included.xml"
+    first = inputs.Inputs()
+    first.model(model)
+    part = str((tmp_path / "arms" / "parts" / "links.xml").resolve())
+    assert set(first.files) == {str(model.resolve()), part}
+    links = Path(part)
+    links.write_text(links.read_text().replace("<body", "<body ", 1))  # the same file names
+    second = inputs.Inputs()
+    second.model(model)
+    change = inputs.difference(first.record(), second.record(), "study")
+    assert change.startswith("the model file ") and "links.xml changed since the study began" in (
+        change
+    )
+
+
+def test_a_tune_resume_removes_the_journal_lock_a_killed_tune_left(tune_dir, tmp_path, capsys):
+    model, whole = tune_dir
+    out = tmp_path / "out"
+    shutil.copytree(whole, out)
+    (out / "journal.log.lock").symlink_to("journal.log")  # Optuna's lock, held when killed
+    code, err = main(_tune(out, model, "--resume"), capsys)
+    assert code == 0, err
+    assert not (out / "journal.log.lock").is_symlink()
+    assert (out / "tuned_pd.toml").read_bytes() == (whole / "tuned_pd.toml").read_bytes()

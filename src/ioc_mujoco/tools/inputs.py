@@ -43,6 +43,13 @@ class Inputs:
         if str(path) not in self.files and path.is_file():
             self.files[str(path)] = {"what": what, "sha256": sha256(path)}
 
+    def model(self, path: str | Path) -> None:
+        """An MJCF file and the files it names (``<include>``, meshes, textures, height
+        fields): all of them shape the arm."""
+        self.file("model file", path)
+        for part in model_parts(Path(path)):
+            self.file("model file", part)
+
     def setting(self, name: str, value) -> None:
         self.settings[name] = value
 
@@ -77,7 +84,7 @@ class Inputs:
 
             if s.plant.kind == "mujoco":
                 with contextlib.suppress(UserError):  # a bad model: resolving it said so
-                    self.file("model file", model_file(s.plant.model))
+                    self.model(model_file(s.plant.model))
             where = s.control.kind.rpartition(":")[0]
             if where.endswith(".py"):
                 self.file("controller file", where)
@@ -124,6 +131,15 @@ def difference(old: dict, new: dict, command: str) -> str | None:
     """The first difference between two records, as a sentence; None if there is none."""
     changes = []
     since = f"since the {command} began"
+    specs = [
+        [_shown(p) for p, v in record["files"].items() if v["what"] == "spec file"]
+        for record in (old, new)
+    ]
+    if specs[0] != specs[1]:  # a resume names its spec: another one is another sweep
+        began, given = (", ".join(s) or "none" for s in specs)
+        changes.append(
+            f"the folder holds a sweep of another spec (it began with {began}, not {given})"
+        )
     for path in sorted(set(old["files"]) | set(new["files"])):
         a, b = old["files"].get(path), new["files"].get(path)
         shown = _shown(path)
@@ -168,6 +184,41 @@ def _value(v) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(map(str, v)) + "]"
     return str(v)
+
+
+def model_parts(path: Path, depth: int = 0) -> list[Path]:
+    """The files an MJCF names: its ``<include>`` files (next to it, and theirs in turn) and
+    its assets (under the compiler's ``meshdir``, ``texturedir`` or ``assetdir``); files
+    that are missing or unreadable are left to MuJoCo to report."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError):
+        return []
+    here = path.parent
+    dirs = {"mesh": "", "texture": "", "hfield": "", "skin": ""}
+    for compiler in root.iter("compiler"):
+        asset = compiler.get("assetdir", "")
+        dirs = {
+            "mesh": compiler.get("meshdir", asset),
+            "texture": compiler.get("texturedir", asset),
+            "hfield": asset,
+            "skin": compiler.get("meshdir", asset),
+        }
+    parts: list[Path] = []
+    for el in root.iter():
+        name = el.get("file")
+        if not name:
+            continue
+        if el.tag == "include":
+            part = here / name
+            parts.append(part)
+            if depth < 8:
+                parts += model_parts(part, depth + 1)
+        else:
+            parts.append(here / dirs.get(el.tag, "") / name)
+    return parts
 
 
 def _chain_of(source) -> list[Path]:

@@ -77,7 +77,7 @@ class Protocol:
         if model is not None:
             from ...plants.mujoco_arm import model_file
 
-            record.file("model file", model_file(str(model)))
+            record.model(model_file(str(model)))
         record.setting("--scenario", scenario or BASE)
         record.setting("--set", list(sets))
         record.setting("--bandwidth", bandwidth)
@@ -336,6 +336,8 @@ def claimed(
             record.check(c.work, out, what, resumed=bool(c.present))
         # a torn journal is repaired, a garbage one refused, before the command says anything
         outdir.complete_records(c.work / JOURNAL, "a record of an Optuna journal", _journal_record)
+        for stale in c.work.glob(JOURNAL + ".lock*"):  # a killed writer's: DIR's lock is ours
+            stale.unlink(missing_ok=True)
         yield c.work
 
 
