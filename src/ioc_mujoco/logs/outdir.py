@@ -184,8 +184,12 @@ def claim(
             if c.abandoned:
                 _rmtree(build)
                 return
-            _carry(folder, build, names)
-            swap(folder, build)
+            try:
+                _carry(folder, build, names)
+            except BaseException:
+                _rmtree(build)
+                raise
+            swap(folder, build)  # interrupted part-way, it is finished by the next recover()
 
 
 def interrupted(exc: KeyboardInterrupt, folder: Path) -> KeyboardInterrupt:
@@ -240,10 +244,17 @@ def recover(folder: Path) -> list[str]:
     stale: list[tuple[Path, int]] = []
     notes: list[str] = []
     try:
-        for p in parent.iterdir():
-            m = _SIBLING.search(p.name)
-            if m and p.name[: m.start()] == folder.name and p.is_dir() and not p.is_symlink():
-                stale.append((p, _grab(p, folder)))
+        prefix = folder.name + "."
+        with os.scandir(parent) as entries:  # scandir: a sweep's runs/ may hold thousands
+            found = [
+                Path(e.path)
+                for e in entries
+                if e.name.startswith(prefix)
+                and _SIBLING.fullmatch(e.name[len(folder.name) :])
+                and e.is_dir(follow_symlinks=False)
+            ]
+        for p in found:
+            stale.append((p, _grab(p, folder)))
         if not stale and not (folder / DONE).exists():
             return notes
         builds = sorted(p for p, _ in stale if NEW in p.name[len(folder.name) :])
