@@ -134,6 +134,23 @@ def _dead_sibling(out: Path, kind: str, pid: int = 999_999_999) -> Path:
     return p
 
 
+def test_a_resume_after_a_killed_overwrite_goes_on_with_the_old_sweep(tmp_path, capsys):
+    """The next command into DIR removes the unfinished build, says so, and resumes the old
+    sweep to the same bytes."""
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP.format(values="[0.0]"))
+    out = tmp_path / "o"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1"]) == 0
+    before = files(out)
+    build = _dead_sibling(out, outdir.NEW)
+    (build / "partial.jsonl").write_text('{"run_id": "half')  # what a SIGKILL left
+    capsys.readouterr()
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--resume"]) == 0
+    notes = [x for x in capsys.readouterr().err.splitlines() if "keeps its old results" in x]
+    assert len(notes) == 1 and build.name in notes[0]
+    assert files(out) == before and siblings(out) == []
+
+
 def test_recover_removes_an_unfinished_build(tmp_path, capsys):
     out = tmp_path / "o"
     before = _old(out)

@@ -17,7 +17,7 @@ from pathlib import Path
 from ...logs import outdir
 from ..inputs import NAME, Inputs
 from .executors import execute
-from .report import META, plot_results, write_results
+from .report import META, TIMING, plot_results, write_results
 from .runs import check_runs, scenario_of
 from .spec import load_spec
 
@@ -58,7 +58,11 @@ SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
 def _sweep(spec_path, spec, runs, out, executor, workers, logs, progress) -> Path:
     results, partial = out / "results.csv", out / "partial.jsonl"
     done = {r["run_id"]: r for r in _load_partial(partial)}
-    done.update({k: v for k, v in _read_done(results).items() if k not in done})
+    finished = _read_done(results)
+    for run_id, times in _read_timings(out / "timings.csv").items():  # kept on a resume
+        if run_id in finished:
+            finished[run_id].update(times)
+    done.update({k: v for k, v in finished.items() if k not in done})
     other = set(done) - {r.run_id for r in runs}
     if other:  # rows of another spec would be dropped from results.csv without a word
         raise outdir.OutputError(
@@ -131,6 +135,18 @@ def _read_done(csv_path: Path) -> dict[str, dict]:
         if len(row) != len(header):
             refuse(f"row {k} has {len(row)} fields, its header {len(header)}")
     return {r["run_id"]: r for r in (dict(zip(header, row, strict=True)) for row in rows)}
+
+
+def _read_timings(path: Path) -> dict[str, dict]:
+    """timings.csv's wall times by run id (none if it is missing or not one)."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return {}
+    if not rows or rows[0] != ["run_id", *TIMING]:
+        return {}
+    return {r[0]: dict(zip(TIMING, r[1:], strict=True)) for r in rows[1:] if len(r) == 1 + len(TIMING)}
 
 
 def _load_partial(path: Path) -> list[dict]:
