@@ -146,7 +146,9 @@ def _read_timings(path: Path) -> dict[str, dict]:
         return {}
     if not rows or rows[0] != ["run_id", *TIMING]:
         return {}
-    return {r[0]: dict(zip(TIMING, r[1:], strict=True)) for r in rows[1:] if len(r) == 1 + len(TIMING)}
+    return {
+        r[0]: dict(zip(TIMING, r[1:], strict=True)) for r in rows[1:] if len(r) == 1 + len(TIMING)
+    }
 
 
 def _load_partial(path: Path) -> list[dict]:
