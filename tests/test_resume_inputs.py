@@ -306,8 +306,9 @@ def test_a_sweep_resume_drops_a_torn_journal_line_and_ends_in_the_same_bytes(
         ("results.csv", b"index,run_id\xff\n", "not UTF-8"),
         ("results.csv", b"a,b,c\n1,2,3\n", "its header is not index, run_id"),
         ("results.csv", None, "has 3 fields"),
+        ("inputs.json", b"\xff\x00{", "not a record of a sweep's inputs"),
     ],
-    ids=["journal_binary", "csv_not_utf8", "csv_header", "csv_row_width"],
+    ids=["journal_binary", "csv_not_utf8", "csv_header", "csv_row_width", "inputs_garbage"],
 )
 def test_a_sweep_resume_refuses_a_garbage_file(whole_sweep, tmp_path, capsys, name, garbage, says):
     spec, whole = whole_sweep
