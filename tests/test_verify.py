@@ -234,15 +234,17 @@ def test_a_search_folder_has_a_manifest_only_once_its_command_ended(tmp_path, ca
     from ioc_mujoco.tools import tuning
 
     out = tmp_path / "tune"
+    one, two = '{"op_code": 0}\n', '{"op_code": 1}\n'  # journal records, as Optuna's
     with tuning.claimed(out, resume=False, overwrite=False):
-        (out / tuning.JOURNAL).write_text("one\n")
+        (out / tuning.JOURNAL).write_text(one)
         assert not (out / "manifest.json").exists()
     files = json.loads((out / "manifest.json").read_text())["files"]
-    assert files == {"journal.log": {"sha256": hashlib.sha256(b"one\n").hexdigest(), "bytes": 4}}
+    digest = hashlib.sha256(one.encode()).hexdigest()
+    assert files == {"journal.log": {"sha256": digest, "bytes": len(one)}}
     assert _verify(out, capsys)[0] == 0
     with pytest.raises(KeyboardInterrupt), tuning.claimed(out, resume=True, overwrite=False):
         assert not (out / "manifest.json").exists()
-        (out / tuning.JOURNAL).write_text("one\ntwo\n")
+        (out / tuning.JOURNAL).write_text(one + two)
         raise KeyboardInterrupt
     assert not (out / "manifest.json").exists()
     code, lines = _verify(out, capsys)

@@ -48,7 +48,6 @@ def sweep(
         record.scenario(run.scenario, run.overrides, scenario_of(run))
     with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT) as c:
         record.check(c.work, out, "sweep", resumed=bool(c.present))
-        digests.drop_manifest(c.work)  # stale once the sweep goes on; written again at its end
         _sweep(spec_path, spec, runs, c.work, executor, workers, logs, progress)
         digests.write_manifest(c.work)
     return out / "results.csv"
@@ -73,6 +72,8 @@ def _sweep(spec_path, spec, runs, out, executor, workers, logs, progress) -> Pat
             f"{out}: holds a sweep of another spec ({len(other)} of its {len(done)} runs are "
             f"not in {spec_path}); --overwrite replaces it, or choose another folder"
         )
+    # stale once the sweep goes on (its folder read and found whole); written again at its end
+    digests.drop_manifest(out)
     todo = [r for r in runs if r.run_id not in done]
     logs_dir = str(out / "runs") if logs else None
     start = time.perf_counter()
