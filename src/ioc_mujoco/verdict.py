@@ -56,6 +56,8 @@ class Verdict:
     start: dict = dataclasses.field(default_factory=dict)  # the start run's figures
     linear: dict = dataclasses.field(default_factory=dict)  # the linear model's figures
     predicted_rms: list | None = None  # rad per joint, over the evaluation window
+    # [low, high] per joint where both slope ends are stable: the predictions of both ends
+    predicted_range: list | None = None
     plant: str = "scenario"  # "scenario": the plant the run simulates; "nominal": the ideal arm
 
     @property
@@ -72,6 +74,7 @@ class Verdict:
             "plant": self.plant,
             "radius": self.radius,
             "predicted_rms_error_rad": self.predicted_rms,
+            "predicted_rms_error_range_rad": self.predicted_range,
             "window_s": self.linear.get("window_s"),
             "start": self.start or None,
         }
@@ -243,6 +246,15 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
     if v.verdict == "stable":
         v.predicted_rms, window = predicted_error(s, ps, ks, linear, var_q, stop)
         linear["window_s"] = window
+        if (
+            v.predicted_rms is not None
+            and max(linear["radius_unlearned"], linear["radius_learned"]) < 1
+        ):
+            other = 1.0 - linear["slope"]  # both ends stable: the weights settle between them
+            got, _ = predicted_error(s, ps, ks, linear, var_q, stop, slope=other)
+            v.predicted_range = [
+                [min(a, b), max(a, b)] for a, b in zip(v.predicted_rms, got, strict=True)
+            ]
     return v
 
 
@@ -309,13 +321,19 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
 
 
 def predicted_error(
-    s: scn.Scenario, ps: list[Piece], ks: np.ndarray, linear: dict, var_q, stop=None
+    s: scn.Scenario,
+    ps: list[Piece],
+    ks: np.ndarray,
+    linear: dict,
+    var_q,
+    stop=None,
+    slope: float | None = None,
 ):
     """The RMS error per joint (rad) the linear model predicts over the evaluation window, and
-    the window it covered: the model at the slope end with the smaller radius (its growing
-    modes left out, where a rule of ``decide`` bounds them), driven by the reference for at
-    most PREDICT_STEPS steps from LEAD_S before the window, plus the measurement errors'
-    stationary share."""
+    the window it covered: the model at the slope end with the smaller radius (or ``slope``),
+    its growing modes left out where a rule of ``decide`` bounds them, driven by the reference
+    for at most PREDICT_STEPS steps from LEAD_S before the window, plus the measurement
+    errors' stationary share."""
     from .arms.linearize import free_next
     from .run.metrics import evaluation_window
 
@@ -338,7 +356,7 @@ def predicted_error(
         if idx.size:
             nxt[idx] = free_next(p.full.model, p.full.layout, q[idx], dq[idx], sub)
     r = nxt - x[1:]
-    slope = linear["slope"]
+    slope = linear["slope"] if slope is None else slope
     models = linear["models"][slope]
     if linear["radius"] >= 1.0:  # stable by a rule that bounds the growing modes: drop them
         models = [{**m, "M": lin.bounded_part(m["M"])} for m in models]
@@ -454,6 +472,9 @@ def format_verdict(
         lines.append(f"  predicted RMS error over [{w0:g}, {w1:g}] s:")
         for i, p in enumerate(v.predicted_rms):
             got = "" if measured is None else f", measured {1e3 * measured[i]:.4g} mrad"
+            if v.predicted_range is not None:
+                lo, hi = v.predicted_range[i]
+                got = f" (both slope ends: {1e3 * lo:.4g} to {1e3 * hi:.4g})" + got
             ratio = "" if measured is None or p <= 0 else f" (x{measured[i] / p:.2f})"
             lines.append(f"    {joint_names[i]}: {1e3 * p:.4g} mrad{got}{ratio}")
     elif measured is not None:
