@@ -144,15 +144,14 @@ def test_signals_per_arm_and_a_model_arm():
 
 def test_divergence_ends_that_arm_only():
     ss = _scenarios()[:3]
-    # arm 1 leaves a tight speed bound; arm 2's controller answers NaN from t = 0.25 s on
+    # arm 1 leaves a tight speed bound; the controller's torques stay finite
     ss[1] = api.resolve(ss[1], overrides=["plant.max_speed=0.5"])
-    pd = BatchPD(ss[0].control.kp, ss[0].control.kd, nan_after=(2, 0.25))
+    pd = BatchPD(ss[0].control.kp, ss[0].control.kd)
     batch = ioc_mujoco.simulate_batch(ss, controller=pd)
     single = ioc_mujoco.simulate(ss[1], controller=BatchPD(ss[0].control.kp, ss[0].control.kd))
     assert batch[1].diverged_at == single.diverged_at is not None and batch[1].diverged_at < 100
     _same(batch[1], single)
-    assert batch[2].diverged_at == 250 and np.isnan(batch[2].u[250]).all()
-    assert not np.isnan(batch[2].u[:250]).any()
+    assert batch[2].diverged_at is None and batch[2].steps == ss[2].steps
     assert batch[0].diverged_at is None and batch[0].steps == ss[0].steps
     _same(
         batch[0], ioc_mujoco.simulate(ss[0], controller=BatchPD(ss[0].control.kp, ss[0].control.kd))

@@ -196,7 +196,16 @@ def simulate(
     if logs.out is None:
         return _run(plan)
     # one writer at a time, and an old run's files never left beside (or under) the new ones
-    with outdir.claim(logs.out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT):
+    inputs = (s.source, model)  # a run never writes over the log or files it was made from
+    with outdir.claim(
+        logs.out,
+        outdir.RUN_FILES,
+        "a run",
+        overwrite,
+        flags=OVERWRITE_HINT,
+        command="run",
+        inputs=inputs,
+    ):
         return _run(plan)
 
 

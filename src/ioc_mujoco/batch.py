@@ -51,6 +51,7 @@ def simulate_batch(
     scenarios must share the joint count and the control period); ``threads`` then sets the
     C side's pool (default: one per 8 arms, up to the number of cores).
     """
+    check_threads(threads)
     items = list(scenarios)
     if controller is not None:
         return _lockstep(items, controller, threads, keep_arrays, on_result)
@@ -68,6 +69,14 @@ def simulate_batch(
         return [one(i) for i in range(len(items))]
     with ThreadPoolExecutor(max_workers=threads) as pool:
         return list(pool.map(one, range(len(items))))
+
+
+def check_threads(threads) -> None:
+    """None (the default pool) or a whole number >= 1; UserError for anything else."""
+    if threads is not None and not (
+        isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1
+    ):
+        raise UserError(f"threads: must be a whole number >= 1 (or None), not {threads!r}")
 
 
 def _lockstep(items: list, controller, threads, keep_arrays, on_result) -> list[Result]:
@@ -147,6 +156,7 @@ def simulate_many(
     """Like ``simulate_batch``, each run's failure given back in its place, not raised. Runs
     whose scenarios name the same batched class with the same ``control.params`` (and share the
     joint count and period) run in lockstep under one object of it (sweeps, ``tune``)."""
+    check_threads(threads)
     out: list = [None] * len(items)
     groups: dict[tuple, list[tuple[int, object]]] = {}
     single = []

@@ -58,6 +58,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+def _int_in(low: int, high: int | None = None, what: str = "a whole number"):
+    """An argparse type: an integer in [low, high]; anything else is the parser's one-line
+    error (exit 2), before any work, not a traceback from deep inside."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low or (high is not None and value > high):
+            bound = f">= {low}" if high is None else f"from {low} to {high}"
+            raise argparse.ArgumentTypeError(f"must be {what} {bound}, not {text!r}")
+        return value
+
+    parse.__name__ = "count"  # argparse names the type in some of its messages
+    return parse
+
+
+COUNT = _int_in(1)  # processes, trials, a batch: a non-positive count means nothing
+SEED = _int_in(0, 2**32 - 1, "a seed")  # what numpy's and Optuna's generators take
+PORT = _int_in(1, 65535, "a TCP port")
+
+
 class _Version(argparse.Action):
     """--version: one line, unwrapped, read only when asked for."""
 
@@ -302,12 +325,15 @@ def _warn_recovered(log, states: int, last_step: int) -> None:
 
 
 def cmd_replay(args) -> int:
+    from .logs.outdir import guard_file
     from .tools.replay import replay
 
     path = Path(args.log)
     rrd = Path(args.rrd) if args.rrd else None
     if rrd is None and not args.spawn and not args.connect:
         rrd = path.with_name(path.stem + "-replay.rrd")
+    if rrd is not None:  # never over the log, nor into another run's folder unasked
+        guard_file(rrd, [path], args.overwrite)
     spawn = args.viewer_port if args.spawn else False
     done, seconds = replay(path, rrd=rrd, spawn=spawn, connect=args.connect)
     _warn_recovered(done, done.states, done.last_step)
@@ -318,14 +344,18 @@ def cmd_replay(args) -> int:
 
 def cmd_plot(args) -> int:
     from .logs.mcap_read import read_log_thinned, require_topics
-    from .tools.plot import plot_log
+    from .logs.outdir import guard_file
+    from .tools.plot import check_format, plot_log
 
     path = Path(args.log)
+    out = Path(args.output) if args.output else path.with_suffix(".png")
+    guard_file(out, [path], args.overwrite)  # before the log is read: refused at once
+    check_format(out)
     log = require_topics(
         read_log_thinned(path)
     )  # a figure needs no more than 200,000 states of a long run
     _warn_recovered(log, len(log.steps), int(log.steps[-1]))
-    out = plot_log(log, Path(args.output) if args.output else path.with_suffix(".png"))
+    out = plot_log(log, out)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -377,9 +407,7 @@ def cmd_bench(args) -> int:
 def cmd_tune(args) -> int:
     from .tools.tuning import main_tune
 
-    if args.trials < 1 or args.batch < 1 or (args.robust_trials or 1) < 1:
-        raise UserError("tune: --trials and --batch must be >= 1")
-    robust = args.robust_trials or args.trials
+    robust = args.robust_trials
     return main_tune(
         args.trials,
         robust,
@@ -420,9 +448,9 @@ def _arm_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="base scenario (default: default)")
     _set_arg(p)
     _chain_arg(p)
-    p.add_argument("--seed", type=int, default=0, help="the searches' seed")
+    p.add_argument("--seed", type=SEED, default=0, help="the searches' seed")
     p.add_argument("--executor", default="local", help="local | dask | dask://HOST:PORT")
-    p.add_argument("--workers", type=int, help="threads or processes (default: one per core)")
+    p.add_argument("--workers", type=COUNT, help="threads or processes (default: one per core)")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="go on with the search in --out")
     again.add_argument("--overwrite", action="store_true", help="start again in --out")
@@ -456,7 +484,7 @@ def _viewer_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--viewer-port",
-        type=int,
+        type=PORT,
         default=9876,
         metavar="PORT",
         help="the port of the viewer --spawn opens",
@@ -557,6 +585,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="OUT.rrd",
         help="write here (default: RUN-replay.rrd, unless a viewer is asked for)",
     )
+    rep.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write OUT.rrd into another run's folder, or over its run's own files (never over "
+        "the log itself)",
+    )
     _viewer_args(rep)
     rep.set_defaults(func=cmd_replay)
 
@@ -568,6 +602,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument("log", metavar="RUN.mcap", help="the run's MCAP log")
     plot.add_argument("-o", "--output", metavar="FIG.png", help="the figure (default: RUN.png)")
+    plot.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write FIG into another run's folder, or over its run's own files (never over the "
+        "log itself)",
+    )
     plot.set_defaults(func=cmd_plot)
 
     sw = sub.add_parser(
@@ -592,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
         "dask://HOST:PORT (a running scheduler)",
     )
     sw.add_argument(
-        "--workers", type=int, metavar="N", help="processes or threads (default: one per core)"
+        "--workers", type=COUNT, metavar="N", help="processes or threads (default: one per core)"
     )
     sw.add_argument("--logs", action="store_true", help="keep every run's logs in DIR/runs/")
     again = sw.add_mutually_exclusive_group()
@@ -659,17 +699,17 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="search dimensions on any arm (shared; +per joint with --per-joint):\n" + dims,
     )
     _arm_args(tune)
-    tune.add_argument("--trials", type=int, default=1000, help="trials per kind, nominal")
+    tune.add_argument("--trials", type=COUNT, default=1000, help="trials per kind, nominal")
     tune.add_argument(
         "--robust-trials",
-        type=int,
+        type=COUNT,
         default=300,
         help="trials per kind, robust (each runs every training plant)",
     )
     tune.add_argument(
         "--sampler", choices=("cmaes", "tpe"), default="cmaes", help="Optuna's sampler"
     )
-    tune.add_argument("--batch", type=int, default=16, help="trials asked at once")
+    tune.add_argument("--batch", type=COUNT, default=16, help="trials asked at once")
     tune.add_argument(
         "--kinds",
         "--kind",

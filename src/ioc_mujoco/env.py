@@ -25,7 +25,12 @@ id ``ioc_mujoco/ArmTracking-v0`` (the ``gym`` extra: ``pip install 'ioc-mujoco[g
 
 With ``out=DIR`` an episode writes DIR/run.mcap and DIR/run.rrd as ``simulate`` does (one
 episode per folder: a reset finishes the files, the next episode writes ``DIR/episode-K``);
-the vector env writes env b's episodes under ``DIR/env-b``.
+the vector env writes env b's episodes under ``DIR/env-b``. A DIR that holds a run, an env's
+episodes or another command's results is refused (``OutputError``) unless ``overwrite=True``
+(its old files are removed first).
+
+``step`` after an episode ended (terminated or truncated), or before the first ``reset``,
+raises ``ResetNeeded``; the vector env resets its envs itself (its ``autoreset_mode``).
 """
 
 from __future__ import annotations
@@ -36,11 +41,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded as _GymResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import ENV_ID, api, register_gymnasium
 from .errors import UserError
+from .logs import outdir
 from .plants import make_plant, make_plants
 from .run.chain import has_chain
 from .run.engine import DIVERGED, ENDED, NEEDS_BLOCK, RUNNING, make_engine
@@ -49,7 +56,40 @@ from .run.kernel.engine import CEngine, address
 from .run.rows import RowLayout
 from .scenario import with_changes
 
-__all__ = ["ENV_ID", "TrackingEnv", "TrackingVectorEnv", "observation_bounds", "reward"]
+__all__ = [
+    "ENV_ID",
+    "ResetNeeded",
+    "TrackingEnv",
+    "TrackingVectorEnv",
+    "observation_bounds",
+    "reward",
+]
+
+
+class ResetNeeded(_GymResetNeeded, RuntimeError):
+    """``step`` called when the episode has ended (terminated or truncated) or before the
+    first ``reset``: Gymnasium leaves that undefined; here it is refused."""
+
+
+def claim_out(out: Path | None, overwrite: bool, inputs=()) -> Path | None:
+    """The env's log folder, checked as ``simulate`` checks its own (``logs.outdir``): one
+    that holds a run, an env's episodes or another command's results is refused unless
+    ``overwrite`` (they are removed first); marked as an env's."""
+    if out is None:
+        return None
+    out = Path(out)
+    with outdir.claim(
+        out,
+        outdir.files_of(out, "env"),
+        "a run or an env's episodes",
+        overwrite,
+        flags="overwrite=True replaces them",
+        command="env",
+        inputs=inputs,
+    ):
+        pass
+    return out
+
 
 ACTIONS = ("normalized", "torque")
 FAILED_REWARD = -1e12  # the reward of a state that is not finite
@@ -242,6 +282,7 @@ class TrackingEnv(gym.Env):
         rrd: bool = True,
         velocity_weight: float = 0.01,
         actions: str = "normalized",
+        overwrite: bool = False,
     ):
         self.scenario = api.resolve(scenario, overrides=overrides, model=model)
         self.plant = make_plant(self.scenario)
@@ -252,7 +293,7 @@ class TrackingEnv(gym.Env):
         self.action_space, self.observation_space, self._limit = spaces_of(
             self.scenario, self.plant.torque_limit, actions
         )
-        self.out = Path(out) if out is not None else None
+        self.out = claim_out(out, overwrite, (self.scenario.source, model))
         self.arms = _engine(self.scenario, [self.plant], threads=1)
         self._period = _Period(
             self.arms, actions, self._limit, self.observation_space.high, self.velocity_weight
@@ -274,10 +315,10 @@ class TrackingEnv(gym.Env):
 
     def step(self, action):
         if not self._started:
-            raise RuntimeError("TrackingEnv: call reset() before step()")
+            raise ResetNeeded("TrackingEnv: call reset() before step()")
         arms = self.arms
         if arms.status[0] != RUNNING:
-            raise RuntimeError(
+            raise ResetNeeded(
                 "TrackingEnv: the episode has ended (terminated or truncated); "
                 "call reset() before step()"
             )
@@ -293,6 +334,21 @@ class TrackingEnv(gym.Env):
         self._episodes.finish_logs(0)
         self.arms.close()
         super().close()
+
+
+def autoreset_of(mode) -> AutoresetMode:
+    """An ``AutoresetMode`` from itself, its value ("SameStep") or its name in any case
+    ("same_step", "SAME_STEP"); UserError for anything else."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    for m in AutoresetMode:
+        if isinstance(mode, str) and mode.replace("-", "_").lower() in (
+            m.name.lower(),
+            m.value.lower(),
+        ):
+            return m
+    names = ", ".join(m.name.lower() for m in AutoresetMode)
+    raise UserError(f"env: autoreset_mode must be one of {names}, not {mode!r}")
 
 
 class TrackingVectorEnv(VectorEnv):
@@ -323,12 +379,16 @@ class TrackingVectorEnv(VectorEnv):
         actions: str = "normalized",
         threads: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        overwrite: bool = False,
     ):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise UserError(f"env: num_envs must be a positive integer, not {num_envs!r}")
+        if threads is not None and not (isinstance(threads, int) and threads >= 1):
+            raise UserError(f"env: threads must be a positive integer or None, not {threads!r}")
         s = api.resolve(scenario, overrides=overrides, model=model)
         if s.plant.kind != "mujoco":
             raise UserError("env: TrackingVectorEnv runs the MuJoCo plant only")
+        self.out = claim_out(out, overwrite, (s.source, model))
         self.scenario, self.num_envs, self.n = s, num_envs, s.n_joints
         plants = make_plants([s] * num_envs)
         self.arms = _engine(s, plants, threads)
@@ -345,9 +405,8 @@ class TrackingVectorEnv(VectorEnv):
             self.single_observation_space.high,
             self.velocity_weight,
         )
-        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.autoreset_mode = autoreset_of(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self.out = Path(out) if out is not None else None
         folder = lambda b, e: self.out / f"env-{b}" / (f"episode-{e}" if e else "")  # noqa: E731
         self._episodes = _Episodes(self.arms, self.out, mcap, rrd, folder)
         self._autoreset = np.zeros(num_envs, bool)
@@ -378,7 +437,7 @@ class TrackingVectorEnv(VectorEnv):
 
     def step(self, actions):
         if not self._started:
-            raise RuntimeError("TrackingVectorEnv: call reset() before step()")
+            raise ResetNeeded("TrackingVectorEnv: call reset() before step()")
         B = self.num_envs
         a = np.ascontiguousarray(actions, dtype=np.float64).reshape(B, self.n)
         resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping

@@ -45,7 +45,14 @@ def read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
     """The plain data of a scenario file (its base chain merged in) and its label."""
     path = _locate(source)
     label = path.name if path.parent == scenarios_dir() else str(path)
-    if path.suffix == ".mcap":  # a run's log: its resolved scenario and its simulated MJCF
+    log = _is_log(path)
+    if path.suffix == ".partial":  # what a killed writer left: not a scenario to run
+        what = "a torn log" if log else "a torn file"
+        raise ScenarioError(
+            f"scenario '{label}': {what}, the .partial file a killed writer left; "
+            + ("replay and plot recover its steps" if log else "not a scenario")
+        )
+    if log:  # a run's log (by its magic bytes): its resolved scenario and its simulated MJCF
         from .logs.mcap_read import scenario_from_log
 
         return scenario_from_log(path), label
@@ -58,6 +65,20 @@ def read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario '{label}': not valid TOML: {exc}") from None
     return _resolve_base(data, label, depth), label
+
+
+MCAP_MAGIC = b"\x89MCAP"
+
+
+def _is_log(path: Path) -> bool:
+    """Whether ``path`` is an MCAP file: by its name, or by its first bytes whatever its name."""
+    if path.suffix == ".mcap":
+        return True
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    except OSError:  # no such file, a folder: said when it is read
+        return False
 
 
 def _locate(source: str | Path) -> Path:

@@ -350,9 +350,18 @@ class BatchAdapter:
         return Columns("signals", tuple(self.extra_columns))
 
     def __call__(
-        self, k: int, t: float, obs: np.ndarray, u_out: np.ndarray, extra_out: np.ndarray
+        self,
+        k: int,
+        t: float,
+        obs: np.ndarray,
+        u_out: np.ndarray,
+        extra_out: np.ndarray,
+        live: np.ndarray | None = None,
     ) -> None:
-        """Step k: torques for the (B, 4n) observations (q, dq, q_ref, dq_ref) into u_out."""
+        """Step k: torques for the (B, 4n) observations (q, dq, q_ref, dq_ref) into u_out.
+
+        A non-finite torque for an arm still running (``live``, B bools; default all) is the
+        controller's fault, as for a single controller, not that arm's divergence."""
         n = self.n
         q, dq, qr, dqr = (obs[:, i * n : (i + 1) * n].copy() for i in range(4))
         try:
@@ -373,4 +382,12 @@ class BatchAdapter:
             ) from exc
         if u.shape != (self.B, n):
             raise self._fail(f"returned torques of shape {u.shape} at step {k}, not {(self.B, n)}")
+        bad = ~np.isfinite(u).all(axis=1)
+        if live is not None:
+            bad &= live
+        if bad.any():
+            b = int(np.flatnonzero(bad)[0])
+            raise self._fail(
+                f"returned non-finite torques {u[b].tolist()} for arm {b} at step {k} (t = {t:g} s)"
+            )
         u_out[:] = u

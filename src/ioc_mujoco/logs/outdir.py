@@ -6,11 +6,17 @@ as a run, sweep or tune writes it; a second writer is refused at once. A folder 
 holds results is refused unless the caller overwrites (its old files are removed first, so none
 of them is left beside the new ones) or resumes. Files are written as ``NAME.partial`` and
 renamed to ``NAME`` when closed: a ``.partial`` file is what a killed writer left.
+
+Each folder also records the command that owns it (``DIR/.owner``: run, env, sweep, tune or
+study). A command refuses a folder that holds another command's results unless it overwrites
+them (they are removed too), and never writes over one of its own inputs (``guard``); replay
+and plot check their single output file the same way (``guard_file``).
 """
 
 from __future__ import annotations
 
 import fcntl
+import fnmatch
 import os
 import shutil
 from collections.abc import Iterable, Iterator
@@ -22,6 +28,26 @@ from ..errors import UserError
 LOCK_NAME = ".lock"
 PARTIAL = ".partial"
 RUN_FILES = ("run.mcap", "run.rrd", "summary.json", "run-replay.rrd", "run.png")
+OWNER_NAME = ".owner"
+# What each command writes into its folder (names or glob patterns): what makes a folder that
+# command's, and what --overwrite removes when another command takes the folder over.
+FILES: dict[str, tuple[str, ...]] = {
+    "run": RUN_FILES,
+    "env": (*RUN_FILES, "episode-*", "env-*"),
+    "sweep": ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs"),
+    "tune": ("journal.log", "journal.log.lock*", "tuned*.toml"),
+    "study": (
+        "journal.log",
+        "journal.log.lock*",
+        "scenarios",
+        "results.csv",
+        "test_set.png",
+        "report.md",
+        "timings.json",
+    ),
+}
+# Files a replay or a plot derives from a run's log, beside it in the run's folder.
+DERIVED = ("run-replay.rrd", "run.png")
 
 
 class OutputError(UserError):
@@ -111,6 +137,129 @@ def remove(folder: Path, names: Iterable[str]) -> None:
                 p.unlink(missing_ok=True)
 
 
+def owner(folder: Path) -> str | None:
+    """The command that owns ``folder``: its ``.owner`` marker, else what its files say (a
+    folder written without one); None for a folder no command claimed."""
+    folder = Path(folder)
+    try:
+        said = (folder / OWNER_NAME).read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        said = ""
+    if said in FILES:
+        return said
+    for command, marks in (
+        ("run", ("summary.json", "run.mcap", "run.rrd")),
+        ("study", ("report.md", "test_set.png", "timings.json")),
+        ("sweep", ("partial.jsonl", "timings.csv", "results.csv")),
+    ):
+        if held(folder, marks):
+            return command
+    return None  # a bare journal may be a tune's or a study's
+
+
+def files_of(folder: Path, command: str) -> list[str]:
+    """The entries of ``folder`` that ``command`` writes (finished or partial), sorted."""
+    folder = Path(folder)
+    try:
+        entries = [p.name for p in folder.iterdir()]
+    except OSError:  # no folder yet, or not one
+        return []
+    pats = FILES[command]
+    return sorted(
+        e for e in entries if any(fnmatch.fnmatchcase(e.removesuffix(PARTIAL), pat) for pat in pats)
+    )
+
+
+def _inside(path: Path, folder: Path) -> str | None:
+    """The top entry of ``folder`` that ``path`` is or lies under (None: outside it)."""
+    try:
+        rel = Path(os.path.realpath(path)).relative_to(os.path.realpath(folder))
+    except ValueError:
+        return None
+    return rel.parts[0] if rel.parts else None
+
+
+def _a(word: str) -> str:
+    return f"an {word}" if word[0] in "aeiou" else f"a {word}"
+
+
+def guard(
+    folder: Path,
+    command: str,
+    overwrite: bool,
+    inputs: Iterable = (),
+    writes: Iterable[str] = (),
+) -> list[str]:
+    """Check that ``command`` may write its results into ``folder``; returns the files of
+    another command there that an overwrite removes.
+
+    Refused: an input of the command that lies in the folder under a name the command writes
+    or removes (always: --overwrite never writes over an input), and a folder that holds
+    another command's results (unless ``overwrite``).
+    """
+    folder = Path(folder)
+    other = owner(folder)
+    theirs = files_of(folder, other) if other not in (None, command) else []
+    if theirs and not overwrite:
+        raise OutputError(
+            f"{folder}: holds {_a(other)}'s results ({', '.join(theirs)}), not {_a(command)}'s; "
+            "--overwrite (overwrite=True) replaces them, or choose another folder"
+        )
+    mine = set(files_of(folder, command)) | set(writes) | set(theirs)
+    for given in inputs:
+        if given is None or not Path(given).exists():
+            continue
+        top = _inside(Path(given), folder)
+        if top is not None and (top in mine or top.removesuffix(PARTIAL) in mine):
+            raise OutputError(
+                f"{folder}: the {command} would write over its own input {given}; "
+                "choose another folder (--overwrite never replaces an input)"
+            )
+    return theirs
+
+
+def mark(folder: Path, command: str) -> None:
+    """Record ``command`` as the owner of ``folder`` (``DIR/.owner``)."""
+    path = Path(folder) / OWNER_NAME
+    try:
+        if path.read_text().strip() == command:
+            return
+    except (OSError, UnicodeDecodeError):
+        pass
+    write_text(path, command + "\n")
+
+
+def guard_file(target: Path, inputs: Iterable, overwrite: bool) -> None:
+    """Check one output file of replay or plot: never one of its ``inputs``; not in a folder
+    that another run or command owns, nor over a run's own log, recording or summary beside
+    its input, unless ``overwrite``."""
+    target = Path(target)
+    inputs = [Path(p) for p in inputs]
+    for given in inputs:
+        if os.path.realpath(target) == os.path.realpath(given):
+            raise OutputError(
+                f"{target}: is this command's input; choose another name (--overwrite never "
+                "replaces an input)"
+            )
+    if overwrite:
+        return
+    folder = target.parent
+    other = owner(folder)
+    if other is None or not files_of(folder, other):
+        return
+    own = any(os.path.realpath(folder) == os.path.realpath(p.parent) for p in inputs)
+    if not own:
+        raise OutputError(
+            f"{target}: {folder} holds {_a(other)}'s results, not this log's; --overwrite "
+            "writes into it all the same, or choose another folder"
+        )
+    if target.name not in DERIVED and target.name in files_of(folder, other):
+        raise OutputError(
+            f"{target}: is the {other}'s own {target.name}; --overwrite replaces it, or "
+            "choose another name"
+        )
+
+
 @contextmanager
 def claim(
     folder: Path,
@@ -119,21 +268,28 @@ def claim(
     overwrite: bool = False,
     resume: bool = False,
     flags: str = "--overwrite",
+    command: str | None = None,
+    inputs: Iterable = (),
 ) -> Iterator[list[str]]:
     """Lock ``folder`` for writing results named ``names``; yields the ones it already held.
 
     Held results are refused (``flags`` says how to go on) unless ``overwrite`` (they are
     removed before anything is written) or ``resume`` (they are kept for the caller).
+    ``command`` (the folder's owner, ``FILES``) and ``inputs`` (the files it reads) are
+    checked by ``guard`` first; the folder is marked as the command's.
     """
     names = tuple(names)
     with locked(folder):
+        theirs = guard(folder, command, overwrite, inputs, names) if command else []
         present = held(folder, names)
         if present and not (overwrite or resume):
             raise OutputError(
                 f"{folder}: holds {what} already ({', '.join(present)}); {flags}, "
                 "or choose another folder"
             )
-        if present and overwrite:
-            remove(folder, present)
+        if overwrite:
+            remove(folder, [*theirs, *present])
             present = []
+        if command:
+            mark(folder, command)
         yield present

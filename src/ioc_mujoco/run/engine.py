@@ -329,7 +329,7 @@ def run_batched(
             if flag.set:
                 interrupted = True
                 break
-            controller(k, k * period, arms.obs, arms.u, arms.extra)
+            controller(k, k * period, arms.obs, arms.u, arms.extra, ~finished)
             if arms.period():
                 settle()
             k += 1

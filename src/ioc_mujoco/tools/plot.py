@@ -6,7 +6,24 @@ from pathlib import Path
 
 import numpy as np
 
+from ..logs import outdir
+
 COLUMNS = 4  # joints side by side; more wrap onto further rows
+FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+def check_format(out: Path) -> str:
+    """The figure format that ``out``'s suffix names; UserError for one matplotlib does not
+    write (a log's .mcap, say)."""
+    from ..errors import UserError
+
+    fmt = Path(out).suffix.lstrip(".").lower()
+    if fmt not in FORMATS:
+        raise UserError(
+            f"plot: {out}: not a figure's name (its suffix must be one of "
+            f"{', '.join('.' + f for f in FORMATS)})"
+        )
+    return fmt
 
 
 def plot_log(log, out: Path) -> Path:
@@ -51,7 +68,13 @@ def plot_log(log, out: Path) -> Path:
     fig.suptitle(title)
     fig.tight_layout()
     out = Path(out)
+    fmt = check_format(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    try:  # under its temporary name until whole, as every file the package writes
+        fig.savefig(outdir.partial(out), dpi=110, format=fmt)
+    except OSError as exc:
+        outdir.partial(out).unlink(missing_ok=True)
+        raise outdir.LogWriteError(f"cannot write {out}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return outdir.commit(out)

@@ -27,6 +27,7 @@ def main_study(args) -> int:
         True,
         args.resume,
         args.overwrite,
+        (args.scenario, args.model),
     )
     print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
     return 0

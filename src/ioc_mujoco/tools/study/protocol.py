@@ -69,8 +69,10 @@ def run_study(
     progress: bool = True,
     resume: bool = False,
     overwrite: bool = False,
+    inputs=(),
 ) -> Path:
-    """Run the study into ``out``; returns the path of report.md."""
+    """Run the study into ``out``; returns the path of report.md. ``inputs``: the files it
+    reads (its scenario, its model), which it never writes over."""
     if budget not in BUDGETS:
         raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
     trials, robust_trials, batch = BUDGETS[budget]
@@ -84,7 +86,7 @@ def run_study(
             + "; ".join(f"{k}: {why}" for k, why in skipped.items())
             + ")"
         )
-    with tuning.claimed(out, resume, overwrite, "study"):
+    with tuning.claimed(out, resume, overwrite, "study", inputs):
         cases = proto.test_set()
         runs_per_ctl = sum(len(c.seeds) for c in cases)
         todo = [(k, r) for k in kinds for r in (False, True)]

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from ...errors import UserError
 from ...logs import outdir
 from .executors import execute
 from .report import plot_results, write_results
@@ -36,14 +37,17 @@ def sweep(
     ``resume`` (the same spec goes on: the runs done are skipped) or ``overwrite`` (its old
     files are removed first).
     """
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise UserError(f"sweep: workers must be a whole number >= 1, not {workers!r}")
     spec, runs = load_spec(spec_path)
     check_runs(spec_path, runs)
     out = Path(out)
-    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT):
+    inputs = [spec_path, *{r.scenario for r in runs}, *{r.model for r in runs}]
+    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, SWEEP_HINT, "sweep", inputs):
         return _sweep(spec_path, spec, runs, out, executor, workers, logs, progress)
 
 
-SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs")
+SWEEP_FILES = outdir.FILES["sweep"]
 SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
 
 

@@ -41,6 +41,10 @@ def load_spec(path: str | Path) -> tuple[dict, list[RunSpec]]:
         spec = tomllib.loads(path.read_text())
     except FileNotFoundError:
         fail(path, "no such file")
+    except UnicodeDecodeError as exc:
+        fail(path, f"not a text file in UTF-8 ({exc.reason} at byte {exc.start})")
+    except OSError as exc:  # a folder, a file it may not read
+        fail(path, f"cannot read it: {exc.strerror or exc}")
     except tomllib.TOMLDecodeError as exc:
         fail(path, f"not valid TOML: {exc}")
     allowed = {
@@ -153,9 +157,16 @@ def _check_fields(path: Path, spec: dict) -> None:
                 fail(path, f"{where}.{key}: must be a string, not {ctl[key]!r}")
         if not _is_strings(ctl.get("set", [])):
             fail(path, f'{where}.set: must be a list of "PATH=VALUE" strings')
+    if len(set(seeds)) != len(seeds):
+        twice = next(s for s in seeds if seeds.count(s) > 1)
+        fail(path, f"seeds: {twice} appears twice (each seed once: a run would be made twice)")
     if "case" in spec:
         if not isinstance(spec["case"], list) or not spec["case"]:
             fail(path, "case: must be one or more [[case]] tables")
+        names = [c.get("name") for c in spec["case"] if isinstance(c, dict)]
+        twice = next((n for n in names if isinstance(n, str) and names.count(n) > 1), None)
+        if twice is not None:
+            fail(path, f"case: the name {twice!r} is given to two cases (each needs its own)")
         for i, c in enumerate(spec["case"]):
             if not isinstance(c, dict) or not isinstance(c.get("name"), str):
                 fail(path, f"case[{i}]: needs a name and a set = [...] list")
@@ -171,6 +182,10 @@ def _check_fields(path: Path, spec: dict) -> None:
         for f, v in grid.items():
             if not isinstance(v, list) or not v:
                 fail(path, f"grid.{f}: needs a non-empty list of values")
+            seen = [json.dumps(x, sort_keys=True, default=str) for x in v]
+            if len(set(seen)) != len(seen):
+                twice = next(x for x, s in zip(v, seen, strict=True) if seen.count(s) > 1)
+                fail(path, f"grid.{f}: the value {twice!r} appears twice (each value once)")
     if "random" in spec:
         rnd = spec["random"]
         if not isinstance(rnd, dict):

@@ -56,7 +56,7 @@ def main_tune(
             f"{proto.label} go to --out"
         )
     folder = Path(out) if out else Path("tunes") / f"{proto.label}-{time.strftime('%Y%m%d-%H%M%S')}"
-    with claimed(folder, resume, overwrite):
+    with claimed(folder, resume, overwrite, inputs=(scenario, model)):
         todo = [(k, t == "robust") for k in kinds for t in tunings]
         for kind, _ in todo:
             why = proto.supports(kind)

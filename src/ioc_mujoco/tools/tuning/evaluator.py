@@ -58,6 +58,8 @@ class Evaluator:
     C engine (it releases the GIL), processes for a user's Python class, or Dask."""
 
     def __init__(self, executor: str = "local", workers: int | None = None):
+        if workers is not None and not (isinstance(workers, int) and workers >= 1):
+            raise UserError(f"workers must be a whole number >= 1, not {workers!r}")
         self.executor, self.workers = executor, workers or os.cpu_count() or 1
         self._client = self._cluster = self._procs = None
         if executor not in ("local", "dask") and not executor.startswith(("dask://", "tcp://")):

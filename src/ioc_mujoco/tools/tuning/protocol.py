@@ -252,7 +252,10 @@ def tune(
             elif done >= trials:
                 break
             else:
-                study.sampler = _sampler(sampler, seed * 1_000_003 + done, trials, first)
+                # within the 32 bits the samplers' generators take (the same seeds as ever
+                # below seed 4295, where the product fits)
+                reseed = (seed * 1_000_003 + done) % 2**32
+                study.sampler = _sampler(sampler, reseed, trials, first)
                 asked = [study.ask() for _ in range(min(batch, trials - done))]
             sets = [proto.space(kind, t) for t in asked]
             runs = evaluator(proto.base, [ov + plant for ov in sets for plant in plants], python)
@@ -288,12 +291,15 @@ def finished(study) -> int:
 
 
 @contextmanager
-def claimed(out: Path, resume: bool, overwrite: bool, what: str = "tune") -> Iterator[None]:
+def claimed(
+    out: Path, resume: bool, overwrite: bool, what: str = "tune", inputs=()
+) -> Iterator[None]:
     """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); a folder that already
-    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first)."""
+    holds a search is refused unless ``resume`` or ``overwrite`` (its journal removed first),
+    as is one that holds another command's results or one of ``inputs`` (the files read)."""
     names = [JOURNAL, *(p.name for p in Path(out).glob(JOURNAL + ".lock*"))]
     flags = "--resume to go on with it, --overwrite to start again"
-    with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags):
+    with outdir.claim(Path(out), names, f"a {what}", overwrite, resume, flags, what, inputs):
         yield
 
 
