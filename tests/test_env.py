@@ -100,3 +100,113 @@ def test_normalized_actions_are_fractions_of_the_torque_limits():
         np.testing.assert_array_equal(a, b)
     with pytest.raises(Exception, match="needs a finite torque limit"):
         TrackingEnv(overrides=["plant.torque_limit=[inf, inf]"])
+
+
+# ------------------------------------------------ past the episode's end, and the env's folder
+
+
+def _hashes(root: Path) -> dict[str, str]:
+    import hashlib
+
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.name != ".lock"
+    }
+
+
+@pytest.mark.parametrize("plant", ["mujoco", "euler"])  # the C engine, the Python engine
+def test_step_after_truncation_needs_a_reset(plant):
+    from ioc_mujoco.env import ResetNeeded
+
+    env = TrackingEnv(overrides=["duration=0.005", f"plant.kind={plant!r}"])
+    with pytest.raises(ResetNeeded, match=r"^TrackingEnv: call reset\(\) before step\(\)$"):
+        env.step(np.zeros(2))
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(2))[2:4] for _ in range(5)]
+    assert flags == [(False, False)] * 4 + [(False, True)]
+    for _ in range(2):  # every further step, not only the first
+        with pytest.raises(ResetNeeded, match="the episode has ended"):
+            env.step(np.zeros(2))
+    assert issubclass(ResetNeeded, RuntimeError) and issubclass(ResetNeeded, gym.error.ResetNeeded)
+    env.reset(seed=0)  # a reset starts the next episode
+    assert env.step(np.zeros(2))[4]["step"] == 1
+
+
+def test_step_after_termination_needs_a_reset():
+    from ioc_mujoco.env import ResetNeeded
+
+    env = TrackingEnv(overrides=["duration=1"], actions="torque")
+    env.reset(seed=0)
+    _, reward, terminated, truncated, _ = env.step(np.array([np.nan, 0.0]))
+    assert (terminated, truncated, reward) == (True, False, -1e12)
+    with pytest.raises(ResetNeeded, match="terminated or truncated"):
+        env.step(np.zeros(2))
+    env.reset()
+    assert env.step(np.zeros(2))[2:4] == (False, False)
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_the_vector_env_autoresets_past_truncation_and_termination(mode):
+    from ioc_mujoco.env import TrackingVectorEnv
+
+    B, steps = 3, 4  # episodes of 4 steps, stepped through 5 of them
+    envs = TrackingVectorEnv(
+        B, overrides=[f"duration={steps * 0.001}"], actions="torque", autoreset_mode=mode
+    )
+    envs.reset(seed=0)
+    truncations = np.zeros(B, int)
+    seen = []
+    for k in range(5 * (steps + 1)):
+        actions = np.zeros((B, 2))
+        if k == 1:
+            actions[2] = np.nan  # env 2 terminates at its second step
+        _, rewards, terminated, truncated, info = envs.step(actions)
+        truncations += truncated
+        seen.append(info["step"].copy())
+        if k == 1:
+            assert terminated.tolist() == [False, False, True] and rewards[2] == -1e12
+    assert np.isfinite(envs.step(np.zeros((B, 2)))[1]).all()
+    if mode == "next_step":  # a step of each episode's end, then one that resets
+        assert [s[0] for s in seen[: steps + 2]] == [1, 2, 3, 4, 0, 1]
+        assert [s[2] for s in seen[:4]] == [1, 1, 0, 1]  # env 2 resets after its termination
+        assert truncations.tolist() == [5, 5, 4]  # every 5 steps; env 2 from step 3 on
+    else:  # reset within the step that ends it
+        assert [s[0] for s in seen[: steps + 1]] == [1, 2, 3, 0, 1]
+        assert [s[2] for s in seen[:3]] == [1, 0, 1]
+        assert truncations.tolist() == [6, 6, 5]  # every 4 steps; env 2 from step 2 on
+    envs.close()
+
+
+def test_an_env_over_a_run_is_refused_and_the_run_kept(tmp_path):
+    from ioc_mujoco.env import TrackingVectorEnv
+    from ioc_mujoco.logs.outdir import OutputError
+
+    api.simulate("default", duration=0.05, out=tmp_path / "run")
+    before = _hashes(tmp_path)
+    for make in (TrackingEnv, lambda **kw: TrackingVectorEnv(2, **kw)):
+        with pytest.raises(OutputError, match="holds a run's results .* not an env's"):
+            make(overrides=["duration=0.01"], out=tmp_path / "run")
+    with pytest.raises(OutputError, match="would write over its own input"):
+        TrackingEnv(str(tmp_path / "run" / "run.mcap"), out=tmp_path / "run", overwrite=True)
+    assert _hashes(tmp_path) == before
+
+
+def test_an_envs_folder_is_refused_unless_overwrite(tmp_path):
+    from ioc_mujoco.logs.outdir import OutputError
+
+    out = tmp_path / "env"
+    env = TrackingEnv(overrides=["duration=0.003"], out=out)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(2))
+    env.reset(seed=1)
+    env.close()
+    assert (out / ".owner").read_text() == "env\n"
+    before = _hashes(tmp_path)
+    assert {"env/run.mcap", "env/run.rrd", "env/episode-1/run.mcap"} <= set(before)
+    with pytest.raises(OutputError, match=r"holds a run or an env's episodes already \(episode-1"):
+        TrackingEnv(overrides=["duration=0.003"], out=out)
+    assert _hashes(tmp_path) == before
+    TrackingEnv(overrides=["duration=0.003"], out=out, overwrite=True).close()
+    assert sorted(p.name for p in out.iterdir()) == [".lock", ".owner"]  # none of the old left
