@@ -198,6 +198,26 @@ def test_plot_writes_its_figure_whole_beside_its_log(capsys, world):
 
 
 @pytest.mark.parametrize(
+    ("figure", "says"),
+    [
+        ("sw/results.csv", "sw/results.csv: is this command's input"),
+        ("sw/results.png", "is the sweep's own results.png; --overwrite replaces it"),
+        ("r1/fig.png", "r1 holds a run's results"),
+        ("fig.mcap", "fig.mcap: not a figure's name"),
+    ],
+    ids=["over_results", "over_its_figure", "into_a_run", "not_a_figure"],
+)
+def test_a_tables_figure_is_checked_as_plots_is(capsys, world, figure, says):
+    refused(capsys, world, "table", "sw/results.csv", "--figure", figure, says=says)
+
+
+def test_a_tables_figure_beside_the_results_is_drawn(capsys, world):
+    code, lines, out = run_cli(capsys, "table", "sw/results.csv", "--figure", "sw/fig.png")
+    assert code == 0, lines
+    assert "wrote sw/fig.png" in out and (world / "sw" / "fig.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
     ("argv", "says"),
     [
         (("study", "--budget", "tiny", *SHORT, "--out", "sw"), "holds a sweep's results"),
@@ -370,6 +390,22 @@ def test_a_toml_file_not_in_utf8_is_one_line(capsys, world, argv, says):
     (world / "bad.toml").write_bytes(NOT_UTF8)
     (world / "based.toml").write_text('base = "bad.toml"\n')
     refused(capsys, world, *argv, says=says)
+
+
+def test_an_override_not_in_utf8_is_one_line(capsys, world):
+    # a byte that is not UTF-8 on the command line arrives as a lone surrogate
+    refused(
+        capsys,
+        world,
+        "run",
+        *SHORT,
+        "--set",
+        "name=\udcff",
+        "--out",
+        "o",
+        says="override 'name=\\udcff': not UTF-8 text",
+    )
+    assert not (world / "o").exists()
 
 
 def test_a_torn_log_as_a_scenario_is_said_as_such(capsys, world):

@@ -666,6 +666,12 @@ def build_parser() -> argparse.ArgumentParser:
     tab.add_argument(
         "--figure", metavar="FIG.png", help="also draw each joint's errors per case (log scale)"
     )
+    tab.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write FIG into another command's folder, or over the sweep's own results.png "
+        "(never over RESULTS.csv)",
+    )
     tab.set_defaults(func=cmd_table)
 
     chk = sub.add_parser(

@@ -118,6 +118,11 @@ def parse_overrides(overrides, label: str) -> list[tuple[str, Any]]:
         path, sep, text = item.partition("=")
         if not sep or not path.strip():
             raise ScenarioError(f"override '{item}': expected PATH=VALUE")
+        try:  # bytes that are not UTF-8 on the command line arrive as lone surrogates
+            item.encode()
+        except UnicodeEncodeError:
+            shown = item.encode(errors="backslashreplace").decode()
+            raise ScenarioError(f"override '{shown}': not UTF-8 text") from None
         try:
             value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:

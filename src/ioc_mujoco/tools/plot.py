@@ -20,7 +20,7 @@ def check_format(out: Path) -> str:
     fmt = Path(out).suffix.lstrip(".").lower()
     if fmt not in FORMATS:
         raise UserError(
-            f"plot: {out}: not a figure's name (its suffix must be one of "
+            f"{out}: not a figure's name (its suffix must be one of "
             f"{', '.join('.' + f for f in FORMATS)})"
         )
     return fmt

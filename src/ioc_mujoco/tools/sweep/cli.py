@@ -29,6 +29,12 @@ def main_sweep(args) -> int:
 def main_table(args) -> int:
     """Print the table ``args`` ask for of a sweep's results.csv; draw the figure if asked."""
     results = Path(args.results)
+    if args.figure:  # checked before the tables print: never over the results, nor unasked
+        from ...logs.outdir import guard_file
+        from ..plot import check_format
+
+        guard_file(Path(args.figure), [results], args.overwrite)
+        check_format(Path(args.figure))
     rows = tables.read(results)
     if args.startup:
         print(tables.startup(rows))
