@@ -300,6 +300,9 @@ def test_the_api_refuses_the_same(world):
         (("study", "--out", "o", "--seed", "-1"), "argument --seed"),
         (("study", "--out", "o", "--seed", str(2**32)), "argument --seed"),
         (("run", "--out", "o", "--viewer-port", "70000"), "argument --viewer-port"),
+        (("tune", "--out", "o", "--kinds", "pd", "pid", "pd"), "--kinds: 'pd' is given twice"),
+        (("study", "--out", "o", "--kinds", "pd", "pd"), "--kinds: 'pd' is given twice"),
+        (("tune", "--out", "o", "--tunings", "robust", "robust"), "each tuning once"),
     ],
     ids=[
         "sweep_workers_-1",
@@ -313,6 +316,9 @@ def test_the_api_refuses_the_same(world):
         "study_seed_-1",
         "study_seed_2^32",
         "run_viewer_port",
+        "tune_kind_twice",
+        "study_kind_twice",
+        "tune_tuning_twice",
     ],
 )
 def test_a_count_out_of_range_is_one_line(capsys, world, argv, says):

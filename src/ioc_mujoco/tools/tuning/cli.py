@@ -50,6 +50,8 @@ def main_tune(
                 )
         kinds = [k for k in KINDS if not proto.supports(k)]
     check_kinds(kinds)
+    if len(set(tunings)) != len(tunings):
+        raise UserError(f"tune: --tunings: {' '.join(tunings)}: each tuning once")
     if write and not proto.pelican:
         raise UserError(
             f"tune: --write replaces the shipped two-link scenarios; the winners on "

@@ -304,6 +304,11 @@ def claimed(
 
 
 def check_kinds(kinds: list[str]) -> None:
+    """Each kind a built-in one or a loadable class, and each given once (a kind twice would
+    search twice into one journal's study and report its winner twice)."""
+    twice = next((k for k in kinds if kinds.count(k) > 1), None)
+    if twice is not None:
+        raise UserError(f"--kinds: {twice!r} is given twice (each kind once)")
     for kind in kinds:
         if kind not in KINDS and ":" not in kind:
             raise UserError(
