@@ -147,13 +147,14 @@ def owner(folder: Path) -> str | None:
         said = ""
     if said in FILES:
         return said
-    for command, marks in (
-        ("run", ("summary.json", "run.mcap", "run.rrd")),
-        ("study", ("report.md", "test_set.png", "timings.json")),
-        ("sweep", ("partial.jsonl", "timings.csv", "results.csv")),
-    ):
-        if held(folder, marks):
-            return command
+    # Names only these commands write together: a folder of figures or notes that happens to
+    # hold a test_set.png or a results.csv is no one's.
+    if held(folder, ("summary.json", "run.mcap", "run.rrd")):
+        return "run"
+    if held(folder, ("journal.log",)) and held(folder, ("report.md", "results.csv")):
+        return "study"
+    if held(folder, ("partial.jsonl",)) or len(held(folder, ("results.csv", "timings.csv"))) == 2:
+        return "sweep"
     return None  # a bare journal may be a tune's or a study's
 
 
