@@ -210,3 +210,33 @@ def test_an_envs_folder_is_refused_unless_overwrite(tmp_path):
     assert _hashes(tmp_path) == before
     TrackingEnv(overrides=["duration=0.003"], out=out, overwrite=True).close()
     assert sorted(p.name for p in out.iterdir()) == [".lock", ".owner"]  # none of the old left
+
+
+def test_disabled_autoreset_needs_the_ended_envs_reset():
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from ioc_mujoco.env import ResetNeeded, TrackingVectorEnv
+
+    over = ["duration=0.003"]
+    vec = TrackingVectorEnv(2, overrides=over, autoreset_mode="disabled")
+    sync = SyncVectorEnv(
+        [lambda: TrackingEnv(overrides=over)] * 2, autoreset_mode=AutoresetMode.DISABLED
+    )
+    # Gymnasium's reference over TrackingEnv refuses that step too (with an AssertionError)
+    for envs, refusal in ((vec, ResetNeeded), (sync, AssertionError)):
+        envs.reset(seed=0)
+        for _ in range(3):
+            truncated = envs.step(np.zeros((2, 2)))[3]
+        assert truncated.all()
+        with pytest.raises(refusal):
+            envs.step(np.zeros((2, 2)))
+        envs.reset(options={"reset_mask": np.array([True, False])})
+        with pytest.raises(refusal):  # env 1 still ended
+            envs.step(np.zeros((2, 2)))
+        envs.reset(options={"reset_mask": np.array([False, True])})
+        assert not envs.step(np.zeros((2, 2)))[3].any()
+    vec.reset(seed=0)
+    for _ in range(3):
+        vec.step(np.zeros((2, 2)))
+    with pytest.raises(ResetNeeded, match=r"^TrackingVectorEnv: env\(s\) 0, 1 have ended; "):
+        vec.step(np.zeros((2, 2)))

@@ -233,6 +233,17 @@ def test_a_command_into_another_commands_folder_is_refused(capsys, world, argv, 
     assert "--overwrite" in line
 
 
+def test_a_folder_of_figures_is_no_ones(capsys, world):
+    # docs/results holds a test_set.png among its figures: not a study's folder
+    figures = world / "figures"
+    figures.mkdir()
+    (figures / "test_set.png").write_bytes(b"png")
+    shutil.copy(world / "sw" / "results.csv", figures / "results.csv")
+    assert outdir.owner(figures) is None
+    code, lines, _ = run_cli(capsys, "plot", "r1/run.mcap", "-o", "figures/fig1.png")
+    assert code == 0, lines
+
+
 def test_a_folder_without_a_marker_is_known_by_its_files(capsys, world):
     (world / "sw" / outdir.OWNER_NAME).unlink()
     refused(capsys, world, "run", *SHORT, "--out", "sw", says="holds a sweep's results")
@@ -450,8 +461,22 @@ GARBAGE = bytes(range(256)) * 12
         (("table", "junk.csv"), "table: junk.csv: cannot read it"),
         (("sweep", "junk.toml", "--out", "o"), "not a text file in UTF-8"),
         (("tune", "--scenario", "junk.toml", "--out", "o"), "scenario 'junk.toml': cannot read"),
+        (("study", "--model", "junk.xml", "--out", "o"), "--model: cannot parse junk.xml"),
+        (("margins", "--scenario", "junk.toml"), "scenario 'junk.toml': cannot read"),
+        (("check", "junk.mcap"), "not an MCAP file"),
     ],
-    ids=["replay", "plot", "run_log", "run_model", "table", "sweep", "tune"],
+    ids=[
+        "replay",
+        "plot",
+        "run_log",
+        "run_model",
+        "table",
+        "sweep",
+        "tune",
+        "study",
+        "margins",
+        "check",
+    ],
 )
 def test_a_garbage_input_is_one_line(capsys, world, argv, says):
     for name in ("junk.mcap", "junk.xml", "junk.csv", "junk.toml"):

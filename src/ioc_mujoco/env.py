@@ -30,7 +30,8 @@ episodes or another command's results is refused (``OutputError``) unless ``over
 (its old files are removed first).
 
 ``step`` after an episode ended (terminated or truncated), or before the first ``reset``,
-raises ``ResetNeeded``; the vector env resets its envs itself (its ``autoreset_mode``).
+raises ``ResetNeeded``; the vector env resets its envs itself (its ``autoreset_mode``), except
+in DISABLED mode, where a step with an env that has ended and was not reset raises it too.
 """
 
 from __future__ import annotations
@@ -439,6 +440,13 @@ class TrackingVectorEnv(VectorEnv):
         if not self._started:
             raise ResetNeeded("TrackingVectorEnv: call reset() before step()")
         B = self.num_envs
+        if self.autoreset_mode == AutoresetMode.DISABLED:  # resets are the caller's: as
+            ended = np.flatnonzero(np.isin(self.arms.status, (ENDED, DIVERGED)))  # TrackingEnv
+            if ended.size:
+                raise ResetNeeded(
+                    f"TrackingVectorEnv: env(s) {', '.join(map(str, ended))} have ended; reset "
+                    "them (reset(options={'reset_mask': mask})) before step()"
+                )
         a = np.ascontiguousarray(actions, dtype=np.float64).reshape(B, self.n)
         resetting = self._autoreset  # NEXT_STEP: these envs reset instead of stepping
         if self._period.act(a):  # torques as env.torques gives them
