@@ -68,8 +68,9 @@ __all__ = [
 
 
 class ResetNeeded(_GymResetNeeded, RuntimeError):
-    """``step`` called when the episode has ended (terminated or truncated) or before the
-    first ``reset``: Gymnasium leaves that undefined; here it is refused."""
+    """``step`` called when the episode has ended (terminated or truncated), before the first
+    ``reset``, or in a vector env without autoreset while an env has ended: Gymnasium leaves
+    that undefined; here it is refused."""
 
 
 def claim_out(out: Path | None, overwrite: bool, inputs=()) -> Path | None:

@@ -84,6 +84,15 @@ def _members(cls: type) -> list[tuple[str, Any]]:
 
 def _entry(qualname: str, obj: Any) -> list[str]:
     lines = [f"### `{qualname}`", ""]
+    if inspect.isclass(obj) and issubclass(obj, BaseException):  # no signature of its own
+        bases = ", ".join(
+            f"`{b.__qualname__}`"
+            if b.__module__ == "builtins"
+            else f"`{b.__module__}.{b.__name__}`"
+            for b in obj.__bases__
+        )
+        lines += [f"An exception, a subclass of {bases}.", ""]
+        return lines + ([summary(obj), ""] if summary(obj) else [])
     if inspect.isclass(obj) or callable(obj):
         name = qualname.rsplit(".", 1)[1]
         if dataclasses.is_dataclass(obj):
