@@ -202,7 +202,16 @@ def simulate(
         return _run(plan)
     # one writer at a time, and an old run's files never left beside (or under) the new ones:
     # an overwrite writes beside DIR and swaps the whole new run in at the end
-    with outdir.claim(logs.out, outdir.RUN_FILES, "a run", overwrite, flags=OVERWRITE_HINT) as c:
+    inputs = (s.source, model)  # a run never writes over the log or files it was made from
+    with outdir.claim(
+        logs.out,
+        outdir.RUN_FILES,
+        "a run",
+        overwrite,
+        flags=OVERWRITE_HINT,
+        command="run",
+        inputs=inputs,
+    ) as c:
         plan.logs = dataclasses.replace(logs, out=c.work)
         result = _run(plan)
         if c.replacing and result.interrupted:  # a stopped overwrite keeps the old run

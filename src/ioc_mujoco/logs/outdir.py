@@ -13,12 +13,18 @@ An overwrite never deletes the old results first: the new ones are built in a si
 ``DIR.old-<pid>``). Killed at any moment, DIR holds the whole old results or the whole new
 ones; what a killed swap left beside DIR is finished or removed by the next command into DIR
 (``recover``), which says so in one line.
+
+Each folder also records the command that owns it (``DIR/.owner``: run, env, sweep, tune or
+study). A command refuses a folder that holds another command's results unless it overwrites
+them (they are removed too), and never writes over one of its own inputs (``guard``); replay
+and plot check their single output file the same way (``guard_file``).
 """
 
 from __future__ import annotations
 
 import ctypes
 import fcntl
+import fnmatch
 import json
 import os
 import re
@@ -34,6 +40,36 @@ from ..errors import UserError
 LOCK_NAME = ".lock"
 PARTIAL = ".partial"
 RUN_FILES = ("run.mcap", "run.rrd", "summary.json", "run-replay.rrd", "run.png")
+OWNER_NAME = ".owner"
+# What each command writes into its folder (names or glob patterns): what makes a folder that
+# command's, and what --overwrite removes when another command takes the folder over.
+FILES: dict[str, tuple[str, ...]] = {
+    "run": RUN_FILES,
+    "env": (*RUN_FILES, "episode-*", "env-*"),
+    "sweep": (
+        "results.csv",
+        "partial.jsonl",
+        "timings.csv",
+        "results.png",
+        "runs",
+        "inputs.json",
+        "manifest.json",
+    ),
+    "tune": ("journal.log", "journal.log.lock*", "tuned*.toml", "inputs.json", "manifest.json"),
+    "study": (
+        "journal.log",
+        "journal.log.lock*",
+        "scenarios",
+        "results.csv",
+        "test_set.png",
+        "report.md",
+        "timings.json",
+        "inputs.json",
+        "manifest.json",
+    ),
+}
+# Files a replay or a plot derives from a run's log, beside it in the run's folder.
+DERIVED = ("run-replay.rrd", "run.png")
 
 
 class OutputError(UserError):
@@ -140,6 +176,130 @@ class Claim:
         self.abandoned = True
 
 
+def owner(folder: Path) -> str | None:
+    """The command that owns ``folder``: its ``.owner`` marker, else what its files say (a
+    folder written without one); None for a folder no command claimed."""
+    folder = Path(folder)
+    try:
+        said = (folder / OWNER_NAME).read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        said = ""
+    if said in FILES:
+        return said
+    # Names only these commands write together: a folder of figures or notes that happens to
+    # hold a test_set.png or a results.csv is no one's.
+    if held(folder, ("summary.json", "run.mcap", "run.rrd")):
+        return "run"
+    if held(folder, ("journal.log",)) and held(folder, ("report.md", "results.csv")):
+        return "study"
+    if held(folder, ("partial.jsonl",)) or len(held(folder, ("results.csv", "timings.csv"))) == 2:
+        return "sweep"
+    return None  # a bare journal may be a tune's or a study's
+
+
+def files_of(folder: Path, command: str) -> list[str]:
+    """The entries of ``folder`` that ``command`` writes (finished or partial), sorted."""
+    folder = Path(folder)
+    try:
+        entries = [p.name for p in folder.iterdir()]
+    except OSError:  # no folder yet, or not one
+        return []
+    pats = FILES[command]
+    return sorted(
+        e for e in entries if any(fnmatch.fnmatchcase(e.removesuffix(PARTIAL), pat) for pat in pats)
+    )
+
+
+def _inside(path: Path, folder: Path) -> str | None:
+    """The top entry of ``folder`` that ``path`` is or lies under (None: outside it)."""
+    try:
+        rel = Path(os.path.realpath(path)).relative_to(os.path.realpath(folder))
+    except ValueError:
+        return None
+    return rel.parts[0] if rel.parts else None
+
+
+def _a(word: str) -> str:
+    return f"an {word}" if word[0] in "aeiou" else f"a {word}"
+
+
+def guard(
+    folder: Path,
+    command: str,
+    overwrite: bool,
+    inputs: Iterable = (),
+    writes: Iterable[str] = (),
+) -> list[str]:
+    """Check that ``command`` may write its results into ``folder``; returns the files of
+    another command there that an overwrite removes.
+
+    Refused: an input of the command that lies in the folder under a name the command writes
+    or removes (always: --overwrite never writes over an input), and a folder that holds
+    another command's results (unless ``overwrite``).
+    """
+    folder = Path(folder)
+    other = owner(folder)
+    theirs = files_of(folder, other) if other not in (None, command) else []
+    if theirs and not overwrite:
+        raise OutputError(
+            f"{folder}: holds {_a(other)}'s results ({', '.join(theirs)}), not {_a(command)}'s; "
+            "--overwrite (overwrite=True) replaces them, or choose another folder"
+        )
+    mine = set(files_of(folder, command)) | set(writes) | set(theirs)
+    for given in inputs:
+        if given is None or not Path(given).exists():
+            continue
+        top = _inside(Path(given), folder)
+        if top is not None and (top in mine or top.removesuffix(PARTIAL) in mine):
+            raise OutputError(
+                f"{folder}: the {command} would write over its own input {given}; "
+                "choose another folder (--overwrite never replaces an input)"
+            )
+    return theirs
+
+
+def mark(folder: Path, command: str) -> None:
+    """Record ``command`` as the owner of ``folder`` (``DIR/.owner``)."""
+    path = Path(folder) / OWNER_NAME
+    try:
+        if path.read_text().strip() == command:
+            return
+    except (OSError, UnicodeDecodeError):
+        pass
+    write_text(path, command + "\n")
+
+
+def guard_file(target: Path, inputs: Iterable, overwrite: bool) -> None:
+    """Check one output file of replay or plot: never one of its ``inputs``; not in a folder
+    that another run or command owns, nor over a run's own log, recording or summary beside
+    its input, unless ``overwrite``."""
+    target = Path(target)
+    inputs = [Path(p) for p in inputs]
+    for given in inputs:
+        if os.path.realpath(target) == os.path.realpath(given):
+            raise OutputError(
+                f"{target}: is this command's input; choose another name (--overwrite never "
+                "replaces an input)"
+            )
+    if overwrite:
+        return
+    folder = target.parent
+    other = owner(folder)
+    if other is None or not files_of(folder, other):
+        return
+    own = any(os.path.realpath(folder) == os.path.realpath(p.parent) for p in inputs)
+    if not own:
+        raise OutputError(
+            f"{target}: {folder} holds {_a(other)}'s results, not this log's; --overwrite "
+            "writes into it all the same, or choose another folder"
+        )
+    if target.name not in DERIVED and target.name in files_of(folder, other):
+        raise OutputError(
+            f"{target}: is the {other}'s own {target.name}; --overwrite replaces it, or "
+            "choose another name"
+        )
+
+
 @contextmanager
 def claim(
     folder: Path,
@@ -148,6 +308,8 @@ def claim(
     overwrite: bool = False,
     resume: bool = False,
     flags: str = "--overwrite",
+    command: str | None = None,
+    inputs: Iterable = (),
 ) -> Iterator[Claim]:
     """Lock ``folder`` for writing results named ``names``; yields the ``Claim``.
 
@@ -155,23 +317,30 @@ def claim(
     the caller, ``Claim.present``) or ``overwrite``: then the caller writes into
     ``Claim.work``, a new sibling folder swapped in for DIR when the body ends (its other,
     non-result files carried over); an exception or ``abandon()`` removes the build and leaves
-    DIR as it was.
+    DIR as it was. ``command`` (the folder's owner, ``FILES``) and ``inputs`` (the files it
+    reads) are checked by ``guard`` first; the folder is marked as the command's, and an
+    overwrite replaces another command's results there too.
     """
     names = tuple(names)
     folder = Path(folder)
     with locked(folder):
+        theirs = guard(folder, command, overwrite, inputs, names) if command else []
         present = held(folder, names)
         if present and not (overwrite or resume):
             raise OutputError(
                 f"{folder}: holds {what} already ({', '.join(present)}); {flags}, "
                 "or choose another folder"
             )
-        if not (present and overwrite):
+        if not ((present or theirs) and overwrite):
+            if command:
+                mark(folder, command)
             yield Claim(folder, folder, present)
             return
         build = sibling(folder, NEW)
         _rmtree(build)  # a folder of this pid's name can only be a dead process's
         with locked(build):
+            if command:
+                mark(build, command)
             c = Claim(folder, build, [], True)
             try:
                 yield c
@@ -185,7 +354,7 @@ def claim(
                 _rmtree(build)
                 return
             try:
-                _carry(folder, build, names)
+                _carry(folder, build, (*names, *theirs))
             except BaseException:
                 _rmtree(build)
                 raise

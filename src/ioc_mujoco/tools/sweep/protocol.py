@@ -15,8 +15,9 @@ import sys
 import time
 from pathlib import Path
 
+from ...errors import UserError
 from ...logs import digests, outdir
-from ..inputs import NAME, Inputs
+from ..inputs import Inputs
 from .executors import execute
 from .report import META, TIMING, plot_results, write_results
 from .runs import check_runs, scenario_of
@@ -39,6 +40,8 @@ def sweep(
     ``resume`` (the same spec goes on: the runs done are skipped) or ``overwrite`` (the new
     sweep is built beside it and replaces it whole when it ends, ``logs.outdir.claim``).
     """
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise UserError(f"sweep: workers must be a whole number >= 1, not {workers!r}")
     spec, runs = load_spec(spec_path)
     check_runs(spec_path, runs)
     out = Path(out)
@@ -46,15 +49,17 @@ def sweep(
     record.file("spec file", spec_path)
     for run in runs:
         record.scenario(run.scenario, run.overrides, scenario_of(run))
-    with outdir.claim(out, SWEEP_FILES, "a sweep", overwrite, resume, flags=SWEEP_HINT) as c:
+    inputs = [spec_path, *{r.scenario for r in runs}, *{r.model for r in runs}]
+    with outdir.claim(
+        out, SWEEP_FILES, "a sweep", overwrite, resume, SWEEP_HINT, "sweep", inputs
+    ) as c:
         record.check(c.work, out, "sweep", resumed=bool(c.present))
         _sweep(spec_path, spec, runs, c.work, executor, workers, logs, progress)
         digests.write_manifest(c.work)
     return out / "results.csv"
 
 
-SWEEP_FILES = ("results.csv", "partial.jsonl", "timings.csv", "results.png", "runs", NAME)
-SWEEP_FILES += (digests.MANIFEST,)
+SWEEP_FILES = outdir.FILES["sweep"]
 SWEEP_HINT = "--resume goes on with it, --overwrite replaces it"
 
 

@@ -50,6 +50,8 @@ def main_tune(
                 )
         kinds = [k for k in KINDS if not proto.supports(k)]
     check_kinds(kinds)
+    if len(set(tunings)) != len(tunings):
+        raise UserError(f"tune: --tunings: {' '.join(tunings)}: each tuning once")
     if write and not proto.pelican:
         raise UserError(
             f"tune: --write replaces the shipped two-link scenarios; the winners on "
@@ -70,7 +72,7 @@ def main_tune(
         ("--sampler", sampler),
     ):
         record.setting(name, value)
-    with claimed(folder, resume, overwrite, record=record) as work:
+    with claimed(folder, resume, overwrite, record=record, inputs=(scenario, model)) as work:
         todo = [(k, t == "robust") for k in kinds for t in tunings]
         for kind, _ in todo:
             why = proto.supports(kind)

@@ -275,7 +275,10 @@ def tune(
             elif done >= trials:
                 break
             else:
-                study.sampler = _sampler(sampler, seed * 1_000_003 + done, trials, first)
+                # within the 32 bits the samplers' generators take (the same seeds as ever
+                # below seed 4295, where the product fits)
+                reseed = (seed * 1_000_003 + done) % 2**32
+                study.sampler = _sampler(sampler, reseed, trials, first)
                 asked = [study.ask() for _ in range(min(batch, trials - done))]
             sets = [proto.space(kind, t) for t in asked]
             runs = evaluator(proto.base, [ov + plant for ov in sets for plant in plants], python)
@@ -319,12 +322,19 @@ STUDY_FILES = ("results.csv", "report.md", "test_set.png", "timings.json", "scen
 
 @contextmanager
 def claimed(
-    out: Path, resume: bool, overwrite: bool, what: str = "tune", record: Inputs | None = None
+    out: Path,
+    resume: bool,
+    overwrite: bool,
+    what: str = "tune",
+    record: Inputs | None = None,
+    inputs=(),
 ) -> Iterator[Path]:
     """Hold ``out`` for a search (one writer per folder, ``logs.outdir``); yields the folder to
     write into. A folder that already holds a search is refused unless ``resume`` or
     ``overwrite`` (the new search is then built beside it, and replaces it whole at the end).
-    ``record``: its inputs, written into the folder, and compared on a resume. When the body
+    ``record``: its inputs, written into the folder, and compared on a resume. A folder that
+    holds another command's results, or one of ``inputs`` (the files read), is refused as well
+    (``outdir.guard``). When the body
     ends without an error, ``manifest.json`` records the SHA-256 of every file of the folder
     (``logs.digests``); until then the folder has none."""
     out = Path(out)
@@ -333,7 +343,7 @@ def claimed(
     if what == "study":
         names += STUDY_FILES
     flags = "--resume to go on with it, --overwrite to start again"
-    with outdir.claim(out, names, f"a {what}", overwrite, resume, flags) as c:
+    with outdir.claim(out, names, f"a {what}", overwrite, resume, flags, what, inputs) as c:
         if record is not None:  # a resume of changed inputs is refused before any trial
             record.check(c.work, out, what, resumed=bool(c.present))
         # a torn journal is repaired, a garbage one refused, before the command says anything
@@ -346,6 +356,11 @@ def claimed(
 
 
 def check_kinds(kinds: list[str]) -> None:
+    """Each kind a built-in one or a loadable class, and each given once (a kind twice would
+    search twice into one journal's study and report its winner twice)."""
+    twice = next((k for k in kinds if kinds.count(k) > 1), None)
+    if twice is not None:
+        raise UserError(f"--kinds: {twice!r} is given twice (each kind once)")
     for kind in kinds:
         if kind not in KINDS and ":" not in kind:
             raise UserError(
