@@ -65,9 +65,11 @@ def run_files(folder: Path, before: Iterable[str] | None = None) -> list[str]:
 
 
 def skipped(name: str) -> bool:
-    """Names no digest covers: the folder's lock (and a search journal's), unfinished files."""
+    """Names no digest covers: the folder's bookkeeping (its lock, a search journal's lock, its
+    owner's marker, an overwrite's completion mark) and unfinished files."""
     # optuna's journal lock is journal.log.lock, renamed journal.log.lock<uuid>... to free it
-    return name == outdir.LOCK_NAME or name.endswith(outdir.PARTIAL) or ".lock" in name
+    marks = (outdir.LOCK_NAME, outdir.OWNER_NAME, outdir.DONE)
+    return name in marks or name.endswith(outdir.PARTIAL) or ".lock" in name
 
 
 def folder_files(folder: Path, record: str = MANIFEST) -> list[str]:
