@@ -244,8 +244,7 @@ def linear_part(
             models[slope].append(got)
             ev = np.linalg.eigvals(got["M"])
             radii[slope].append(float(np.max(np.abs(ev))))
-            if slope == 1.0:
-                alternating &= alternates(ev)
+            alternating &= alternates(ev)  # at both slope ends: where the weights settle between
         gains.append(np.diag(B[n:]))
     gains = np.array(gains)
     joints = [
