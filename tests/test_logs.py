@@ -331,6 +331,20 @@ def test_sigkill_is_recovered(tmp_path):
     np.testing.assert_array_equal(log.arrays["q"], ref.q[: len(log.steps)])
 
 
+def test_a_log_cut_anywhere_reads_as_truncated(tmp_path):
+    """A kill can cut the file anywhere, inside a record's header too: every cut after the
+    first block reads as truncated, with its complete blocks."""
+    out = tmp_path / "run"
+    ioc_mujoco.simulate("default", duration=2.0, out=out, rrd=False)
+    data = (out / "run.mcap").read_bytes()
+    rng = np.random.default_rng(5)
+    cut = tmp_path / "cut.mcap"
+    for at in sorted(rng.integers(len(data) // 4, len(data) - 100, size=40)):
+        cut.write_bytes(data[:at])
+        log = read_log(cut)
+        assert log.recovered and log.problem.startswith("truncated"), (at, log.problem)
+
+
 # ---------------------------------------------------------------------------- bad files
 
 

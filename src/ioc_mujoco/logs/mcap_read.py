@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import struct
 import tomllib
 import zlib
 from collections import defaultdict
@@ -222,7 +223,7 @@ class _Scan:
                 self.problem = "damaged: a chunk fails its CRC"
             except _ChunkDamaged:
                 self.problem = "damaged: a chunk fails its CRC"
-            except EndOfFile:
+            except (EndOfFile, struct.error):  # struct: the file ends inside a record's header
                 self.problem = "truncated: the file ends before its footer"
             except Exception as exc:
                 self.problem = f"damaged: {str(exc).splitlines()[0] if str(exc) else exc!r}"
