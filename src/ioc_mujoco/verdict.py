@@ -39,8 +39,9 @@ START_S = 1.0  # the start transient's run, at most this long
 # A start that has not settled by START_S runs again, up to this long: more of the run decides
 # between a loop that diverges, one that settles late and one that does not settle.
 START_LONG_S = 4.0
-# Coverage (docs/results/stability.md, "Random grids": set on grid seeds 1 and 2, checked on 3)
-START_SETTLED = 1.0  # rad: the start must have brought every joint's error below this by 1 s
+# Coverage (docs/results/stability.md, "Random grids": set on the tuning grids, seeds 1 and 2,
+# and checked on seed 3)
+START_SETTLED = 0.5  # rad: the start must have brought every joint's error below this by 1 s
 PREDICT_STEPS = 20_000  # the forced linear model runs at most this many steps (bounded cost)
 LEAD_S = 2.0  # it starts this long before the evaluation window (its transient dies there)
 

@@ -244,7 +244,8 @@ def linear_part(
             models[slope].append(got)
             ev = np.linalg.eigvals(got["M"])
             radii[slope].append(float(np.max(np.abs(ev))))
-            alternating &= alternates(ev)  # at both slope ends: where the weights settle between
+            if slope == 1.0:  # the learned slope, where the bias weight over-corrects
+                alternating &= alternates(ev)
         gains.append(np.diag(B[n:]))
     gains = np.array(gains)
     joints = [
