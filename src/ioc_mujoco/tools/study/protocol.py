@@ -101,7 +101,7 @@ def run_study(
                 file=sys.stderr,
             )
         times: dict[str, float] = {}
-        evaluator = tuning.Evaluator(executor, workers)
+        evaluator = tuning.Evaluator(executor, workers, "study")
         studies = {}
         t_all = time.perf_counter()
         try:

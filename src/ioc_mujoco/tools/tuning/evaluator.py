@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 from ... import api
 from ...errors import UserError
@@ -48,6 +49,15 @@ def _batched(base, overrides: list[list[str]]) -> bool:
         return False
 
 
+def _portable(data: dict) -> dict:
+    """A scenario's data for a worker in another directory: a relative MJCF path made
+    absolute (a worker on another machine needs the file at the same path)."""
+    model = data.get("plant", {}).get("model")
+    if model and Path(model).is_file() and not Path(model).is_absolute():
+        data = {**data, "plant": {**data["plant"], "model": str(Path(model).resolve())}}
+    return data
+
+
 def _summaries(base, overrides: list[list[str]]) -> list[dict]:
     """One process's share of a batch (runs in a worker process: base is plain data)."""
     return [_summary(base, ov) for ov in overrides]
@@ -55,14 +65,16 @@ def _summaries(base, overrides: list[list[str]]) -> list[dict]:
 
 class Evaluator:
     """Runs a batch of override lists on one base scenario, on every core: threads for the
-    C engine (it releases the GIL), processes for a user's Python class, or Dask."""
+    C engine (it releases the GIL), processes for a user's Python class, or a Dask cluster
+    (``sweep.executors.DaskCluster``, the path sweeps take): each batch's summaries come back
+    in the order of its override lists."""
 
-    def __init__(self, executor: str = "local", workers: int | None = None):
-        self.executor, self.workers = executor, workers or os.cpu_count() or 1
-        self._client = self._cluster = self._procs = None
+    def __init__(self, executor: str = "local", workers: int | None = None, what: str = "tune"):
+        self.executor, self.workers, self.what = executor, workers or os.cpu_count() or 1, what
+        self._client = self._procs = None
         if executor not in ("local", "dask") and not executor.startswith(("dask://", "tcp://")):
             raise UserError(
-                f"tune: --executor must be local, dask or dask://HOST:PORT, not {executor}"
+                f"{what}: --executor must be local, dask or dask://HOST:PORT, not {executor}"
             )
 
     def __call__(self, base, overrides: list[list[str]], python: bool = False) -> list[dict]:
@@ -82,32 +94,16 @@ class Evaluator:
 
     def _dask(self, base, overrides):
         if self._client is None:
-            try:
-                from distributed import Client, LocalCluster
-            except ImportError:
-                raise UserError(
-                    "tune: --executor dask needs dask distributed (pip install 'ioc-mujoco[dask]')"
-                ) from None
-            if self.executor == "dask":
-                self._cluster = LocalCluster(
-                    n_workers=self.workers,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address=None,
-                )
-                self._client = Client(self._cluster)
-            else:
-                self._client = Client(self.executor.replace("dask://", "tcp://"))
-        data = base.to_dict()
-        futures = self._client.map(_summary, [data] * len(overrides), overrides, pure=False)
-        return self._client.gather(futures)
+            from ..sweep.executors import DaskCluster
+
+            self._client = DaskCluster(self.executor, self.workers, self.what)
+        data = _portable(base.to_dict())
+        # in the order of the trials, whichever worker ran each and whenever it ended
+        return self._client.map(_summary, [(data, ov) for ov in overrides])
 
     def close(self) -> None:
         if self._procs is not None:
             self._procs.shutdown()
         if self._client is not None:
             self._client.close()
-        if self._cluster is not None:
-            self._cluster.close()
-        self._client = self._cluster = self._procs = None
+        self._client = self._procs = None
