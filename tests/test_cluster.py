@@ -16,6 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from ioc_mujoco.tools.sweep import executors
+from ioc_mujoco.tools.tuning.evaluator import _portable
+
 ROOT = Path(__file__).resolve().parents[1]
 VERTICAL = str(ROOT / "tests" / "data" / "arms" / "vertical.xml")
 CLI = [sys.executable, "-m", "ioc_mujoco"]
@@ -23,8 +26,6 @@ CLI = [sys.executable, "-m", "ioc_mujoco"]
 STUDY = ["study", "--model", VERTICAL, "--set", "duration=6.0", "--budget", "tiny"]
 STUDY += ["--kinds", "inverse_optimal", "pd"]
 FILES = ("results.csv", "report.md")
-
-pytestmark = pytest.mark.slow  # real processes and whole studies, about a minute each
 
 
 def _dask_cli() -> str:
@@ -133,6 +134,7 @@ def _until(what, timeout: float = 60.0, proc: subprocess.Popen | None = None) ->
         time.sleep(0.05)
 
 
+@pytest.mark.slow  # real processes and whole studies, about 40 s each
 def test_a_worker_killed_mid_study_loses_nothing(tmp_path, local):
     with cluster(tmp_path, 2) as c:
         out = tmp_path / "study"
@@ -148,6 +150,7 @@ def test_a_worker_killed_mid_study_loses_nothing(tmp_path, local):
         assert (out / f).read_bytes() == local[f], f
 
 
+@pytest.mark.slow
 def test_a_lost_scheduler_ends_the_study_in_one_line_and_resume_finishes_it(tmp_path, local):
     out = tmp_path / "study"
     with cluster(tmp_path, 2) as c:
@@ -177,3 +180,95 @@ def test_a_lost_scheduler_ends_the_study_in_one_line_and_resume_finishes_it(tmp_
         assert proc.returncode == 0, err
     for f in FILES:
         assert (out / f).read_bytes() == local[f], f
+
+
+# The fast tier's share: DaskCluster's bookkeeping against a stand-in for Dask's client
+
+
+class _Future:
+    def __init__(self, value, error=None):
+        self.value, self.error = value, error
+
+    def result(self):
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
+class _Client:
+    """Tasks that end last first; the first attempt at item 1 dies with its workers."""
+
+    def __init__(self, fail):
+        self.submitted: list = []
+        self.fail = fail
+
+    def submit(self, fn, *item, pure=True):
+        assert pure is False
+        self.submitted.append(item)
+        error = self.fail(item, self.submitted.count(item))
+        return _Future(fn(*item), error)
+
+
+class _AsCompleted:
+    def __init__(self, futures):
+        self.queue = list(reversed(futures))
+
+    def __iter__(self):
+        while self.queue:
+            yield self.queue.pop(0)
+
+    def add(self, fut):
+        self.queue.append(fut)
+
+
+def _cluster(monkeypatch, fail) -> executors.DaskCluster:
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(distributed, "as_completed", _AsCompleted)
+    c = object.__new__(executors.DaskCluster)
+    c.what, c.address, c.gone, c.cluster = "study", "tcp://10.0.0.1:8786", False, None
+    c.client = _Client(fail)
+    return c
+
+
+def test_results_are_placed_by_index_and_a_killed_workers_task_runs_again(monkeypatch):
+    from distributed.scheduler import KilledWorker
+
+    def fail(item, attempt):
+        return KilledWorker("t", "w", 3) if item == (1,) and attempt == 1 else None
+
+    c = _cluster(monkeypatch, fail)
+    assert c.map(lambda x: 10 * x, [(0,), (1,), (2,), (3,)]) == [0, 10, 20, 30]
+    assert c.client.submitted == [(0,), (1,), (2,), (3,), (1,)]
+
+
+def test_a_task_that_kills_every_worker_ends_after_the_resubmissions(monkeypatch):
+    from distributed.scheduler import KilledWorker
+
+    c = _cluster(monkeypatch, lambda item, attempt: KilledWorker("t", "w", 3))
+    with pytest.raises(KilledWorker):
+        c.map(lambda x: x, [(0,)])
+    assert len(c.client.submitted) == 1 + executors.RESUBMITS
+
+
+def test_a_lost_scheduler_is_one_line(monkeypatch):
+    from distributed.client import FutureCancelledError
+
+    lost = FutureCancelledError("t", "scheduler-connection-lost")
+    c = _cluster(monkeypatch, lambda item, attempt: lost if item == (2,) else None)
+    with pytest.raises(executors.ClusterLost) as exc:
+        c.map(lambda x: x, [(0,), (1,), (2,)])
+    assert str(exc.value) == (
+        "study: lost the Dask scheduler at tcp://10.0.0.1:8786; what was finished is kept: "
+        "start a scheduler and workers again and rerun the command with --resume"
+    )
+    assert c.gone and isinstance(exc.value, executors.UserError)  # the CLI's exit 2
+
+
+def test_a_relative_arm_path_reaches_a_worker_absolute(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    data = {"plant": {"model": "tests/data/arms/vertical.xml", "kind": "mujoco"}, "seed": 0}
+    out = _portable(data)
+    assert out["plant"] == {"model": VERTICAL, "kind": "mujoco"} and out["seed"] == 0
+    assert data["plant"]["model"] == "tests/data/arms/vertical.xml"  # the caller's is kept
+    shipped = {"plant": {"model": "seven_joint_arm"}}
+    assert _portable(shipped) == shipped
