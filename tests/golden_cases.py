@@ -281,12 +281,15 @@ def _window(text: str) -> str:
 def _study():
     from ioc_mujoco.tools import plant_sets, study, tuning
 
-    # the study as 246c674 made it: without the signal-chain cases, the margins and the
-    # convergence tables it gained later
+    # the study as 246c674 made it: without the signal-chain cases, the margins, the
+    # convergence tables and the paired tests it gained later
     protocol = getattr(study, "protocol", None)
     chain_cases = getattr(plant_sets, "CHAIN_CASES", None)
     margins = getattr(protocol, "MARGINS", None)
     convergence = getattr(protocol, "CONVERGENCE", None)
+    spread = getattr(protocol, "SPREAD", None)
+    if spread is not None:
+        protocol.SPREAD = False
     if chain_cases is not None:
         plant_sets.CHAIN_CASES = ()
     if margins is not None:
@@ -298,6 +301,8 @@ def _study():
             plant_sets.CHAIN_CASES = chain_cases
         if margins is not None:
             protocol.MARGINS, protocol.CONVERGENCE = margins, convergence
+        if spread is not None:
+            protocol.SPREAD = spread
 
 
 def _tiny_study(study, tuning):

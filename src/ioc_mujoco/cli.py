@@ -776,7 +776,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget",
         choices=("tiny", "small", "full"),
         default="small",
-        help="trials per tuning (tiny: a test's seconds)",
+        help="trials per tuning: tiny, 4 nominal and 2 robust (a test's seconds); small and "
+        "full, 20 / 10 and 80 / 30 CMA-ES generations of the population of each search's "
+        "dimension",
+    )
+    st.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="K",
+        help="K independent searches per kind (seeds --seed, --seed + 1, ...): medians, ranges "
+        "and paired tests over them",
     )
     st.add_argument("--kinds", "--kind", nargs="+", help="controller kinds (default: all five)")
     st.add_argument("--out", help="output folder (default: studies_out/<arm>-<timestamp>)")

@@ -1,4 +1,4 @@
-"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N]``."""
+"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N] [--seeds K]``."""
 
 from __future__ import annotations
 
@@ -27,6 +27,9 @@ def main_study(args) -> int:
         True,
         args.resume,
         args.overwrite,
+        args.seeds,
     )
     print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
+    if (out / "convergence.png").exists():
+        print(f"  and {out / 'convergence.png'}")
     return 0

@@ -14,11 +14,16 @@ from ...errors import UserError
 from .. import tuning
 from .report import METRICS, figure, kind_name, report_md, write_csv
 
-# trials per kind: (nominal, robust); batch: trials asked at once
-BUDGETS = {"tiny": (4, 2, 4), "small": (300, 30, 16), "full": (1000, 300, 16)}
+# fixed trials per kind: (nominal, robust, batch: trials asked at once), the same for every kind
+TRIALS = {"tiny": (4, 2, 4)}
+# CMA-ES generations per kind: (nominal, robust); a generation is population(d) trials for a
+# search of d dimensions, so that every kind gets the same number of CMA-ES updates
+GENERATIONS = {"small": (20, 10), "full": (80, 30)}
+BUDGETS = (*TRIALS, *GENERATIONS)
 MARGINS = True  # the report's margins table of every tuned built-in controller
-CONVERGENCE = True  # the report's table of how each search ended
-PLATEAU = 0.01  # log10: a search whose last quarter of trials gained less has plateaued
+CONVERGENCE = True  # the report's convergence table and figure, its unfinished searches
+SPREAD = True  # the report's paired tests (and with several seeds, its spread over them)
+PLATEAU = tuning.PLATEAU  # log10: a search whose last quarter of trials gained less plateaued
 MARGINS_S = 10.0  # its runs' length at most (the base scenario's duration if shorter)
 
 
@@ -58,6 +63,54 @@ def row_of(summary: dict, limits) -> dict:
     }
 
 
+def kinds_of(proto: tuning.Protocol, kinds) -> tuple[list[str], dict[str, str]]:
+    """The kinds a study tunes on this arm, and those it leaves out with why."""
+    kinds = list(kinds or tuning.KINDS)
+    tuning.check_kinds(kinds)
+    skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
+    kinds = [k for k in kinds if k not in skipped]
+    if not kinds:
+        raise UserError(
+            f"study: no controller kind to tune on {proto.label} ("
+            + "; ".join(f"{k}: {why}" for k, why in skipped.items())
+            + ")"
+        )
+    return kinds, skipped
+
+
+def ablation_table(ablation: list[dict]) -> str:
+    """The ablation's table (report.md's section of a study of several seeds)."""
+    from .report import _fmt
+
+    lines = [
+        "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.",
+        "",
+        "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
+        "|---|---|---|",
+    ]
+    for a in ablation:
+        lines.append(
+            f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
+            f"{_fmt(a['worst_identification_mrad'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def budget_of(proto: tuning.Protocol, budget: str, kind: str) -> dict:
+    """What ``budget`` gives ``kind``'s searches on this arm: its dimension d, the population
+    (None for a fixed-trial budget), the nominal and robust trials (a robust search's two
+    starts, the derived design and the nominal winner, come first and count)."""
+    if budget not in BUDGETS:
+        raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
+    d = proto.dimensions(kind)
+    if budget in TRIALS:
+        trials, robust_trials, batch = TRIALS[budget]
+        return {"d": d, "popsize": None, "trials": trials, "robust": robust_trials, "batch": batch}
+    g, g_robust = GENERATIONS[budget]
+    lam = tuning.population(d)
+    return {"d": d, "popsize": lam, "trials": 1 + g * lam, "robust": 2 + g_robust * lam}
+
+
 def run_study(
     proto: tuning.Protocol,
     out: Path,
@@ -69,72 +122,46 @@ def run_study(
     progress: bool = True,
     resume: bool = False,
     overwrite: bool = False,
+    seeds: int = 1,
 ) -> Path:
-    """Run the study into ``out``; returns the path of report.md."""
+    """Run the study into ``out`` (``seeds`` independent searches per kind, seeds ``seed``,
+    ``seed`` + 1, ...); returns the path of report.md."""
     if budget not in BUDGETS:
         raise UserError(f"study: --budget must be one of {', '.join(BUDGETS)}")
-    trials, robust_trials, batch = BUDGETS[budget]
-    kinds = list(kinds or tuning.KINDS)
-    tuning.check_kinds(kinds)
-    skipped = {k: proto.supports(k) for k in kinds if proto.supports(k)}
-    kinds = [k for k in kinds if k not in skipped]
-    if not kinds:
-        raise UserError(
-            f"study: no controller kind to tune on {proto.label} ("
-            + "; ".join(f"{k}: {why}" for k, why in skipped.items())
-            + ")"
+    if seeds < 1:
+        raise UserError(f"study: --seeds must be at least 1, not {seeds}")
+    if seeds > 1:
+        from .spread import run_seeds
+
+        return run_seeds(
+            proto, out, budget, seed, seeds, kinds, executor, workers, progress, resume, overwrite
         )
+    kinds, skipped = kinds_of(proto, kinds)
+    budgets = {k: budget_of(proto, budget, k) for k in kinds}
+    # the fixed budget's figures, as report.md has always stated them
+    trials, robust_trials, batch = TRIALS.get(budget, (None, None, None))
     with tuning.claimed(out, resume, overwrite, "study"):
         cases = proto.test_set()
         runs_per_ctl = sum(len(c.seeds) for c in cases)
         todo = [(k, r) for k in kinds for r in (False, True)]
         entries_n = 2 * len(kinds) + 1
         show = tuning.Progress(
-            tuning.runs_of(proto, todo, trials, robust_trials) + runs_per_ctl * entries_n + 4,
+            search_runs(proto, budgets) + runs_per_ctl * entries_n + 4,
             progress,
         )
         if progress:
             print(
                 f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
-                f"({trials} nominal / {robust_trials} robust trials per kind), seed {seed}, into "
+                f"({budget_words(budgets)}), seed {seed}, into "
                 f"{out}" + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
                 file=sys.stderr,
             )
         times: dict[str, float] = {}
         evaluator = tuning.Evaluator(executor, workers)
-        studies = {}
         t_all = time.perf_counter()
         try:
-            for kind, robust in todo:
-                t0 = time.perf_counter()
-                n = robust_trials if robust else trials
-                st = tuning.tune(
-                    kind,
-                    robust,
-                    n,
-                    seed,
-                    batch,
-                    progress=show,
-                    proto=proto,
-                    journal=out / tuning.JOURNAL,
-                    evaluator=evaluator,
-                )
-                studies[kind, robust] = st
-                tuning.write_winner(proto, kind, robust, st, out / "scenarios", n, seed, "cmaes")
-                times[tuning.study_name(kind, robust)] = time.perf_counter() - t0
-            entries = [
-                Entry(
-                    f"neural ({'paper box, default' if proto.pelican else 'start'})",
-                    "inverse_optimal",
-                    "start",
-                    (),
-                )
-            ]
-            for kind in kinds:
-                for robust in (False, True):
-                    best = studies[kind, robust].best_trial.user_attrs["overrides"]
-                    tag = "robust" if robust else "nominal"
-                    entries.append(Entry(f"{kind_name(kind)} ({tag})", kind, tag, tuple(best)))
+            studies = searches(proto, todo, budgets, seed, out, None, evaluator, show, times)
+            entries = [start_entry(proto)] + winners(kinds, studies)
             t0 = time.perf_counter()
             rows = _test(proto, entries, cases, evaluator, show)
             ablation = (
@@ -161,9 +188,15 @@ def run_study(
             seed,
             (trials, robust_trials, batch),
             png.name,
+            budget_line=None if budget in TRIALS else budget_sentence(proto, budget, budgets),
+            marks=marks_of(studies) if CONVERGENCE else None,
+            paired=SPREAD,
         )
         if CONVERGENCE:
-            text += _convergence_section(studies, proto.window)
+            from .spread import convergence_figure
+
+            fig = convergence_figure(out / "convergence.png", {seed: studies}, proto.label)
+            text += _convergence_section(studies, proto.window, fig.name)
         if margin_rows:
             text += _margins_section(margin_rows)
         (out / "report.md").write_text(text)
@@ -171,6 +204,104 @@ def run_study(
             json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
         )
     return out / "report.md"
+
+
+def search_runs(proto: tuning.Protocol, budgets: dict) -> int:
+    """The runs the searches of ``budgets`` (kind -> budget_of) cost."""
+    plants = len(proto.training())
+    return sum(b["trials"] + b["robust"] * plants for b in budgets.values())
+
+
+def budget_words(budgets: dict) -> str:
+    """The trials per kind, for the progress line."""
+    if len({(b["trials"], b["robust"]) for b in budgets.values()}) == 1:
+        b = next(iter(budgets.values()))
+        return f"{b['trials']} nominal / {b['robust']} robust trials per kind"
+    return "; ".join(
+        f"{kind_name(k)} {b['trials']} nominal / {b['robust']} robust trials"
+        for k, b in budgets.items()
+    )
+
+
+def budget_sentence(proto: tuning.Protocol, budget: str, budgets: dict) -> str:
+    """report.md's budget line for a generation-sized budget."""
+    g, g_robust = GENERATIONS[budget]
+    return (
+        f"- Budget `{budget}`: {g} CMA-ES generations on the nominal plant and {g_robust} "
+        f"robust ones (each trial on the {len(proto.training())} training plants) per kind, a "
+        "generation being the population of the search's dimension d (4 + ⌊3 ln d⌋ trials); "
+        "first the starts (the derived design; for a robust search also the nominal winner), "
+        f"and a restart from the best trial with twice the population when a run's last "
+        f"{tuning.STALL} generations gained less than {PLATEAU} in log10. Trials per kind "
+        "(d, population, nominal / robust): "
+        + "; ".join(
+            f"{kind_name(k)} ({b['d']}, {b['popsize']}, {b['trials']} / {b['robust']})"
+            for k, b in budgets.items()
+        )
+        + f". Objective: the mean over the plants of log10 of the worst joint's RMS error over "
+        f"{proto.window}."
+    )
+
+
+def start_entry(proto: tuning.Protocol) -> Entry:
+    """The untuned starting design, the first controller of the test set."""
+    return Entry(
+        f"neural ({'paper box, default' if proto.pelican else 'start'})",
+        "inverse_optimal",
+        "start",
+        (),
+    )
+
+
+def winners(kinds, studies) -> list[Entry]:
+    """Each search's winner, nominal then robust per kind."""
+    out = []
+    for kind in kinds:
+        for robust in (False, True):
+            best = studies[kind, robust].best_trial.user_attrs["overrides"]
+            tag = "robust" if robust else "nominal"
+            out.append(Entry(f"{kind_name(kind)} ({tag})", kind, tag, tuple(best)))
+    return out
+
+
+def searches(proto, todo, budgets, seed, out, tag, evaluator, show, times) -> dict:
+    """Every search of ``todo`` for one seed, its winners written into out/scenarios (out/
+    scenarios/seed-N with ``tag``, the seed of a study of several); (kind, robust) -> study.
+    A robust search of a generation-sized budget also starts from the nominal winner."""
+    studies = {}
+    folder = out / "scenarios" / (f"seed-{seed}" if tag is not None else "")
+    for kind, robust in todo:
+        t0 = time.perf_counter()
+        b = budgets[kind]
+        n = b["robust"] if robust else b["trials"]
+        starts = None
+        if robust and b["popsize"] is not None:
+            starts = [studies[kind, False].best_trial.params]
+            if starts[0] == proto.start(kind):
+                n -= 1  # one start, not two
+        st = tuning.tune(
+            kind,
+            robust,
+            n,
+            seed,
+            b.get("batch", 16),
+            progress=show,
+            proto=proto,
+            journal=out / tuning.JOURNAL,
+            evaluator=evaluator,
+            popsize=b["popsize"],
+            starts=starts,
+            name=tuning.study_name(kind, robust, tag),
+        )
+        studies[kind, robust] = st
+        tuning.write_winner(proto, kind, robust, st, folder, n, seed, "cmaes")
+        times[tuning.study_name(kind, robust, tag)] = time.perf_counter() - t0
+    return studies
+
+
+def marks_of(studies) -> dict:
+    """(kind, robust) -> convergence(study), for the unfinished marks of the tables."""
+    return {key: convergence(st) for key, st in studies.items()}
 
 
 def _margins(proto, entries, workers) -> list:
@@ -213,7 +344,12 @@ def convergence(study) -> dict:
     }
 
 
-def _convergence_section(studies, window: str) -> str:
+def unfinished(c: dict) -> bool:
+    """A search that has not plateaued (or has no trial): its result may not be its best."""
+    return not c.get("trials") or not c["plateau"]
+
+
+def _convergence_section(studies, window: str, figure: str | None = None, seeds=None) -> str:
     lines = [
         "",
         "## Convergence",
@@ -221,22 +357,29 @@ def _convergence_section(studies, window: str) -> str:
         f"Each search's best objective (worst joint's RMS error over {window}, geometric mean "
         "over its plants, mrad) after its first trial, after three quarters of its trials and at "
         f"its end. A search whose last quarter gained less than a factor {10**PLATEAU:.3f} "
-        "(0.01 in log10) has plateaued; one that gained more may not have finished.",
+        "(0.01 in log10) has plateaued; one that gained more is **unfinished**: the tables mark "
+        "it, and the verdict leaves it out of its ranking.",
         "",
         "| search | trials | first | at 3/4 | end | last quarter's gain | plateaued |",
         "|---|---|---|---|---|---|---|",
     ]
-    for (kind, robust), st in studies.items():
+    for key, st in studies.items():
+        kind, robust = key[:2]
         c = convergence(st)
         name = f"{kind_name(kind)} ({'robust' if robust else 'nominal'})"
+        if len(key) > 2:
+            name += f", seed {key[2]}"
         if not c["trials"]:
             lines.append(f"| {name} | 0 | — | — | — | — | — |")
             continue
         mrad = lambda v: f"{1e3 * 10**v:.3g}"  # noqa: E731
         lines.append(
             f"| {name} | {c['trials']} | {mrad(c['first'])} | {mrad(c['three_quarters'])} | "
-            f"{mrad(c['best'])} | ×{10 ** c['gain']:.3g} | {'yes' if c['plateau'] else 'no'} |"
+            f"{mrad(c['best'])} | ×{10 ** c['gain']:.3g} | "
+            f"{'yes' if c['plateau'] else 'no: **unfinished**'} |"
         )
+    if figure:
+        lines += ["", f"![best objective so far against trials]({figure})"]
     return "\n".join(lines) + "\n"
 
 

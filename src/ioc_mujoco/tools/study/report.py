@@ -38,8 +38,10 @@ def _cell(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS]
+def write_csv(path: Path, rows: list[dict], extra: tuple[str, ...] = ()) -> None:
+    """results.csv; ``extra``: columns after the figures (a study of several seeds: the
+    search's seed, empty for the starting design that every seed shares)."""
+    cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS, *extra]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     w.writeheader()
@@ -58,6 +60,8 @@ def read_rows(path: Path) -> list[dict]:
         for k in METRICS:
             r[k] = float(r[k]) if r[k] else None
         r["seed"] = int(r["seed"])
+        if "search_seed" in r:
+            r["search_seed"] = int(r["search_seed"]) if r["search_seed"] else None
     return rows
 
 
@@ -89,9 +93,17 @@ def report_md(
     seed: int,
     sizes: tuple[int, int, int],
     figure: str,
+    budget_line: str | None = None,
+    marks: dict | None = None,
+    paired: bool = False,
 ) -> str:
-    """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
+    """report.md: setup, tuning results, the test-set tables, the ablation and the verdict.
+
+    ``budget_line`` replaces the fixed-trial budget's line; ``marks`` ((kind, robust) ->
+    ``protocol.convergence``) marks the unfinished searches and leaves them out of the
+    verdict's ranking; ``paired`` adds the Wilcoxon tests between the kinds."""
     trials, robust_trials, batch = sizes
+    late = _late(marks or {})
     f = proto.facts
     tab = table(rows)
     names = [c.name for c in cases]
@@ -99,10 +111,13 @@ def report_md(
     lines += [
         f"- Arm: `{proto.label}`, {f.n} joints driven; moving mass {f.mass:.4g} kg; "
         "identification experiment b = T D⁻¹ᵢᵢ = " + ", ".join(f"{x:.3g}" for x in f.b) + ".",
-        f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
-        f"robust trials per kind (each on the {len(proto.training())} training plants); "
-        f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
-        f"of the worst joint's RMS error over {proto.window}.",
+        budget_line
+        or (
+            f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
+            f"robust trials per kind (each on the {len(proto.training())} training plants); "
+            f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of "
+            f"log10 of the worst joint's RMS error over {proto.window}."
+        ),
         "- Search dimensions: "
         + ", ".join(f"{kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
         + ".",
@@ -124,7 +139,10 @@ def report_md(
     ]
     for kind in dict.fromkeys(k for k, _ in studies):
         nom, rob = studies[kind, False].best_value, studies[kind, True].best_value
-        lines.append(f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
+        lines.append(
+            f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)}{_mark(late, kind, 'nominal')} | "
+            f"{_fmt(10**rob * 1e3)}{_mark(late, kind, 'robust')} |"
+        )
     lines += [
         "",
         "(geometric mean over the plants of the worst joint's RMS error over "
@@ -139,7 +157,7 @@ def report_md(
             f"Worst joint's RMS error over {proto.window}, mrad (median over seeds); **D**: "
             "diverged.",
             "",
-            "| case | " + " | ".join(e.name for e in group) + " |",
+            "| case | " + " | ".join(e.name + _mark(late, e.kind, e.tuning) for e in group) + " |",
             "|---|" + "---|" * len(group),
         ]
         for case in names:
@@ -173,19 +191,63 @@ def report_md(
                 f"{_fmt(a['worst_identification_mrad'])} |"
             )
         lines.append("")
-    lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation) + [""]
+    if paired:
+        from .spread import paired_section
+
+        lines += paired_section(entries, [tab], names)
+    lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation, late) + [""]
+    if paired:
+        from .spread import paired_verdict
+
+        lines[-1:-1] = paired_verdict(entries, [tab], names, late)
     return "\n".join(lines)
 
 
-def verdict(proto, entries, tab, names, ablation) -> list[str]:
-    """Plain sentences generated from the numbers."""
+def _late(marks: dict) -> dict[tuple[str, str], float]:
+    """(kind, tuning) -> the factor its last quarter gained, for each unfinished search."""
+    return {
+        (kind, "robust" if robust else "nominal"): 10 ** c.get("gain", math.inf)
+        for (kind, robust), c in marks.items()
+        if not c.get("trials") or not c["plateau"]
+    }
+
+
+def _mark(late: dict, kind: str, tuning: str) -> str:
+    return " *unfinished*" if (kind, tuning) in late else ""
+
+
+def left_out(name: str, gain: float) -> str:
+    """The verdict's words for an unfinished search."""
+    why = (
+        f"its last quarter gained a factor {gain:.3g}" if math.isfinite(gain) else "no trial ended"
+    )
+    return f"{name}: unfinished ({why}), left out of the ranking"
+
+
+def verdict(proto, entries, tab, names, ablation, late=None) -> list[str]:
+    """Plain sentences generated from the numbers; a search of ``late`` (unfinished) is left
+    out of the ranking, and said to be."""
     out = []
+    late = late or {}
     neural = {e.tuning: e.name for e in entries if e.kind == "inverse_optimal"}
     for tag in ("nominal", "robust"):
         if tag not in neural:
             continue
         mine = neural[tag]
-        others = [e for e in entries if e.tuning == tag and e.kind != "inverse_optimal"]
+        gone = [e for e in entries if e.tuning == tag and (e.kind, tag) in late]
+        if gone:
+            out.append(
+                f"- **{tag.capitalize()} tunings, unfinished searches.** "
+                + "; ".join(left_out(e.name, late[e.kind, tag]) for e in gone)
+                + "."
+            )
+        if ("inverse_optimal", tag) in late:
+            continue  # no ranking on a search that has not ended
+        others = [
+            e
+            for e in entries
+            if e.tuning == tag and e.kind != "inverse_optimal" and (e.kind, tag) not in late
+        ]
         wins = [c for c in names if all(tab[mine, c] < tab[o.name, c] for o in others)]
         div = [c for c in names if not math.isfinite(tab[mine, c])]
         med = _median([tab[mine, c] for c in names])

@@ -170,8 +170,67 @@ def _sampler(name: str, seed: int, trials: int, start: dict):
     raise UserError(f"tune: --sampler must be tpe or cmaes, not {name!r}")
 
 
-def study_name(kind: str, robust: bool) -> str:
-    return f"{kind}-{'robust' if robust else 'nominal'}"
+def study_name(kind: str, robust: bool, seed: int | None = None) -> str:
+    """A search's name in its journal; with ``seed``, one of a study's independent seeds."""
+    tail = f"-seed{seed}" if seed is not None else ""
+    return f"{kind}-{'robust' if robust else 'nominal'}{tail}"
+
+
+STALL = 5  # generations: a CMA-ES run whose last STALL gained less than PLATEAU restarts
+PLATEAU = 0.01  # log10 of the objective
+
+
+def population(dimension: int) -> int:
+    """CMA-ES's default population for a search of ``dimension`` dimensions (cmaes, Hansen's
+    4 + floor(3 ln d))."""
+    return 4 + math.floor(3 * math.log(max(dimension, 1)))
+
+
+def _restart_sampler(seed: int, x0: dict, popsize: int, run: int):
+    """A fresh CMA-ES for restart ``run``: its own state in the trials' system attrs (prefix
+    ``cma:`` for the first run, ``cma-rK:`` after), population ``popsize``, mean ``x0``."""
+    import optuna
+
+    with warnings.catch_warnings():  # x0 is deprecated in Optuna 4.9 but works until v6
+        warnings.simplefilter("ignore", FutureWarning)
+        sampler = optuna.samplers.CmaEsSampler(
+            x0=x0, seed=seed, popsize=popsize, warn_independent_sampling=False
+        )
+    if run:  # Optuna keeps one optimizer per prefix; a new prefix is a new optimizer
+        sampler._attr_prefix = f"cma-r{run}:"
+    return sampler
+
+
+def _run_of(trial) -> tuple[int, int] | None:
+    """(restart run, CMA-ES generation) a trial was sampled in; None for an enqueued start."""
+    for key, value in trial.system_attrs.items():
+        if key.endswith(":generation") and key.startswith("cma"):
+            head = key[: -len(":generation")]
+            return (int(head[len("cma-r") :]) if head != "cma" else 0), int(value)
+    return None
+
+
+def restart_state(trials, popsize: int) -> tuple[int, bool]:
+    """The current CMA-ES run of a generation-sized search and whether it has stalled: its
+    last STALL complete generations improved its own best by less than PLATEAU (log10).
+    A function of the told trials only, so that a resumed search restarts where a whole one
+    does."""
+    told = [(t, _run_of(t)) for t in trials if t.value is not None]
+    runs = [r[0] for _, r in told if r is not None]
+    if not runs:
+        return 0, False
+    run = max(runs)
+    size = popsize * 2**run
+    gens: dict[int, list[float]] = {}
+    for t, r in told:
+        if r is not None and r[0] == run:
+            gens.setdefault(r[1], []).append(t.value)
+    complete = [g for g in sorted(gens) if len(gens[g]) >= size]
+    if len(complete) <= STALL:
+        return run, False
+    before = min(min(gens[g]) for g in complete[:-STALL])
+    best = min(min(gens[g]) for g in complete)
+    return run, before - best < PLATEAU
 
 
 def tune(
@@ -186,9 +245,17 @@ def tune(
     proto: Protocol | None = None,
     journal: Path | None = None,
     evaluator: Evaluator | None = None,
+    popsize: int | None = None,
+    starts: list[dict] | None = None,
+    name: str | None = None,
 ):
     """Run one search (or go on with it, from ``journal``); returns the Optuna study (values:
-    the objective, lower is better). Each trial's overrides are its ``overrides`` user attr."""
+    the objective, lower is better). Each trial's overrides are its ``overrides`` user attr.
+
+    With ``popsize`` (CMA-ES only) the search runs by generations: its first batch is its
+    starts (the kind's starting design and ``starts``), then each batch is one generation of
+    ``popsize`` trials, and a run that stalls (``restart_state``) restarts from the best trial
+    so far with twice the population (IPOP). ``name`` replaces ``study_name``'s."""
     try:
         import optuna
     except ImportError:
@@ -215,8 +282,14 @@ def tune(
         "arm": proto.label,
         "per_joint": proto.per_joint,
     }
+    extra = [x for x in starts or [] if x != first]
+    if popsize is not None:  # only then, so that the journals of earlier tunes go on
+        if sampler != "cmaes":
+            raise UserError("tune: a generation-sized budget needs the cmaes sampler")
+        config["popsize"] = popsize
+        config["starts"] = 1 + len(extra)
     study = optuna.create_study(
-        study_name=study_name(kind, robust),
+        study_name=name or study_name(kind, robust),
         storage=storage,
         direction="minimize",
         load_if_exists=True,
@@ -225,6 +298,8 @@ def tune(
     if not study.trials:
         study.set_user_attr("config", config)
         study.enqueue_trial(first)
+        for x in extra:
+            study.enqueue_trial(x)
     elif study.user_attrs.get("config") != config:
         raise UserError(
             f"tune: {journal} holds a search with other settings "
@@ -251,6 +326,8 @@ def tune(
                 asked = [optuna.Trial(study, t._trial_id) for t in running]
             elif done >= trials:
                 break
+            elif popsize is not None:
+                asked = _generation(study, seed * 1_000_003 + done, popsize, trials - done)
             else:
                 study.sampler = _sampler(sampler, seed * 1_000_003 + done, trials, first)
                 asked = [study.ask() for _ in range(min(batch, trials - done))]
@@ -272,6 +349,23 @@ def tune(
         if own:
             evaluator.close()
     return study
+
+
+def _generation(study, seed: int, popsize: int, left: int) -> list:
+    """The next batch of a generation-sized search: its enqueued starts, or one generation of
+    the current CMA-ES run (a new run, from the best trial, when the current one stalled)."""
+    import optuna
+
+    trials = study.get_trials(deepcopy=False)
+    waiting = [t for t in trials if t.state == optuna.trial.TrialState.WAITING]
+    if waiting:  # the starts, all in the first batch
+        study.sampler = optuna.samplers.RandomSampler(seed=seed)  # unused: every param is fixed
+        return [study.ask() for _ in waiting[:left]]
+    run, stalled = restart_state(trials, popsize)
+    run += stalled
+    best = study.best_trial.params  # the mean of the first run and of every restart
+    study.sampler = _restart_sampler(seed, best, popsize * 2**run, run)
+    return [study.ask() for _ in range(min(popsize * 2**run, left))]
 
 
 def runs_of(proto: Protocol, todo, trials: int, robust_trials: int) -> int:
