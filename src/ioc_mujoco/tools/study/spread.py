@@ -64,8 +64,10 @@ def convergence_figure(path: Path, by_seed: dict, label: str) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("best objective so far (mrad)")
-    seeds = ", ".join(str(s) for s in by_seed)
-    fig.suptitle(f"{label}: best so far per search (seed{'s' * (len(by_seed) > 1)} {seeds})")
+    seeds = ", ".join(
+        f"{s} {('solid', 'dashed', 'dotted', 'dash-dot')[j % 4]}" for j, s in enumerate(by_seed)
+    )
+    fig.suptitle(f"{label}: best so far per search; seed{'s' * (len(by_seed) > 1)} {seeds}")
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})
     plt.close(fig)
@@ -367,7 +369,7 @@ def seeds_report(
             "",
             f"Worst joint's RMS error over {proto.window}, mrad: the median over the seeds of "
             "each seed's winner (a case's noise seeds: their median); **D**: diverged. Last "
-            "rows: the median over the cases, its median [range] over the seeds.",
+            "row: the median over the cases, its median [range] over the seeds.",
             "",
             f"| case | {start.name} | "
             + " | ".join(e.name + _mark(late, e.kind, e.tuning) for e in group)
