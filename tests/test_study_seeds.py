@@ -1,6 +1,7 @@
 """A study's spread: Wilcoxon's signed-rank test, unfinished searches, generation-sized budgets
 and restarts, and --seeds K."""
 
+import importlib
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -244,3 +245,39 @@ def test_two_seeds_give_two_searches_per_kind_and_their_spread(tmp_path, capsys)
     assert "neural (nominal) – PD (nominal) |" in text
     assert "median over the cases" in text and "[" in text.split("## Tuning")[1]
     assert "PD (nominal), seed 1 |" in text and (out / "convergence.png").exists()
+
+
+@pytest.mark.slow  # three searches of 49 trials, 10 s
+def test_a_resumed_search_restarts_where_a_whole_one_does(tmp_path, monkeypatch):
+    pytest.importorskip("cmaes")
+    from ioc_mujoco.tools import tuning
+    from ioc_mujoco.tools.tuning.protocol import _run_of
+
+    tp = importlib.import_module("ioc_mujoco.tools.tuning.protocol")  # the name is a function's
+
+    class Interrupting(tuning.Evaluator):
+        calls = 0
+
+        def __call__(self, *args, **kw):
+            self.calls += 1
+            if self.calls == 5:  # in the middle of the search, as by Ctrl-C
+                raise KeyboardInterrupt
+            return super().__call__(*args, **kw)
+
+    monkeypatch.setattr(tp, "STALL", 1)  # restart after one idle generation
+    proto = tuning.protocol(model=VERTICAL, sets=SHORT)
+    lam = tuning.population(proto.dimensions("pd"))
+    args = dict(kind="pd", robust=False, trials=1 + 8 * lam, progress=False, proto=proto)
+    whole = tuning.tune(**args, popsize=lam, journal=tmp_path / "a.log")
+    with pytest.raises(KeyboardInterrupt):
+        tuning.tune(**args, popsize=lam, journal=tmp_path / "b.log", evaluator=Interrupting())
+    resumed = tuning.tune(**args, popsize=lam, journal=tmp_path / "b.log")
+    runs = [_run_of(t) for t in whole.trials]
+    assert max(r[0] for r in runs[1:]) >= 1  # it did restart, with twice the population
+    first = next(i for i, r in enumerate(runs) if r and r[0] == 1)
+    assert [r for r in runs[first:] if r[0] == 1][: 2 * lam] == [(1, 0)] * min(
+        2 * lam, len(runs) - first
+    )
+    assert [_run_of(t) for t in resumed.trials] == runs
+    assert [t.params for t in resumed.trials] == [t.params for t in whole.trials]
+    assert [t.value for t in resumed.trials] == [t.value for t in whole.trials]
