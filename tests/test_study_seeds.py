@@ -182,7 +182,7 @@ def test_a_run_restarts_when_its_last_generations_stalled():
 def test_a_generation_sized_search_runs_its_starts_then_generations():
     pytest.importorskip("cmaes")
     from ioc_mujoco.tools import tuning
-    from ioc_mujoco.tools.tuning.protocol import _run_of
+    from ioc_mujoco.tools.tuning import run_of as _run_of
 
     proto = tuning.protocol(model=VERTICAL, sets=SHORT)
     lam = tuning.population(proto.dimensions("pd"))
@@ -251,7 +251,7 @@ def test_two_seeds_give_two_searches_per_kind_and_their_spread(tmp_path, capsys)
 def test_a_resumed_search_restarts_where_a_whole_one_does(tmp_path, monkeypatch):
     pytest.importorskip("cmaes")
     from ioc_mujoco.tools import tuning
-    from ioc_mujoco.tools.tuning.protocol import _run_of
+    from ioc_mujoco.tools.tuning import run_of as _run_of
 
     tp = importlib.import_module("ioc_mujoco.tools.tuning.protocol")  # the name is a function's
 

@@ -334,8 +334,10 @@ def convergence(study) -> dict:
     best = [min(values[: i + 1]) for i in range(len(values))]
     quarter = best[max(len(best) * 3 // 4 - 1, 0)]
     gain = quarter - best[-1]
+    runs = [tuning.run_of(t) for t in study.trials if getattr(t, "system_attrs", None)]
     return {
         "trials": len(values),
+        "restarts": max((r[0] for r in runs if r), default=0),
         "first": values[0],
         "three_quarters": quarter,
         "best": best[-1],
@@ -356,12 +358,14 @@ def _convergence_section(studies, window: str, figure: str | None = None, seeds=
         "",
         f"Each search's best objective (worst joint's RMS error over {window}, geometric mean "
         "over its plants, mrad) after its first trial, after three quarters of its trials and at "
-        f"its end. A search whose last quarter gained less than a factor {10**PLATEAU:.3f} "
-        "(0.01 in log10) has plateaued; one that gained more is **unfinished**: the tables mark "
-        "it, and the verdict leaves it out of its ranking.",
+        "its end, and the CMA-ES restarts it made (a generation-sized budget's). A search "
+        f"whose last quarter gained less than a factor {10**PLATEAU:.3f} "
+        '(0.01 in log10) has plateaued ("at its first trial": it never improved on its start); '
+        "one that gained more is **unfinished**: the tables mark it, and the verdict leaves it "
+        "out of its ranking.",
         "",
-        "| search | trials | first | at 3/4 | end | last quarter's gain | plateaued |",
-        "|---|---|---|---|---|---|---|",
+        "| search | trials | restarts | first | at 3/4 | end | last quarter's gain | plateaued |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, st in studies.items():
         kind, robust = key[:2]
@@ -370,17 +374,26 @@ def _convergence_section(studies, window: str, figure: str | None = None, seeds=
         if len(key) > 2:
             name += f", seed {key[2]}"
         if not c["trials"]:
-            lines.append(f"| {name} | 0 | — | — | — | — | — |")
+            lines.append(f"| {name} | 0 | — | — | — | — | — | — |")
             continue
         mrad = lambda v: f"{1e3 * 10**v:.3g}"  # noqa: E731
         lines.append(
-            f"| {name} | {c['trials']} | {mrad(c['first'])} | {mrad(c['three_quarters'])} | "
+            f"| {name} | {c['trials']} | {c['restarts']} | {mrad(c['first'])} | "
+            f"{mrad(c['three_quarters'])} | "
             f"{mrad(c['best'])} | ×{10 ** c['gain']:.3g} | "
-            f"{'yes' if c['plateau'] else 'no: **unfinished**'} |"
+            f"{_ended(c)} |"
         )
     if figure:
         lines += ["", f"![best objective so far against trials]({figure})"]
     return "\n".join(lines) + "\n"
+
+
+def _ended(c: dict) -> str:
+    """The convergence table's last cell: plateaued (at the start when the search never
+    improved on its first trial), or unfinished."""
+    if not c["plateau"]:
+        return "no: **unfinished**"
+    return "yes, at its first trial" if c["best"] >= c["first"] else "yes"
 
 
 def _margins_section(rows) -> str:

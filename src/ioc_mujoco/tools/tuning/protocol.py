@@ -201,7 +201,7 @@ def _restart_sampler(seed: int, x0: dict, popsize: int, run: int):
     return sampler
 
 
-def _run_of(trial) -> tuple[int, int] | None:
+def run_of(trial) -> tuple[int, int] | None:
     """(restart run, CMA-ES generation) a trial was sampled in; None for an enqueued start."""
     for key, value in trial.system_attrs.items():
         if key.endswith(":generation") and key.startswith("cma"):
@@ -215,7 +215,7 @@ def restart_state(trials, popsize: int) -> tuple[int, bool]:
     last STALL complete generations improved its own best by less than PLATEAU (log10).
     A function of the told trials only, so that a resumed search restarts where a whole one
     does."""
-    told = [(t, _run_of(t)) for t in trials if t.value is not None]
+    told = [(t, run_of(t)) for t in trials if t.value is not None]
     runs = [r[0] for _, r in told if r is not None]
     if not runs:
         return 0, False
