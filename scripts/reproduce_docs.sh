@@ -17,6 +17,9 @@ ioc-mujoco table --startup runs/test_set/results.csv
 ioc-mujoco table --matrix "(nominal)" runs/test_set/results.csv
 ioc-mujoco table --matrix "(robust)" runs/test_set/results.csv
 
+# docs/guide/study.md: a study of two seeds on the test arm
+ioc-mujoco study --model tests/data/arms/vertical.xml --set duration=6.0 --budget small --seeds 2 --out /tmp/study-vertical-small --overwrite
+
 # docs/guide/chain.md: the signal chain
 python experiments/mujoco_delay.py
 python experiments/chain_cost.py
