@@ -281,3 +281,13 @@ def test_a_resumed_search_restarts_where_a_whole_one_does(tmp_path, monkeypatch)
     assert [_run_of(t) for t in resumed.trials] == runs
     assert [t.params for t in resumed.trials] == [t.params for t in whole.trials]
     assert [t.value for t in resumed.trials] == [t.value for t in whole.trials]
+
+
+def test_seeds_below_one_is_one_line_and_exit_2(tmp_path, capsys):
+    from ioc_mujoco import cli
+
+    argv = ["study", "--model", VERTICAL, "--budget", "tiny", "--seeds", "0"]
+    assert cli.main(argv + ["--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "--seeds must be at least 1" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
