@@ -121,6 +121,13 @@ def test_a_search_still_improving_is_unfinished_and_the_verdict_leaves_it_out():
         "quarter gained a factor 1.8), left out of the ranking."
     ]
     assert any(s.startswith("- **Nominal tunings.** The neural controller's") for s in text)
+    # with every rival unfinished, no ranking at all
+    alone = report.verdict(None, entries, tab, cases, [], {("pd", "nominal"): 1.5})
+    nominal = [s for s in alone if s.startswith("- **Nominal tunings.**")]
+    assert nominal == [
+        "- **Nominal tunings.** The neural controller's median worst-joint error over the 3 "
+        "test cases is 2 mrad; no other nominal search has finished, so there is no ranking."
+    ]
     # the paired tests' verdict ranks only finished searches
     from ioc_mujoco.tools.study.spread import paired_verdict
 

@@ -248,6 +248,14 @@ def verdict(proto, entries, tab, names, ablation, late=None) -> list[str]:
             for e in entries
             if e.tuning == tag and e.kind != "inverse_optimal" and (e.kind, tag) not in late
         ]
+        if gone and not others:  # every rival unfinished: nothing to rank against
+            med = _median([tab[mine, c] for c in names])
+            out.append(
+                f"- **{tag.capitalize()} tunings.** The neural controller's median worst-joint "
+                f"error over the {len(names)} test cases is {_fmt(med)} mrad; no other {tag} "
+                "search has finished, so there is no ranking."
+            )
+            continue
         wins = [c for c in names if all(tab[mine, c] < tab[o.name, c] for o in others)]
         div = [c for c in names if not math.isfinite(tab[mine, c])]
         med = _median([tab[mine, c] for c in names])
