@@ -208,6 +208,11 @@ def paired_verdict(entries: list, tabs: list[dict], cases: list[str], late: dict
     return [s]
 
 
+def _gain(c: dict) -> float:
+    """The gain an unfinished search's mark reports (-inf for a plateaued one)."""
+    return c.get("gain", math.inf) if not c.get("trials") or not c["plateau"] else -math.inf
+
+
 def _other(r: dict):
     """The pair's controller with the higher errors."""
     return r["b"] if r["lower"][0] is r["a"] else r["a"]
@@ -316,11 +321,12 @@ def seeds_report(
     tabs = {
         s: table([r for r in rows if r["search_seed"] in (None, s)]) for s in ss
     }  # the start's rows are every seed's
-    marks = {}
-    for studies in by_seed.values():  # a kind is unfinished if one of its seeds is
-        for key, c in sp.marks_of(studies).items():
-            if key not in marks or sp.unfinished(c):
-                marks[key] = c if sp.unfinished(c) or key not in marks else marks[key]
+    marks: dict = {}
+    for studies in by_seed.values():  # a kind is unfinished if one of its seeds is: the
+        for key, c in sp.marks_of(studies).items():  # seed whose last quarter gained most
+            old = marks.get(key)
+            if old is None or (sp.unfinished(c) and c.get("gain", math.inf) > _gain(old)):
+                marks[key] = c
     late = _late(marks)
     budget_line = (
         sp.budget_sentence(proto, budget, budgets)
