@@ -129,14 +129,14 @@ def test_a_search_still_improving_is_unfinished_and_the_verdict_leaves_it_out():
         "test cases is 2 mrad; no other nominal search has finished, so there is no ranking."
     ]
     # the paired tests' verdict ranks only finished searches
-    from ioc_mujoco.tools.study.spread import paired_verdict
+    from ioc_mujoco.tools.study.paired import paired_verdict
 
     line = paired_verdict(entries, [tab], cases, late)[0]
     assert "robust: " not in line and "nominal: " in line
 
 
 def test_the_convergence_figure_repeats_its_bytes(tmp_path):
-    from ioc_mujoco.tools.study.spread import convergence_figure
+    from ioc_mujoco.tools.study.report import convergence_figure
 
     by_seed = {
         0: {("pd", False): _search([-1.0, -2.0, -2.5]), ("pd", True): _search([-1.0, -1.5])},

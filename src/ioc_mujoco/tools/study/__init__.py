@@ -9,12 +9,18 @@ with the starting design's identifier), and:
   budgets, seeds and search dimensions;
 - ``DIR/results.csv``: one row per test run;
 - ``DIR/test_set.png``: the worst joint's RMS error per case and controller;
+- ``DIR/convergence.png``: each search's best objective so far against its trials;
 - ``DIR/scenarios/*.toml``: the winners, as scenarios ``run --scenario`` takes;
 - ``DIR/timings.json``: wall times, kept apart so that the same seed gives the same
   report.md, results.csv and scenarios, byte for byte.
 
-``protocol`` holds what is run, ``report`` what is written of it (report.md, results.csv, the
-figure), ``cli`` ``ioc-mujoco study``. Their public names are gathered here.
+With ``--seeds K`` every kind is searched K times (seeds N, N + 1, ...), each seed's winners
+run the test set, and the report gives medians and ranges over the seeds.
+
+``protocol`` holds what is run (the budgets, the searches, the seeds), ``report`` what is
+written of it (report.md, results.csv, the figures), ``spread`` the report of several seeds,
+``paired`` the paired tests between kinds, ``stats`` Wilcoxon's signed-rank test, ``cli``
+``ioc-mujoco study``. Their public names are gathered here.
 """
 
 from .cli import main_study

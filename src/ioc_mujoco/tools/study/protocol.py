@@ -12,7 +12,8 @@ from pathlib import Path
 from ... import api
 from ...errors import UserError
 from .. import tuning
-from .report import METRICS, figure, kind_name, report_md, write_csv
+from .report import METRICS, convergence_figure, figure, kind_name, report_md, write_csv
+from .spread import seeds_report
 
 # fixed trials per kind: (nominal, robust, batch: trials asked at once), the same for every kind
 TRIALS = {"tiny": (4, 2, 4)}
@@ -131,8 +132,6 @@ def run_study(
     if seeds < 1:
         raise UserError(f"study: --seeds must be at least 1, not {seeds}")
     if seeds > 1:
-        from .spread import run_seeds
-
         return run_seeds(
             proto, out, budget, seed, seeds, kinds, executor, workers, progress, resume, overwrite
         )
@@ -193,8 +192,6 @@ def run_study(
             paired=SPREAD,
         )
         if CONVERGENCE:
-            from .spread import convergence_figure
-
             fig = convergence_figure(out / "convergence.png", {seed: studies}, proto.label)
             text += _convergence_section(studies, proto.window, fig.name)
         if margin_rows:
@@ -302,6 +299,103 @@ def searches(proto, todo, budgets, seed, out, tag, evaluator, show, times) -> di
 def marks_of(studies) -> dict:
     """(kind, robust) -> convergence(study), for the unfinished marks of the tables."""
     return {key: convergence(st) for key, st in studies.items()}
+
+
+def run_seeds(
+    proto, out, budget, seed, seeds, kinds, executor, workers, progress, resume, overwrite
+) -> Path:
+    """The study of ``seeds`` independent searches per kind (seeds seed, seed + 1, ...), all in
+    DIR/journal.log (searches named ``<kind>-<tuning>-seedN``), each seed's winners in
+    DIR/scenarios/seed-N/; returns the path of report.md."""
+    kinds, skipped = kinds_of(proto, kinds)
+    budgets = {k: budget_of(proto, budget, k) for k in kinds}
+    todo = [(k, r) for k in kinds for r in (False, True)]
+    with tuning.claimed(out, resume, overwrite, "study"):
+        cases = proto.test_set()
+        runs_per_ctl = sum(len(c.seeds) for c in cases)
+        show = tuning.Progress(
+            seeds * (search_runs(proto, budgets) + runs_per_ctl * 2 * len(kinds))
+            + runs_per_ctl
+            + 4,
+            progress,
+        )
+        ss = list(range(seed, seed + seeds))
+        if progress:
+            print(
+                f"study {proto.label} ({proto.facts.n} joints), budget {budget} "
+                f"({budget_words(budgets)}), seeds {ss[0]}..{ss[-1]}, into {out}"
+                + "".join(f"; {k} left out: {why}" for k, why in skipped.items()),
+                file=sys.stderr,
+            )
+        times: dict[str, float] = {}
+        evaluator = tuning.Evaluator(executor, workers)
+        t_all = time.perf_counter()
+        by_seed, entries, rows = {}, {}, []
+        try:
+            start = start_entry(proto)
+            rows += [
+                {**r, "search_seed": None} for r in _test(proto, [start], cases, evaluator, show)
+            ]
+            for s in ss:
+                studies = searches(proto, todo, budgets, s, out, s, evaluator, show, times)
+                by_seed[s] = studies
+                entries[s] = winners(kinds, studies)
+                t0 = time.perf_counter()
+                rows += [
+                    {**r, "search_seed": s}
+                    for r in _test(proto, entries[s], cases, evaluator, show)
+                ]
+                times[f"test set, seed {s}"] = time.perf_counter() - t0
+            first = {k: by_seed[ss[0]][k] for k in by_seed[ss[0]]}
+            ablation = (
+                _ablation(proto, first, evaluator, show) if "inverse_optimal" in kinds else []
+            )
+            margin_rows = _margins(proto, entries[ss[0]], workers) if MARGINS else []
+        finally:
+            evaluator.close()
+        times["total"] = time.perf_counter() - t_all
+        write_csv(out / "results.csv", rows, extra=("search_seed",))
+        group = [start] + entries[ss[0]]
+        mine = [r for r in rows if r["search_seed"] in (None, ss[0])]
+        png = figure(out / "test_set.png", mine, group, cases, proto.label, proto.window)
+        conv = convergence_figure(out / "convergence.png", by_seed, proto.label)
+        budget_line = (
+            budget_sentence(proto, budget, budgets)
+            if budget in GENERATIONS
+            else f"- Budget `{budget}`: {budget_words(budgets)}. Objective: the mean over the "
+            f"plants of log10 of the worst joint's RMS error over {proto.window}."
+        )
+        conv_marks = {s: marks_of(studies) for s, studies in by_seed.items()}
+        text = seeds_report(
+            proto,
+            budget_line,
+            ss,
+            by_seed,
+            start,
+            entries,
+            rows,
+            cases,
+            skipped,
+            png.name,
+            conv_marks,
+        )
+        if ablation:
+            text += (
+                f"\n## What limits the neural controller (seed {ss[0]})\n\n"
+                + ablation_table(ablation)
+                + "\n"
+            )
+        keyed = {(k, r, s): st for s, studies in by_seed.items() for (k, r), st in studies.items()}
+        text += _convergence_section(keyed, proto.window, conv.name)
+        if margin_rows:
+            text += _margins_section(margin_rows).replace(
+                "## Margins", f"## Margins (seed {ss[0]}'s winners)"
+            )
+        (out / "report.md").write_text(text)
+        (out / "timings.json").write_text(
+            json.dumps({k: round(v, 2) for k, v in times.items()}, indent=1) + "\n"
+        )
+    return out / "report.md"
 
 
 def _margins(proto, entries, workers) -> list:

@@ -12,6 +12,7 @@ from pathlib import Path
 from ...logs.mcap_sink import versions
 from ...scenario.kinds import KINDS as BUILTIN
 from ..tuning import Protocol
+from .paired import paired_section, paired_verdict
 
 # a tracking error within this factor of the identification error: identification limits it
 IDENTIFICATION_BOUND = 1.5
@@ -192,13 +193,9 @@ def report_md(
             )
         lines.append("")
     if paired:
-        from .spread import paired_section
-
         lines += paired_section(entries, [tab], names)
     lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation, late) + [""]
     if paired:
-        from .spread import paired_verdict
-
         lines[-1:-1] = paired_verdict(entries, [tab], names, late)
     return "\n".join(lines)
 
@@ -391,6 +388,56 @@ def figure(
         f"{label}: solid robust, dotted nominal tunings; x at the top: diverged", fontsize=9
     )
     ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def _best_so_far(study) -> list[float]:
+    """The best objective after each told trial, in mrad."""
+    out, best = [], math.inf
+    for t in study.trials:
+        if t.value is None:
+            continue
+        best = min(best, t.value)
+        out.append(1e3 * 10**best)
+    return out
+
+
+def convergence_figure(path: Path, by_seed: dict, label: str) -> Path:
+    """convergence.png: the best objective so far against trials, one panel per tuning, one
+    colour per kind, one line per seed (no timestamp nor version in the PNG: a resumed study
+    writes the same bytes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    kinds = list(dict.fromkeys(k for studies in by_seed.values() for k, _ in studies))
+    styles = ["-", "--", ":", "-."]
+    for ax, robust in zip(axes, (False, True), strict=True):
+        for i, kind in enumerate(kinds):
+            for j, studies in enumerate(by_seed.values()):
+                ys = _best_so_far(studies[kind, robust])
+                ax.plot(
+                    range(1, len(ys) + 1),
+                    ys,
+                    styles[j % len(styles)],
+                    color=f"C{i}",
+                    label=kind_name(kind) if j == 0 else None,
+                )
+        ax.set_yscale("log")
+        ax.set_xlabel("trials")
+        ax.set_title(f"{'robust' if robust else 'nominal'} tunings", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("best objective so far (mrad)")
+    seeds = ", ".join(
+        f"{s} {('solid', 'dashed', 'dotted', 'dash-dot')[j % 4]}" for j, s in enumerate(by_seed)
+    )
+    fig.suptitle(f"{label}: best so far per search; seed{'s' * (len(by_seed) > 1)} {seeds}")
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})
     plt.close(fig)
