@@ -183,6 +183,7 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tiny_study, tmp_path):
         "report.md",
         "results.csv",
         "test_set.png",
+        "convergence.png",
         "scenarios/tuned.toml",
         "scenarios/tuned_robust.toml",
         "scenarios/tuned_pd.toml",
@@ -193,6 +194,8 @@ def test_a_tiny_study_writes_its_files_and_repeats_them(tiny_study, tmp_path):
     assert json.loads((a.parent / "timings.json").read_text())["total"] > 0
     text = a.read_text()
     assert "## Verdict" in text and "Slotine-Li is left out" in text
+    assert "## Paired tests" in text and "| neural (robust) – PD (robust) | " in text
+    assert "![best objective so far against trials](convergence.png)" in text
     rows = (a.parent / "results.csv").read_text().splitlines()
     cases = proto.test_set()
     assert len(rows) == 1 + 5 * sum(len(c.seeds) for c in cases)  # start + 2 kinds x 2 tunings
