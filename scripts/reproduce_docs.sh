@@ -16,6 +16,7 @@ ioc-mujoco table runs/test_set/results.csv --figure docs/results/test_set.png
 ioc-mujoco table --startup runs/test_set/results.csv
 ioc-mujoco table --matrix "(nominal)" runs/test_set/results.csv
 ioc-mujoco table --matrix "(robust)" runs/test_set/results.csv
+ioc-mujoco study --budget small --out /tmp/study-pelican-small --overwrite
 
 # docs/guide/study.md: a study of two seeds on the test arm
 ioc-mujoco study --model tests/data/arms/vertical.xml --set duration=6.0 --budget small --seeds 2 --out /tmp/study-vertical-small --overwrite
