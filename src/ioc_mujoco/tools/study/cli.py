@@ -1,4 +1,4 @@
-"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N]``."""
+"""``ioc-mujoco study --model ARM --out DIR [--budget tiny|small|full] [--seed N] [--seeds K]``."""
 
 from __future__ import annotations
 
@@ -28,6 +28,9 @@ def main_study(args) -> int:
         args.resume,
         args.overwrite,
         (args.scenario, args.model),
+        args.seeds,
     )
     print(f"wrote {path}, {out / 'results.csv'}, {out / 'test_set.png'}, {out / 'scenarios'}/")
+    if (out / "convergence.png").exists():
+        print(f"  and {out / 'convergence.png'}")
     return 0

@@ -12,6 +12,7 @@ from pathlib import Path
 from ...logs.mcap_sink import versions
 from ...scenario.kinds import KINDS as BUILTIN
 from ..tuning import Protocol
+from .paired import paired_section, paired_verdict
 
 # a tracking error within this factor of the identification error: identification limits it
 IDENTIFICATION_BOUND = 1.5
@@ -38,8 +39,10 @@ def _cell(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS]
+def write_csv(path: Path, rows: list[dict], extra: tuple[str, ...] = ()) -> None:
+    """results.csv; ``extra``: columns after the figures (a study of several seeds: the
+    search's seed, empty for the starting design that every seed shares)."""
+    cols = ["arm", "controller", "kind", "tuning", "case", "seed", "status", *METRICS, *extra]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     w.writeheader()
@@ -58,6 +61,8 @@ def read_rows(path: Path) -> list[dict]:
         for k in METRICS:
             r[k] = float(r[k]) if r[k] else None
         r["seed"] = int(r["seed"])
+        if "search_seed" in r:
+            r["search_seed"] = int(r["search_seed"]) if r["search_seed"] else None
     return rows
 
 
@@ -89,9 +94,17 @@ def report_md(
     seed: int,
     sizes: tuple[int, int, int],
     figure: str,
+    budget_line: str | None = None,
+    marks: dict | None = None,
+    paired: bool = False,
 ) -> str:
-    """report.md: setup, tuning results, the test-set tables, the ablation and the verdict."""
+    """report.md: setup, tuning results, the test-set tables, the ablation and the verdict.
+
+    ``budget_line`` replaces the fixed-trial budget's line; ``marks`` ((kind, robust) ->
+    ``protocol.convergence``) marks the unfinished searches and leaves them out of the
+    verdict's ranking; ``paired`` adds the Wilcoxon tests between the kinds."""
     trials, robust_trials, batch = sizes
+    late = _late(marks or {})
     f = proto.facts
     tab = table(rows)
     names = [c.name for c in cases]
@@ -99,10 +112,13 @@ def report_md(
     lines += [
         f"- Arm: `{proto.label}`, {f.n} joints driven; moving mass {f.mass:.4g} kg; "
         "identification experiment b = T D⁻¹ᵢᵢ = " + ", ".join(f"{x:.3g}" for x in f.b) + ".",
-        f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
-        f"robust trials per kind (each on the {len(proto.training())} training plants); "
-        f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of log10 "
-        f"of the worst joint's RMS error over {proto.window}.",
+        budget_line
+        or (
+            f"- Budget `{budget}`: {trials} trials per kind on the nominal plant, {robust_trials} "
+            f"robust trials per kind (each on the {len(proto.training())} training plants); "
+            f"CMA-ES, seed {seed}, batches of {batch}. Objective: the mean over the plants of "
+            f"log10 of the worst joint's RMS error over {proto.window}."
+        ),
         "- Search dimensions: "
         + ", ".join(f"{kind_name(k)} {proto.dimensions(k)}" for k, _ in studies if not _)
         + ".",
@@ -124,7 +140,10 @@ def report_md(
     ]
     for kind in dict.fromkeys(k for k, _ in studies):
         nom, rob = studies[kind, False].best_value, studies[kind, True].best_value
-        lines.append(f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)} | {_fmt(10**rob * 1e3)} |")
+        lines.append(
+            f"| {kind_name(kind)} | {_fmt(10**nom * 1e3)}{_mark(late, kind, 'nominal')} | "
+            f"{_fmt(10**rob * 1e3)}{_mark(late, kind, 'robust')} |"
+        )
     lines += [
         "",
         "(geometric mean over the plants of the worst joint's RMS error over "
@@ -139,7 +158,7 @@ def report_md(
             f"Worst joint's RMS error over {proto.window}, mrad (median over seeds); **D**: "
             "diverged.",
             "",
-            "| case | " + " | ".join(e.name for e in group) + " |",
+            "| case | " + " | ".join(e.name + _mark(late, e.kind, e.tuning) for e in group) + " |",
             "|---|" + "---|" * len(group),
         ]
         for case in names:
@@ -173,19 +192,67 @@ def report_md(
                 f"{_fmt(a['worst_identification_mrad'])} |"
             )
         lines.append("")
-    lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation) + [""]
+    if paired:
+        lines += paired_section(entries, [tab], names)
+    lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation, late) + [""]
+    if paired:
+        lines[-1:-1] = paired_verdict(entries, [tab], names, late)
     return "\n".join(lines)
 
 
-def verdict(proto, entries, tab, names, ablation) -> list[str]:
-    """Plain sentences generated from the numbers."""
+def _late(marks: dict) -> dict[tuple[str, str], float]:
+    """(kind, tuning) -> the factor its last quarter gained, for each unfinished search."""
+    return {
+        (kind, "robust" if robust else "nominal"): 10 ** c.get("gain", math.inf)
+        for (kind, robust), c in marks.items()
+        if not c.get("trials") or not c["plateau"]
+    }
+
+
+def _mark(late: dict, kind: str, tuning: str) -> str:
+    return " *unfinished*" if (kind, tuning) in late else ""
+
+
+def left_out(name: str, gain: float) -> str:
+    """The verdict's words for an unfinished search."""
+    why = (
+        f"its last quarter gained a factor {gain:.3g}" if math.isfinite(gain) else "no trial ended"
+    )
+    return f"{name}: unfinished ({why}), left out of the ranking"
+
+
+def verdict(proto, entries, tab, names, ablation, late=None) -> list[str]:
+    """Plain sentences generated from the numbers; a search of ``late`` (unfinished) is left
+    out of the ranking, and said to be."""
     out = []
+    late = late or {}
     neural = {e.tuning: e.name for e in entries if e.kind == "inverse_optimal"}
     for tag in ("nominal", "robust"):
         if tag not in neural:
             continue
         mine = neural[tag]
-        others = [e for e in entries if e.tuning == tag and e.kind != "inverse_optimal"]
+        gone = [e for e in entries if e.tuning == tag and (e.kind, tag) in late]
+        if gone:
+            out.append(
+                f"- **{tag.capitalize()} tunings, unfinished searches.** "
+                + "; ".join(left_out(e.name, late[e.kind, tag]) for e in gone)
+                + "."
+            )
+        if ("inverse_optimal", tag) in late:
+            continue  # no ranking on a search that has not ended
+        others = [
+            e
+            for e in entries
+            if e.tuning == tag and e.kind != "inverse_optimal" and (e.kind, tag) not in late
+        ]
+        if gone and not others:  # every rival unfinished: nothing to rank against
+            med = _median([tab[mine, c] for c in names])
+            out.append(
+                f"- **{tag.capitalize()} tunings.** The neural controller's median worst-joint "
+                f"error over the {len(names)} test cases is {_fmt(med)} mrad; no other {tag} "
+                "search has finished, so there is no ranking."
+            )
+            continue
         wins = [c for c in names if all(tab[mine, c] < tab[o.name, c] for o in others)]
         div = [c for c in names if not math.isfinite(tab[mine, c])]
         med = _median([tab[mine, c] for c in names])
@@ -321,6 +388,56 @@ def figure(
         f"{label}: solid robust, dotted nominal tunings; x at the top: diverged", fontsize=9
     )
     ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def _best_so_far(study) -> list[float]:
+    """The best objective after each told trial, in mrad."""
+    out, best = [], math.inf
+    for t in study.trials:
+        if t.value is None:
+            continue
+        best = min(best, t.value)
+        out.append(1e3 * 10**best)
+    return out
+
+
+def convergence_figure(path: Path, by_seed: dict, label: str) -> Path:
+    """convergence.png: the best objective so far against trials, one panel per tuning, one
+    colour per kind, one line per seed (no timestamp nor version in the PNG: a resumed study
+    writes the same bytes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    kinds = list(dict.fromkeys(k for studies in by_seed.values() for k, _ in studies))
+    styles = ["-", "--", ":", "-."]
+    for ax, robust in zip(axes, (False, True), strict=True):
+        for i, kind in enumerate(kinds):
+            for j, studies in enumerate(by_seed.values()):
+                ys = _best_so_far(studies[kind, robust])
+                ax.plot(
+                    range(1, len(ys) + 1),
+                    ys,
+                    styles[j % len(styles)],
+                    color=f"C{i}",
+                    label=kind_name(kind) if j == 0 else None,
+                )
+        ax.set_yscale("log")
+        ax.set_xlabel("trials")
+        ax.set_title(f"{'robust' if robust else 'nominal'} tunings", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("best objective so far (mrad)")
+    seeds = ", ".join(
+        f"{s} {('solid', 'dashed', 'dotted', 'dash-dot')[j % 4]}" for j, s in enumerate(by_seed)
+    )
+    fig.suptitle(f"{label}: best so far per search; seed{'s' * (len(by_seed) > 1)} {seeds}")
     fig.tight_layout()
     fig.savefig(path, dpi=100, metadata={"Software": None})
     plt.close(fig)
