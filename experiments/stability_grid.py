@@ -1,12 +1,16 @@
 """The stability verdict against random grids of the neural controller.
 
-The grids are studies/stability_grid.toml; the commands:
+The grids are studies/stability_grid.toml; the commands of docs/results/stability.md:
 
-    python experiments/stability_grid.py --arm two_link --seed 3
-    python experiments/stability_grid.py --arm seven_joint --seed 3
-    python experiments/stability_grid.py --arm seven_joint_design --seed 3
-    python experiments/stability_grid.py --arm vertical --seed 3 --twins
-    python experiments/stability_grid.py --arm lite6 --seed 3 --twins --menagerie DIR
+    python experiments/stability_grid.py --arm two_link --runs 300 --seed 3 --twins
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 3 --twins
+    python experiments/stability_grid.py --arm seven_joint_design --runs 150 --seed 3 --twins
+    python experiments/stability_grid.py --arm lite6 --runs 100 --seed 3 --twins --menagerie DIR
+    python experiments/stability_grid.py --arm wx250s --runs 100 --seed 3 --twins --menagerie DIR
+    python experiments/stability_grid.py --arm two_link --runs 300 --seed 3 --twins --chain lab
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 3 --twins --chain lab
+    python experiments/stability_grid.py --arm two_link --runs 300 --seed 1 --twins
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 1 --twins
 
 ``--twins`` runs each configuration again on a perturbed plant (the study's [perturb] table):
 the verdict is taken on the plant each run simulates. Beside the confusion table the script

@@ -4,8 +4,7 @@ those slopes.
 
     python experiments/stability_grid.py --arm lite6 --runs 100 --seed 3 --twins \\
         --dump --menagerie DIR        # first: the grid's runs and verdicts
-    python experiments/verdict_slopes.py --arm lite6 --runs 100 --seed 3 --twins \\
-        --menagerie DIR --cases 5
+    python experiments/verdict_slopes.py --arm lite6 --runs 100 --twins --menagerie DIR --cases 4
 
 The model is evaluated at the two ends of the slope s = w_j1 S'(chi_j), 0 and 1. Each case here
 is run again (20 s, every row kept) and its slopes taken as the median over the last quarter;
