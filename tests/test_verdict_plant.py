@@ -22,6 +22,28 @@ from ioc_mujoco.verdict import verdict
 T = 1e-3
 
 
+def _frozen_reference_loop(A, B, T, w1, w2, b12, b22, gain, lam1, lam2, s1, s2):
+    """The neural loop's map written out by hand from its derivation (control/stability.py's
+    docstring), about a frozen reference without a chain: the independent computation that
+    ``neural_map`` must reproduce."""
+    n = len(w2)
+    eye, zero = np.eye(n), np.zeros((n, n))
+    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
+    C = np.hstack(
+        [np.diag(-G * b12), np.diag(-G * (b12 * T + b22)), np.diag(G * b22), np.diag(G * b12)]
+    )
+    X = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
+    Xn = A @ X + B @ C
+    dq_, dv, e2 = Xn[:n] - X[:n], Xn[n:] - X[n:], X[n:]
+    eps = dq_ - T * e2
+    d2 = np.hstack([zero, zero, eye, zero])
+    d1 = np.hstack([zero, zero, zero, eye])
+    col = lambda v: v[:, None]  # noqa: E731
+    d2n = col(1 - lam2) * d2 + col(1 - s2 - lam2) * dv + col(lam2 * w2) * C
+    d1n = col(1 - lam1) * d1 + col((1 - s1) * T) * e2 + col(1 - s1 - lam1) * eps + col(T - w1) * dv
+    return np.vstack([Xn, d2n, d1n])
+
+
 def _params(n, **kw):
     base = dict(
         n=n,
@@ -79,7 +101,9 @@ def test_without_a_chain_the_map_is_the_frozen_reference_model():
     B = rng.normal(size=(2 * n, n)) * 1e-3
     args = [T, *(rng.random(n) for _ in range(4)), 0.5, *(rng.random(n) for _ in range(4))]
     got = neural_map(A, B, *args)
-    np.testing.assert_allclose(got["M"], neural_loop(A, B, *args), rtol=1e-12, atol=1e-15)
+    want = _frozen_reference_loop(A, B, *args)
+    np.testing.assert_allclose(got["M"], want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(neural_loop(A, B, *args), got["M"])
     assert got["F"].shape == (got["M"].shape[0], 6 * n)
 
 

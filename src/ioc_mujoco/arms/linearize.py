@@ -45,6 +45,19 @@ def _state_offsets(model: mujoco.MjModel, d: mujoco.MjData) -> tuple[int, int]:
     return int(np.flatnonzero(probe == 7.25)[0]), int(np.flatnonzero(probe == 9.5)[0])
 
 
+def _rest(model: mujoco.MjModel, lay: ArmLayout, d: mujoco.MjData) -> tuple:
+    """What every rollout of this module starts from: the state addresses of the controlled
+    joints, the offsets of qpos and qvel in a full physics state, and the rest state (time,
+    act, ctrl and warmstart zero, passive joints at the file's pose)."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    oq, ov = _state_offsets(model, d)
+    mujoco.mj_resetData(model, d)
+    d.qpos[:] = home_qpos(model)[0]
+    rest = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d, rest, spec)
+    return list(lay.qpos_adr), list(lay.dof_adr), oq, ov, rest
+
+
 def maps_along(
     model: mujoco.MjModel,
     lay: ArmLayout,
@@ -57,14 +70,9 @@ def maps_along(
     one rollout (each from rest elsewhere: time, act, ctrl and warmstart zero, passive joints
     at the file's pose)."""
     d = mujoco.MjData(model) if d is None else d
-    qadr, dadr, act = list(lay.qpos_adr), list(lay.dof_adr), list(lay.actuators)
+    qadr, dadr, oq, ov, rest = _rest(model, lay, d)
+    act = list(lay.actuators)
     n, poses = len(qadr), len(q)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    oq, ov = _state_offsets(model, d)
-    mujoco.mj_resetData(model, d)
-    d.qpos[:] = home_qpos(model)[0]
-    rest = np.empty(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, d, rest, spec)
     # perturbations per pose: +-EPS on each of the 2n state entries, then +-du on each torque
     du = EPS * max(1.0, float(np.max(np.abs(lay.gear))))
     dx = np.zeros((6 * n, 2 * n))
@@ -106,13 +114,7 @@ def free_next(
     """Where the arm goes over one period from each row of (q, dq) with no torque: [q, dq] at
     the period's end, (rows, 2n), every row stepped in one rollout (as ``maps_along``'s)."""
     d = mujoco.MjData(model) if d is None else d
-    qadr, dadr = list(lay.qpos_adr), list(lay.dof_adr)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    oq, ov = _state_offsets(model, d)
-    mujoco.mj_resetData(model, d)
-    d.qpos[:] = home_qpos(model)[0]
-    rest = np.empty(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, d, rest, spec)
+    qadr, dadr, oq, ov, rest = _rest(model, lay, d)
     states = np.tile(rest, (len(q), 1))
     states[:, [oq + a for a in qadr]] = q
     states[:, [ov + a for a in dadr]] = dq

@@ -86,14 +86,6 @@ def ekf_gain_path(
     return np.array(out), resets
 
 
-def law_gains(w2: np.ndarray, b12: np.ndarray, b22: np.ndarray, gain: float, T: float):
-    """C: u = C z for z = (e1, e2, d2, d1) stacked by block (eq. 38, linear in the errors)."""
-    G = gain * w2 / (1.0 + 0.5 * w2 * w2 * b22)
-    return np.hstack(
-        [np.diag(-G * b12), np.diag(-G * (b12 * T + b22)), np.diag(G * b22), np.diag(G * b12)]
-    )
-
-
 def neural_loop(
     A: np.ndarray,
     B: np.ndarray,
@@ -108,26 +100,12 @@ def neural_loop(
     s1: np.ndarray,
     s2: np.ndarray,
 ) -> np.ndarray:
-    """The one-step map M of z = (e1, e2, d2, d1) (4n): z' = M z, for the arm's (A, B) (2n, 2n x n).
+    """The one-step map M of z = (e1, e2, d2, d1) (4n): z' = M z, for the arm's (A, B) (2n, 2n x n),
+    without a chain and with the reference frozen (``neural_map``'s M).
 
     Every other argument holds one number per joint (module docstring).
     """
-    n = len(w2)
-    eye, zero = np.eye(n), np.zeros((n, n))
-    C = law_gains(w2, b12, b22, gain, T)
-    # the arm's state (e1, e2) as a map of z, and its next value
-    X = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
-    Xn = A @ X + B @ C
-    dq_ = Xn[:n] - X[:n]  # Dq over the period, as a map of z
-    dv = Xn[n:] - X[n:]
-    e2 = X[n:]
-    eps = dq_ - T * e2
-    d2 = np.hstack([zero, zero, eye, zero])
-    d1 = np.hstack([zero, zero, zero, eye])
-    col = lambda v: v[:, None]  # noqa: E731 - per-joint numbers scale rows
-    d2n = col(1 - lam2) * d2 + col(1 - s2 - lam2) * dv + col(lam2 * w2) * C
-    d1n = col(1 - lam1) * d1 + col((1 - s1) * T) * e2 + col(1 - s1 - lam1) * eps + col(T - w1) * dv
-    return np.vstack([Xn, d2n, d1n])
+    return neural_map(A, B, T, w1, w2, b12, b22, gain, lam1, lam2, s1, s2)["M"]
 
 
 def euler_joint(T: float, b: float, mu: float) -> tuple[np.ndarray, np.ndarray]:
