@@ -186,13 +186,15 @@ def _piece_of(ps: list[Piece], t: float) -> int:
 
 
 def samples(s: scn.Scenario, ps: list[Piece]) -> np.ndarray:
-    """The steps where the arm is linearized: lin.SAMPLES after the start, and at least two
-    on each plant."""
+    """The steps where the arm is linearized: lin.SAMPLES after the start (at most
+    lin.HORIZON periods on), and at least two on each plant (within lin.HORIZON of its
+    start)."""
     T, steps = s.control.period, s.steps
     first = min(steps, int(round(START_S / T)))
-    ks = list(np.linspace(first, steps, lin.SAMPLES).astype(int))
+    ks = list(lin.sample_steps(s))
     for p in ps:
         lo, hi = max(first, int(math.ceil(p.t0 / T))), min(steps, int(p.t1 / T))
+        hi = min(hi, lo + lin.HORIZON)
         if hi > lo:
             ks += [lo, (lo + hi) // 2]
     return np.unique(np.array(ks, dtype=int))

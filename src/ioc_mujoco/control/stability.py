@@ -39,6 +39,10 @@ from ..paper.rhonn import sigmoid
 from ..scenario import Scenario
 
 SAMPLES = 24  # poses along the reference where the arm is linearized
+# The model samples at most this many periods after the start (and each plant an event starts):
+# the EKF's gains are walked up to the last sample, so this bounds the verdict's cost for any
+# duration (200 s: a periodic reference repeats many times within it).
+HORIZON = 200_000
 START_S = 1.0  # the start transient's span: the linear model covers the run after it
 PIECE = 20_000  # steps of the reference at a time, for the EKF's gains
 
@@ -150,7 +154,8 @@ def ekf_gains(s: Scenario, ks: np.ndarray, fast=None) -> tuple[np.ndarray, np.nd
     lam = np.empty((2, n, len(ks)))
     resets = np.zeros((2, n), dtype=int)
     states = [[None, None] for _ in range(n)]
-    for lo in range(0, steps + 1, PIECE):
+    last = int(np.max(ks)) if len(ks) else 0  # the walk ends at the last sample
+    for lo in range(0, last + 1, PIECE):
         hi = min(lo + PIECE, steps + 1)
         q_ref, dq_ref, _ = s.reference_at(np.arange(lo, hi) * T)
         here = (ks >= lo) & (ks < hi)
@@ -260,9 +265,11 @@ def alternates(ev: np.ndarray) -> bool:
 
 
 def sample_steps(s: Scenario) -> np.ndarray:
-    """SAMPLES steps from the start's end to the run's end, where the arm is linearized."""
+    """SAMPLES steps from the start's end to the run's end (at most HORIZON periods on), where
+    the arm is linearized."""
     T, steps = s.control.period, s.steps
-    return np.unique(np.linspace(min(steps, int(round(START_S / T))), steps, SAMPLES).astype(int))
+    first = min(steps, int(round(START_S / T)))
+    return np.unique(np.linspace(first, min(steps, first + HORIZON), SAMPLES).astype(int))
 
 
 def linear_call(lin: dict) -> tuple[bool | None, str]:
