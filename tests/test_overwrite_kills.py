@@ -318,7 +318,20 @@ def _check_jsonl(path: Path) -> bool:
 
 # What may differ from one run of a command to the next (wall times, dates), and how such a
 # file is seen to be whole; every other file must equal the reference's byte for byte.
+def _check_manifest(path: Path) -> bool:
+    """A whole manifest: every file it names is in the folder with the digest it records (it
+    holds the digests of files with wall times, so its own bytes vary from run to run)."""
+    import hashlib
+
+    files = json.loads(path.read_text())["files"]
+    return bool(files) and all(
+        hashlib.sha256((path.parent / rel).read_bytes()).hexdigest() == rec["sha256"]
+        for rel, rec in files.items()
+    )
+
+
 WHOLE = {
+    "manifest.json": _check_manifest,
     "run.mcap": lambda p: p.read_bytes()[:8] == p.read_bytes()[-8:] == MCAP_MAGIC,
     "run.rrd": _check_rrd,
     "summary.json": lambda p: "wall_time_s" in json.loads(p.read_text()),

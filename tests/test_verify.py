@@ -186,17 +186,18 @@ def test_a_sweep_folder_verifies_with_its_runs(tmp_path, capsys):
     manifest = json.loads((out / "manifest.json").read_text())
     (run,) = (out / "runs").iterdir()
     assert set(manifest["files"]) == {
+        "inputs.json",
         "results.csv",
         "results.png",
         "timings.csv",
         f"runs/{run.name}/summary.json",
     }
     code, lines = _verify(out, capsys)
-    assert code == 0 and lines[-1] == f"verify {out} (sweep): 7 files, all ok"
+    assert code == 0 and lines[-1] == f"verify {out} (sweep): 8 files, all ok"
     _flip(run / "run.rrd", "middle")
     _flip(out / "results.csv", "head")
     code, lines = _verify(out, capsys)
-    assert code == 1 and lines[-1] == f"verify {out} (sweep): 7 files, 2 wrong"
+    assert code == 1 and lines[-1] == f"verify {out} (sweep): 8 files, 2 wrong"
     assert {ln.split(": WRONG: ")[0] for ln in lines if ": WRONG: " in ln} == {
         str(run / "run.rrd"),
         str(out / "results.csv"),
@@ -219,7 +220,7 @@ def test_a_study_folder_verifies(tmp_path, capsys, monkeypatch):
         manifest["files"]
     )
     code, lines = _verify(out, capsys)
-    assert code == 0 and lines[-1] == f"verify {out} (study): 8 files, all ok"
+    assert code == 0 and lines[-1] == f"verify {out} (study): 9 files, all ok"
     _flip(out / "scenarios" / "tuned_pd.toml", "middle")
     code, lines = _verify(out, capsys)
     assert code == 1
