@@ -171,10 +171,15 @@ def pieces(s: scn.Scenario) -> list[Piece]:
             continue
         plant = dataclasses.replace(s.plant, payload_mass=m)
         full = dataclasses.replace(s, plant=plant, event=())
-        smooth = dataclasses.replace(
-            full, plant=dataclasses.replace(plant, coulomb_friction=(0.0,) * s.n_joints)
+        frictionless = dataclasses.replace(plant, coulomb_friction=(0.0,) * s.n_joints)
+        full_plant = make_plant(full)
+        # without friction the two are the same plant: compiled once
+        smooth = (
+            full_plant
+            if plant == frictionless
+            else make_plant(dataclasses.replace(full, plant=frictionless))
         )
-        out.append(Piece(t0, t1, make_plant(smooth), make_plant(full)))
+        out.append(Piece(t0, t1, smooth, full_plant))
     return out
 
 
@@ -246,15 +251,13 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
         linear=linear,
     )
     v.verdict, v.reason = decide(linear, start, s)
-    if v.verdict == "stable":
-        v.predicted_rms, window = predicted_error(s, ps, ks, linear, var_q, stop)
-        linear["window_s"] = window
-        if (
-            v.predicted_rms is not None
-            and max(linear["radius_unlearned"], linear["radius_learned"]) < 1
-        ):
+    force = forcing(s, ps, ks, linear) if v.verdict == "stable" else None
+    if force is not None:
+        v.predicted_rms = predicted_error(s, linear, var_q, force, stop)
+        linear["window_s"] = force["window_s"]
+        if max(linear["radius_unlearned"], linear["radius_learned"]) < 1:
             other = 1.0 - linear["slope"]  # both ends stable: the weights settle between them
-            got, _ = predicted_error(s, ps, ks, linear, var_q, stop, slope=other)
+            got = predicted_error(s, linear, var_q, force, stop, slope=other)
             v.predicted_range = [
                 [min(a, b), max(a, b)] for a, b in zip(v.predicted_rms, got, strict=True)
             ]
@@ -323,20 +326,12 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
     return "unstable", f"linear model: spectral radius {r:.6f} > 1{where}"
 
 
-def predicted_error(
-    s: scn.Scenario,
-    ps: list[Piece],
-    ks: np.ndarray,
-    linear: dict,
-    var_q,
-    stop=None,
-    slope: float | None = None,
-):
-    """The RMS error per joint (rad) the linear model predicts over the evaluation window, and
-    the window it covered: the model at the slope end with the smaller radius (or ``slope``),
-    its growing modes left out where a rule of ``decide`` bounds them, driven by the reference
-    for at most PREDICT_STEPS steps from LEAD_S before the window, plus the measurement
-    errors' stationary share."""
+def forcing(s: scn.Scenario, ps: list[Piece], ks: np.ndarray, linear: dict) -> dict | None:
+    """What drives the forced linear model over at most PREDICT_STEPS steps from LEAD_S before
+    the evaluation window: ``w`` (r, x_ref, x_ref') per step, ``piece``: each step's sample,
+    ``skip``: the steps before the window, ``window_s``. None where the window is too short.
+    r is the arm's one-step defect on the reference (each plant's MuJoCo step, friction
+    included) plus B times the step disturbance's torque."""
     from .arms.linearize import free_next
     from .run.metrics import evaluation_window
 
@@ -347,40 +342,55 @@ def predicted_error(
     k1 = min(s.steps, int(round(w1 / T)), k0 + PREDICT_STEPS)
     kw = max(int(round(w0 / T)), k0)
     if k1 <= kw + 1:
-        return None, None
+        return None
     steps = np.arange(k0, k1 + 1)
     q, dq, _ = s.reference_at(steps * T)
     x = np.hstack([q, dq])
     sub = int(round(T / s.plant.timestep))
-    which = np.array([_piece_of(ps, k * T) for k in steps[:-1]])
+    t = steps[:-1] * T
+    # each step's plant, as _piece_of: the first whose interval ends after it
+    which = np.minimum(np.searchsorted([p.t1 for p in ps], t, side="right"), len(ps) - 1)
     nxt = np.empty((len(steps) - 1, 2 * n))
     for j, p in enumerate(ps):
         idx = np.flatnonzero(which == j)
         if idx.size:
             nxt[idx] = free_next(p.full.model, p.full.layout, q[idx], dq[idx], sub)
     r = nxt - x[1:]
-    slope = linear["slope"] if slope is None else slope
-    models = linear["models"][slope]
-    if linear["radius"] >= 1.0:  # stable by a rule that bounds the growing modes: drop them
-        models = [{**m, "M": lin.bounded_part(m["M"])} for m in models]
     piece = np.searchsorted(ks, steps[:-1], side="right") - 1
     piece = np.clip(piece, 0, len(ks) - 1)
     d = s.disturbance
     if d.kind == "step":
-        t = steps[:-1] * T
         on = (t >= d.t0) & (t < d.t0 + d.duration)
         tau = np.broadcast_to(np.array(d.torque, dtype=float), (n,))
         for j in np.unique(piece[on]):
             B = linear["maps"][j][1]
             r[on & (piece == j)] += B @ tau
-    w = np.hstack([r, x[:-1], x[1:]])
+    return {
+        "w": np.hstack([r, x[:-1], x[1:]]),
+        "piece": piece,
+        "skip": kw - k0,
+        "window_s": [kw * T, k1 * T],
+    }
+
+
+def predicted_error(
+    s: scn.Scenario, linear: dict, var_q, force: dict, stop=None, slope: float | None = None
+) -> list[float]:
+    """The RMS error per joint (rad) the linear model predicts over the evaluation window:
+    the model at the slope end with the smaller radius (or ``slope``), its growing modes left
+    out where a rule of ``decide`` bounds them, driven by ``force`` (``forcing``), plus the
+    measurement errors' stationary share."""
+    n = s.n_joints
+    slope = linear["slope"] if slope is None else slope
+    models = linear["models"][slope]
+    if linear["radius"] >= 1.0:  # stable by a rule that bounds the growing modes: drop them
+        models = [{**m, "M": lin.bounded_part(m["M"])} for m in models]
     maps = [(m["M"], m["F"]) for m in models]
     _stopped(stop)
-    e1 = lin.forced_response(maps, piece, w, tick=lambda: _stopped(stop))[:, :n]
-    tail = e1[kw - k0 :]
-    mean_sq = (tail**2).mean(axis=0)
+    e1 = lin.forced_response(maps, force["piece"], force["w"], tick=lambda: _stopped(stop))[:, :n]
+    mean_sq = (e1[force["skip"] :] ** 2).mean(axis=0)
     noise = _noise_share(s, models, var_q)
-    return [float(v) for v in np.sqrt(mean_sq + noise)], [kw * T, k1 * T]
+    return [float(v) for v in np.sqrt(mean_sq + noise)]
 
 
 def _noise_share(s: scn.Scenario, models: list, var_q: np.ndarray) -> np.ndarray:
