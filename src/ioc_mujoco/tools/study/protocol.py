@@ -12,7 +12,15 @@ from pathlib import Path
 from ... import api
 from ...errors import UserError
 from .. import tuning
-from .report import METRICS, convergence_figure, figure, kind_name, report_md, write_csv
+from .report import (
+    METRICS,
+    ablation_table,
+    convergence_figure,
+    figure,
+    kind_name,
+    report_md,
+    write_csv,
+)
 from .spread import seeds_report
 
 # fixed trials per kind: (nominal, robust, batch: trials asked at once), the same for every kind
@@ -77,24 +85,6 @@ def kinds_of(proto: tuning.Protocol, kinds) -> tuple[list[str], dict[str, str]]:
             + ")"
         )
     return kinds, skipped
-
-
-def ablation_table(ablation: list[dict]) -> str:
-    """The ablation's table (report.md's section of a study of several seeds)."""
-    from .report import _fmt
-
-    lines = [
-        "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.",
-        "",
-        "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
-        "|---|---|---|",
-    ]
-    for a in ablation:
-        lines.append(
-            f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
-            f"{_fmt(a['worst_identification_mrad'])} |"
-        )
-    return "\n".join(lines) + "\n"
 
 
 def budget_of(proto: tuning.Protocol, budget: str, kind: str) -> dict:

@@ -82,6 +82,22 @@ def _median(values) -> float:
     return statistics.median(values) if values else math.nan
 
 
+def ablation_table(ablation: list[dict]) -> str:
+    """The ablation's table, as report.md shows it."""
+    lines = [
+        "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.",
+        "",
+        "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
+        "|---|---|---|",
+    ]
+    for a in ablation:
+        lines.append(
+            f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
+            f"{_fmt(a['worst_identification_mrad'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def report_md(
     proto: Protocol,
     studies: dict,
@@ -178,20 +194,8 @@ def report_md(
         lines.append("")
     lines += [f"![worst joint's RMS error per case]({figure})", ""]
     if ablation:
-        lines += [
-            "## What limits the neural controller",
-            "",
-            "The nominal plant; identifier = the EKF's P(0), Q, R, η and β.",
-            "",
-            "| variant | worst tracking RMS (mrad) | worst identification RMS (mrad) |",
-            "|---|---|---|",
-        ]
-        for a in ablation:
-            lines.append(
-                f"| {a['variant']} | {_fmt(a['worst_rms_mrad'])} | "
-                f"{_fmt(a['worst_identification_mrad'])} |"
-            )
-        lines.append("")
+        lines += ["## What limits the neural controller", ""]
+        lines += ablation_table(ablation).splitlines() + [""]
     if paired:
         lines += paired_section(entries, [tab], names)
     lines += ["## Verdict", ""] + verdict(proto, entries, tab, names, ablation, late) + [""]
