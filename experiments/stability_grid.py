@@ -19,8 +19,10 @@ prints how the predicted RMS error of the stable runs that track compares with t
 Each run draws every joint at once (the study's [draw] table): w'2 log-uniform or b times a
 log-uniform factor, both laws, x = w'2^2 Pbar22, P's shape, K, P(0), Q, R, eta and beta. Every
 configuration runs 20 s in closed loop (the compiled kernel, threads over the cores) and is
-classed diverged / tracked (no divergence, worst-joint RMS over [5, 20] s below 10 mrad) /
-neither; the verdict (``ioc-mujoco check``) is computed on its own, from the scenario alone.
+classed diverged / limited (no divergence, and some joint's command at its torque limit in
+more than 1 % of the periods of [5, 20] s: a loop the limits hold, whatever its error) /
+tracked (neither, and the worst-joint RMS over [5, 20] s below 10 mrad) / neither; the verdict
+(``ioc-mujoco check``) is computed on its own, from the scenario alone.
 The runs' outcomes are kept in runs/stability_grid/ (delete them to run again); the script
 prints the confusion table verdict x outcome in Markdown.
 """
@@ -38,7 +40,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "studies" / "stability_grid.toml"
-OUTCOMES = ("diverged", "tracked", "neither")
+OUTCOMES = ("diverged", "limited", "tracked", "neither")
 VERDICTS = ("stable", "unstable", "unknown")
 
 
@@ -191,9 +193,11 @@ def grid(
     return s, out
 
 
-def outcome(summary: dict, tracked_mrad: float) -> str:
+def outcome(summary: dict, tracked_mrad: float, limited_share: float) -> str:
     if summary["diverged"]:
         return "diverged"
+    if max(summary["torque_at_limit_share"]) > limited_share:
+        return "limited"
     worst = max(summary["rms_error_rad"])
     return "tracked" if np.isfinite(worst) and worst < tracked_mrad * 1e-3 else "neither"
 
@@ -208,7 +212,8 @@ def run_grid(
     base, configs = grid(study, arm, seed, twins, chain)
     if cache.exists():
         rows = [json.loads(line) for line in cache.read_text().splitlines()]
-        if [r["set"] for r in rows] == json.loads(json.dumps(configs)):
+        same = [r["set"] for r in rows] == json.loads(json.dumps(configs))
+        if same and all("torque_at_limit_share" in r for r in rows):
             return rows
     scenarios = [api.resolve(base, overrides=c) for c in configs]
     start = time.perf_counter()
@@ -224,9 +229,10 @@ def run_grid(
             {
                 "index": k,
                 "set": c,
-                "outcome": outcome(summ, study["tracked_mrad"]),
+                "outcome": outcome(summ, study["tracked_mrad"], study["limited_share"]),
                 "diverged_at_step": summ["diverged_at_step"],
                 "rms_error_rad": [float(v) for v in summ["rms_error_rad"]],
+                "torque_at_limit_share": [float(v) for v in summ["torque_at_limit_share"]],
             }
         )
     cache.parent.mkdir(parents=True, exist_ok=True)
@@ -256,7 +262,14 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
                     "reason": v.reason,
                     "radius": v.radius,
                     "start": {
-                        k: v.start.get(k) for k in ("diverged_at_step", "peak_speed", "end_error")
+                        k: v.start.get(k)
+                        for k in (
+                            "duration_s",
+                            "diverged_at_step",
+                            "peak_speed",
+                            "end_error",
+                            "end_at_limit",
+                        )
                     }
                     if v.start
                     else None,
@@ -268,6 +281,15 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
         if f:
             f.close()
     return out
+
+
+def reason_key(reason: str) -> str:
+    """The part of the verdict that made it: its reason's head, or the rule within it."""
+    if "sit at the torque limits" in reason:
+        return "held at the limits"
+    if "alternate in sign" in reason:
+        return "sign alternation"
+    return reason.split(":")[0]
 
 
 def confusion(rows: list[dict], judged: list[dict]) -> dict:
@@ -307,7 +329,7 @@ def prediction(rows: list[dict], judged: list[dict]) -> dict:
 
 
 def markdown(table: dict) -> str:
-    lines = ["| verdict | " + " | ".join(OUTCOMES) + " | all |", "|---" * 5 + "|"]
+    lines = ["| verdict | " + " | ".join(OUTCOMES) + " | all |", "|---" * (len(OUTCOMES) + 2) + "|"]
     for v in VERDICTS:
         counts = [table[v][o] for o in OUTCOMES]
         lines.append(f"| {v} | " + " | ".join(map(str, counts)) + f" | {sum(counts)} |")
@@ -368,6 +390,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{took:.0f} s ({1e3 * took / len(rows):.0f} ms each)"
     )
     print(markdown(table))
+    low = sum(
+        r["outcome"] == "limited" and max(r["rms_error_rad"]) < study["tracked_mrad"] * 1e-3
+        for r in rows
+    )
+    print(f"limited runs whose worst-joint RMS is below {study['tracked_mrad']:g} mrad: {low}")
     f = figures(table)
     print(
         f"predicted stable and diverged: {f['stable_diverged']}; tracked runs called unstable "
@@ -399,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         from collections import Counter
 
         keyed = Counter(
-            (j["verdict"], r["outcome"], j["reason"].split(":")[0])
+            (j["verdict"], r["outcome"], reason_key(j["reason"]))
             for r, j in zip(rows, judged, strict=True)
         )
         for (v, o, why), count in sorted(keyed.items()):

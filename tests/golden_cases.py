@@ -40,12 +40,17 @@ VERDICT_FIELDS = (
     "input_gain_ratio_max",
     "verdict",
 )
+# summary fields added after the reference tree: checked where the reference has them
+ADDED_FIELDS = ("torque_at_limit_share",)
 
 
 def differing(want: dict, got: dict) -> list[str]:
     """The digests that differ, the verdict's fields left out."""
     keys = set(want) | set(got)
     keys = {k for k in keys if not any(k.endswith("summary." + f) for f in VERDICT_FIELDS)}
+    keys = {
+        k for k in keys if k in want or not any(k.endswith("summary." + f) for f in ADDED_FIELDS)
+    }
     return sorted(k for k in keys if want.get(k) != got.get(k))
 
 

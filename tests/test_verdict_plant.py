@@ -185,6 +185,8 @@ def test_a_run_records_its_one_verdict(tmp_path, capsys):
     assert cli.main(["check", "--log", str(out)]) == 0
     report = capsys.readouterr().out
     assert "measured" in report and "predicted RMS error over [5, 6] s" in report
+    held = "commands at the torque limit in joint1 0 %, joint2 0 % of the window's periods"
+    assert held in report and summary["torque_at_limit_share"] == [0.0, 0.0]
 
 
 @pytest.mark.parametrize("at", [0, 1, 2, 5, 40, 200, 600, 999])

@@ -410,23 +410,32 @@ def cmd_check(args) -> int:
     from .plants import make_plant
     from .verdict import format_verdict, verdict
 
-    scenario, measured = args.scenario, None
+    scenario, measured, held = args.scenario, None, None
     if args.log:
-        scenario, measured = _logged_run(Path(args.log), args.scenario)
+        scenario, measured, held = _logged_run(Path(args.log), args.scenario)
     s = api.resolve(scenario or "default", overrides=args.set, model=args.model)
     judged = verdict(s, nominal_arm=args.nominal)
-    print(format_verdict(s, judged, make_plant(s).joint_names, measured))
+    names = make_plant(s).joint_names
+    print(format_verdict(s, judged, names, measured))
+    if held is not None:  # what the log's window spent at the torque limits
+        print(
+            "  measured: commands at the torque limit in "
+            + ", ".join(f"{j} {100 * h:.3g} %" for j, h in zip(names, held, strict=True))
+            + " of the window's periods"
+        )
     return judged.exit_code
 
 
-def _logged_run(folder: Path, scenario: str | None) -> tuple[str, list]:
-    """``check --log``: the run's scenario (its run.mcap, unless one is named) and its
-    measured RMS errors (its summary.json)."""
+def _logged_run(folder: Path, scenario: str | None) -> tuple[str, list, list | None]:
+    """``check --log``: the run's scenario (its run.mcap, unless one is named), its measured
+    RMS errors and its share of commands at the torque limits (its summary.json; None where
+    the summary predates that field)."""
     summary = folder / "summary.json"
     if not summary.is_file():
         raise UserError(f"check --log: {folder} holds no summary.json (not a run's folder)")
     try:
-        rms = json.loads(summary.read_text(encoding="utf-8"))["rms_error_rad"]
+        got = json.loads(summary.read_text(encoding="utf-8"))
+        rms, held = got["rms_error_rad"], got.get("torque_at_limit_share")
     except (ValueError, KeyError, UnicodeDecodeError) as exc:
         raise UserError(f"check --log: {summary} is not a run's summary ({exc})") from None
     if scenario is None:
@@ -434,7 +443,8 @@ def _logged_run(folder: Path, scenario: str | None) -> tuple[str, list]:
         if not log.is_file():
             raise UserError(f"check --log: {folder} has no run.mcap; name the scenario")
         scenario = str(log)
-    return scenario, [math.nan if v is None else float(v) for v in rms]
+    number = lambda v: math.nan if v is None else float(v)  # noqa: E731 - JSON null: NaN
+    return scenario, [number(v) for v in rms], None if held is None else [number(v) for v in held]
 
 
 def cmd_margins(args) -> int:

@@ -14,7 +14,8 @@ ideal nominal arm instead: no perturbation, noise, disturbance, event or chain.
 2. **The start**: the identifier starts from its initial weights, far from the arm, and the
    first steps kick. The first second (at most) of the run itself is simulated, with
    everything the scenario states: a start that diverges there is unstable, one that is still
-   far from settled is unknown.
+   far from settled is unknown, and one whose commands still sit at the torque limits at its
+   end is held there (unstable where the linear model grows, unknown where it does not).
 3. **The predicted error**: the linear model driven by the reference (the arm's one-step
    defect along it, any step disturbance), over the evaluation window, plus the measurement
    errors (sensor noise, quantization, backlash) through the loop's stationary covariance.
@@ -36,12 +37,18 @@ from . import scenario as scn
 from .control import stability as lin
 
 START_S = 1.0  # the start transient's run, at most this long
-# A start that has not settled by START_S runs again, up to this long: more of the run decides
-# between a loop that diverges, one that settles late and one that does not settle.
+# A start that has not settled by START_S, or whose commands are at their limits at its end,
+# runs again, up to this long: more of the run decides between a loop that diverges, one that
+# settles late (or comes off its limits late) and one that does not.
 START_LONG_S = 4.0
 # Coverage (docs/results/stability.md, "Random grids": set on the tuning grids, seeds 1 and 2,
 # and checked on seed 3)
 START_SETTLED = 0.5  # rad: the start must have brought every joint's error below this by 1 s
+# A start held at its torque limits spends more than this share of its last quarter's periods
+# at a limit: the share that defines the grids' "limited" runs (studies/stability_grid.toml).
+# On the tuning grid (seed 1) the starts of runs held at their limits spend 2 % or more there,
+# those of runs that track none.
+HELD_SHARE = 0.01
 PREDICT_STEPS = 20_000  # the forced linear model runs at most this many steps (bounded cost)
 LEAD_S = 2.0  # it starts this long before the evaluation window (its transient dies there)
 
@@ -126,6 +133,10 @@ def start_run(s: scn.Scenario, stop=None, span: float = START_S) -> dict:
         out["end_speed_error"] = [
             float(e) for e in np.abs(res.dq[tail] - res.dq_ref[tail]).max(axis=0)
         ]
+        # the share of its last quarter's periods whose command sits at the torque limit (NaN,
+        # before the first command, is never at it)
+        limit = np.array(s.plant.torque_limit, dtype=float)
+        out["end_at_limit"] = [float(x) for x in (np.abs(res.u[tail]) >= limit).mean(axis=0)]
     return out
 
 
@@ -239,7 +250,7 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
     linear["saturating"] = saturating
     _stopped(stop)
     start = start_run(s, stop)
-    if _unsettled(start) and s.duration > START_S:
+    if (_unsettled(start) or _at_limit(start)) and s.duration > START_S:
         start = start_run(s, stop, START_LONG_S)
     v = Verdict(
         "unknown",
@@ -266,6 +277,15 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
 
 def _unsettled(start: dict) -> bool:
     return start["diverged_at_step"] is None and max(start["end_error"]) > START_SETTLED
+
+
+def _at_limit(start: dict) -> bool:
+    """Whether the start's last quarter spends more than HELD_SHARE of its periods with a
+    command at its torque limit: a loop that the limits hold, outside the linear model (its
+    tracking error has left the region where the model holds)."""
+    if start["diverged_at_step"] is not None:
+        return False
+    return max(start.get("end_at_limit") or [0.0]) > HELD_SHARE
 
 
 def _stopped(stop) -> None:
@@ -299,6 +319,20 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
                 "has no stable mode to bring it back"
             )
         return "unknown", f"start transient: {settle}, outside the linear model's reach"
+    if _at_limit(start):
+        held = (
+            f"the commands sit at the torque limits in {100 * max(start['end_at_limit']):.3g} % "
+            f"of the periods of the start's last quarter ({start['duration_s']:g} s run)"
+        )
+        if r > 1.0:
+            return "unstable", (
+                f"linear model: spectral radius {r:.6f} > 1{where}, and {held}: the growing mode "
+                "has reached them, which hold it in a chatter at the limits, not at the reference"
+            )
+        return "unknown", (
+            f"linear model: spectral radius {r:.6f} < 1{where}, but {held}: the loop is held "
+            "outside the linear model's reach"
+        )
     if r < 1.0:
         return "stable", f"linear model: spectral radius {r:.6f} < 1{where}, and the start settles"
     growth = linear["span"] * math.log(r)

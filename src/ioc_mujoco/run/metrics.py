@@ -39,6 +39,9 @@ class RunningSummary:
         self.err_sq, self.ident_sq, self.count = z(), z(), 0
         self.err_max = np.full(n, -np.inf)
         self.u_max = np.full(n, -np.inf)
+        # the commanded torque at its limit, per joint, over the window (a loop the limits hold)
+        self.limit = np.array(s.plant.torque_limit, dtype=float)
+        self.at_limit = np.zeros(n, dtype=np.int64)
         self.violated_steps = 0
         self.violated = np.zeros(n, dtype=np.int64)
         self.last_outside = np.full(n, -1, dtype=np.int64)  # last step with |e| > tol
@@ -65,6 +68,8 @@ class RunningSummary:
             self.count += last - first
         cu = lay.start("u")
         u = rows[:, cu : cu + n]
+        if last > first:  # NaN (no command yet) is never at the limit
+            self.at_limit += (np.abs(u[first:last]) >= self.limit).sum(axis=0)
         controlled = ~np.isnan(u[:, 0])
         if controlled.all():
             self.u_max = np.maximum(self.u_max, np.abs(u).max(axis=0))
@@ -113,6 +118,8 @@ class RunningSummary:
             "evaluation_window_clipped": self.clipped,
             "max_abs_error_rad": per_joint(self.err_max),
             "max_abs_torque_nm": u_max,
+            # the share of the window's periods whose command is at its torque limit
+            "torque_at_limit_share": per_joint(self.at_limit / max(self.count, 1)),
             "settling_time_s": settle,  # to 1 mrad, from the start
             "rms_identification_error": per_joint(np.sqrt(self.ident_sq / max(self.count, 1))),
             "passivity_violations": self.violated_steps,
