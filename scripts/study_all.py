@@ -35,7 +35,11 @@ COMMANDS = {
     "panda_nohand": "ioc-mujoco study --model MENAGERIE/franka_emika_panda/panda_nohand.xml --budget small --out studies_out/panda_nohand",  # noqa: E501
     "ur5e": "ioc-mujoco study --model MENAGERIE/universal_robots_ur5e/ur5e.xml --budget small --out studies_out/ur5e",  # noqa: E501
     "iiwa14": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget small --out studies_out/iiwa14",  # noqa: E501
+    # the full budget, three seeds: about 2 hours on 2 cores; its report gives the spread
+    "iiwa14-full": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget full --seeds 3 --out studies_out/iiwa14-full",  # noqa: E501
 }
+# several seeds' studies: their own report.md gives medians and ranges, not one seed's table
+SEVERAL_SEEDS = ("iiwa14-full",)
 # the other published figures (docs/results/study_arms.md), printed after the studies
 FIGURES = [
     "python experiments/derived_design.py --menagerie MENAGERIE",
@@ -114,7 +118,7 @@ def main() -> int:
                 out / "seven_joint_arm" / name, out / "seven_joint_arm-rerun" / name, shallow=False
             )
             print(f"seven_joint_arm rerun: {name} {'identical' if same else 'DIFFERS'}")
-    print(summary(out, [x for x in labels if not x.endswith("-rerun")]))
+    print(summary(out, [x for x in labels if not x.endswith("-rerun") and x not in SEVERAL_SEEDS]))
     if args.figures:
         for command in FIGURES:
             if "MENAGERIE" in command and not args.menagerie:
