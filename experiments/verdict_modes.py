@@ -44,8 +44,6 @@ def torque_line(u: np.ndarray, period: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     from ioc_mujoco import api
     from ioc_mujoco import verdict as V
-    from ioc_mujoco.control import stability as lin
-    from ioc_mujoco.run.kernel import ekf_gain_path
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--arm", required=True)
@@ -78,12 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         if shown >= args.cases:
             break
         s = api.resolve(base, overrides=r["set"])
-        ps = V.pieces(s)
-        ks = V.samples(s, ps)
-        from ioc_mujoco.run.chain import linear_blocks
-
-        sense, act, _, _ = linear_blocks(s, ps[0].full.torque_limit)
-        linear = lin.linear_part(s, ks, V.linearize(s, ps, ks), ekf_gain_path, sense, act)
+        _, _, linear, _ = V.linear_model(s)
         T = s.control.period
         modes = [growing_hz(linear["models"][end][0]["M"], T) for end in (0.0, 1.0)]
         res = api.simulate(s, keep="all")

@@ -237,17 +237,25 @@ def linearize(s: scn.Scenario, ps: list[Piece], ks: np.ndarray) -> list:
 # ---------------------------------------------------------------------------- the neural loop
 
 
-def _neural(s: scn.Scenario, stop=None) -> Verdict:
+def linear_model(s: scn.Scenario) -> tuple[list[Piece], np.ndarray, dict, np.ndarray]:
+    """The neural loop's linear model on the scenario's plants, its chain included: the plants
+    (``pieces``), the sampled steps, ``control.stability.linear_part``'s figures (with the
+    chain's saturations the model leaves to the start run) and the measurement errors'
+    variances (``run.chain.linear_blocks``)."""
+    from .run.chain import linear_blocks
     from .run.kernel import ekf_gain_path
 
     ps = pieces(s)
     ks = samples(s, ps)
     maps = linearize(s, ps, ks)
-    from .run.chain import linear_blocks
-
     sense, act, var_q, saturating = linear_blocks(s, ps[0].full.torque_limit)
     linear = lin.linear_part(s, ks, maps, ekf_gain_path, sense, act)
     linear["saturating"] = saturating
+    return ps, ks, linear, var_q
+
+
+def _neural(s: scn.Scenario, stop=None) -> Verdict:
+    ps, ks, linear, var_q = linear_model(s)
     _stopped(stop)
     start = start_run(s, stop)
     if (_unsettled(start) or _at_limit(start)) and s.duration > START_S:
