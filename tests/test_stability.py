@@ -1,6 +1,7 @@
 """The stability verdict: its model's closed forms, its parts against independent computations,
 and its calls against real runs."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -215,13 +216,60 @@ def test_check_exit_codes_in_process(capsys):
     assert "Traceback" not in capsys.readouterr().err
 
 
+# A configuration of the two-link arm's validation grid (experiments/stability_grid.py --arm
+# two_link --seed 3 --twins, index 212): its linear model is stable, and its start still sits at
+# the torque limits at 4 s, which the model does not hold
+HELD_STABLE_MODEL = {
+    "identifier.w_fixed": [[0.001, 0.6255941669228055], [0.001, 0.10103236400581996]],
+    "control.P": [
+        [
+            [0.04747089704223208, 0.0051953948863390585],
+            [0.0051953948863390585, 0.04747089704223208],
+        ],
+        [[636.3569164809069, 553.8510427853257], [553.8510427853257, 636.3569164809069]],
+    ],
+    "control.K": [
+        [[1362.5675925013306, 0.0], [0.0, 2.151558507761108]],
+        [[872.0102710007578, 0.0], [0.0, 0.5810212363241978]],
+    ],
+    "control.law": "eq9",
+    "identifier.eta": [
+        [0.2021351299056244, 0.9886888606262343],
+        [0.8347264051121578, 0.9104071050945592],
+    ],
+    "identifier.P0": [173.05691490945205, 387.63893259706225],
+    "identifier.Q": [98.99883379718484, 0.007478585780367229],
+    "identifier.R": [4909.882786185955, 1.0789249669556722],
+    "identifier.beta": [2.191262412668128, 0.8710069905860048],
+}
+
+
 def test_an_unknown_configuration_gets_one_note_from_run(tmp_path):
-    """A slow EKF (P(0) = 1, Q = 0) leaves the start unsettled: unknown, one note, no warning."""
-    slow = ["--set", "identifier.P0=1.0", "--set", "identifier.Q=0.0"]
-    args = ["run", "--scenario", "default", "--duration", "1", "--no-mcap", "--no-rrd", *slow]
+    """A start held at its limits where the linear model is stable: unknown, one note, no
+    warning, and the same from check."""
+    sets = [a for k, v in HELD_STABLE_MODEL.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    args = ["run", "--scenario", "default", "--duration", "5", "--no-mcap", "--no-rrd", *sets]
     run = subprocess.run(CLI + args, capture_output=True, text=True, cwd=tmp_path)
     notes = [line for line in run.stderr.splitlines() if "stability" in line]
     assert len(notes) == 1 and notes[0].startswith("ioc-mujoco: note: stability unknown")
+    assert "sit at the torque limits" in notes[0] and "< 1" in notes[0]
     assert "warning" not in run.stderr and "VIOLATED" not in run.stdout
-    check = subprocess.run(CLI + ["check", "default", *slow], capture_output=True, text=True)
-    assert check.returncode == 4 and "UNKNOWN: start transient" in check.stdout
+    check = subprocess.run(CLI + ["check", "default", *sets], capture_output=True, text=True)
+    assert check.returncode == 4 and "UNKNOWN: linear model" in check.stdout
+
+
+def test_a_start_that_never_settles_runs_to_the_end_and_is_unstable():
+    """A slow EKF (P(0) = 1, Q = 0): the start is unsettled at 1 s and at 4 s; the rest of the
+    run is simulated too, and the arm is still radians off the reference at its end."""
+    slow = ["identifier.P0=1.0", "identifier.Q=0.0"]
+    for duration in (6.0, 20.0):
+        s = api.resolve("default", duration=duration, overrides=slow)
+        v = verdict(s)
+        assert v.verdict == "unstable" and "the whole run simulated" in v.reason, v.reason
+        assert v.start["duration_s"] == duration and v.start["diverged_at_step"] is None
+        assert max(v.start["end_error"]) > 1.0
+        # the start run is the run: its end error is the run's own
+        res = ioc_mujoco.simulate(s, keep="all")
+        tail = slice(len(res.t) * 3 // 4, None)
+        got = np.abs(res.q[tail] - res.q_ref[tail]).max(axis=0)
+        assert got.tolist() == v.start["end_error"]

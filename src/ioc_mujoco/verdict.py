@@ -13,9 +13,10 @@ ideal nominal arm instead: no perturbation, noise, disturbance, event or chain.
    radius over the run.
 2. **The start**: the identifier starts from its initial weights, far from the arm, and the
    first steps kick. The first second (at most) of the run itself is simulated, with
-   everything the scenario states: a start that diverges there is unstable, one that is still
-   far from settled is unknown, and one whose commands still sit at the torque limits at its
-   end is held there (unstable where the linear model grows, unknown where it does not).
+   everything the scenario states: a start that diverges there is unstable; one that is still
+   far from settled runs on to 4 s, then to the run's end, and is unstable if it never
+   settles; one whose commands still sit at the torque limits at 4 s is held there (unstable
+   where the linear model grows, unknown where it does not).
 3. **The predicted error**: the linear model driven by the reference (the arm's one-step
    defect along it, any step disturbance), over the evaluation window, plus the measurement
    errors (sensor noise, quantization, backlash) through the loop's stationary covariance.
@@ -260,6 +261,11 @@ def _neural(s: scn.Scenario, stop=None) -> Verdict:
     start = start_run(s, stop)
     if (_unsettled(start) or _at_limit(start)) and s.duration > START_S:
         start = start_run(s, stop, START_LONG_S)
+    if _unsettled(start) and s.duration > START_LONG_S:
+        # Still far from the reference, where the linear model cannot say where it goes: the
+        # rest of the run can (a loop that settles late, one that diverges late, and one that
+        # never settles, whose joints often whirl). It costs one more run, for such starts only.
+        start = start_run(s, stop, s.duration)
     v = Verdict(
         "unknown",
         "",
@@ -325,6 +331,12 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
             return "unstable", (
                 f"start transient: {settle}, and the linear model (radius {r:.6f}) "
                 "has no stable mode to bring it back"
+            )
+        if start["duration_s"] >= s.duration:
+            return "unstable", (
+                f"start transient: the whole run simulated ({start['duration_s']:g} s) ends "
+                f"with an error of {max(start['end_error']):.3g} rad: the loop never brings "
+                f"the arm within {START_SETTLED:g} rad of the reference"
             )
         return "unknown", f"start transient: {settle}, outside the linear model's reach"
     if _at_limit(start):
