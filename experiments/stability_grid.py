@@ -425,12 +425,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.reasons:
         from collections import Counter
 
-        keyed = Counter(
-            (j["verdict"], r["outcome"], reason_key(j["reason"]))
-            for r, j in zip(rows, judged, strict=True)
-        )
+        keyed, held = Counter(), {}
+        for r, j in zip(rows, judged, strict=True):
+            key = (j["verdict"], r["outcome"], reason_key(j["reason"]))
+            keyed[key] += 1
+            held[key] = max(held.get(key, 0.0), max(r["torque_at_limit_share"]))
+        # after it: the largest share of [5, 20] s that any of those runs spends at a limit
         for (v, o, why), count in sorted(keyed.items()):
-            print(f"  {v:8s} {o:8s} {count:5d}  {why}")
+            at = "" if o == "diverged" else f"  (at a limit: {100 * held[v, o, why]:.3g} %)"
+            print(f"  {v:8s} {o:8s} {count:5d}  {why}{at}")
     return 0
 
 

@@ -78,7 +78,15 @@ def test_a_start_that_ends_at_the_limits_is_held_there_and_unstable():
 
 
 def _linear(radius: float) -> dict:
-    return {"radius": radius, "w2_below_b": True, "alternating": True, "span": 19_000}
+    return {
+        "radius": radius,
+        "radius_unlearned": radius,
+        "radius_learned": radius,
+        "slope": 1.0,
+        "w2_below_b": True,
+        "alternating": True,
+        "span": 19_000,
+    }
 
 
 def _start(at_limit: float, error: float = 1e-3) -> dict:

@@ -238,11 +238,13 @@ def linearize(s: scn.Scenario, ps: list[Piece], ks: np.ndarray) -> list:
 # ---------------------------------------------------------------------------- the neural loop
 
 
-def linear_model(s: scn.Scenario) -> tuple[list[Piece], np.ndarray, dict, np.ndarray]:
+def linear_model(
+    s: scn.Scenario, slopes: tuple[float, ...] = (0.0, 1.0)
+) -> tuple[list[Piece], np.ndarray, dict, np.ndarray]:
     """The neural loop's linear model on the scenario's plants, its chain included: the plants
     (``pieces``), the sampled steps, ``control.stability.linear_part``'s figures (with the
     chain's saturations the model leaves to the start run) and the measurement errors'
-    variances (``run.chain.linear_blocks``)."""
+    variances (``run.chain.linear_blocks``); ``slopes`` as ``linear_part``'s."""
     from .run.chain import linear_blocks
     from .run.kernel import ekf_gain_path
 
@@ -250,7 +252,7 @@ def linear_model(s: scn.Scenario) -> tuple[list[Piece], np.ndarray, dict, np.nda
     ks = samples(s, ps)
     maps = linearize(s, ps, ks)
     sense, act, var_q, saturating = linear_blocks(s, ps[0].full.torque_limit)
-    linear = lin.linear_part(s, ks, maps, ekf_gain_path, sense, act)
+    linear = lin.linear_part(s, ks, maps, ekf_gain_path, sense, act, slopes, between=True)
     linear["saturating"] = saturating
     return ps, ks, linear, var_q
 
@@ -354,7 +356,16 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
             "outside the linear model's reach"
         )
     if r < 1.0:
-        return "stable", f"linear model: spectral radius {r:.6f} < 1{where}, and the start settles"
+        at = ""
+        if linear["slope"] not in (0.0, 1.0):
+            at = (
+                f" at the slope s = {linear['slope']:g} (both ends grow: "
+                f"{linear['radius_unlearned']:.6f} at s = 0, {linear['radius_learned']:.6f} at "
+                "s = 1)"
+            )
+        return "stable", (
+            f"linear model: spectral radius {r:.6f} < 1{at}{where}, and the start settles"
+        )
     growth = linear["span"] * math.log(r)
     a0 = max(max(start["end_speed_error"]), 1e-300)
     reach = math.log(s.plant.max_speed / a0)
@@ -368,14 +379,15 @@ def decide(linear: dict, start: dict, s: scn.Scenario) -> tuple[str, str]:
     if linear["w2_below_b"] and linear["alternating"] and limited:
         return "stable", (
             f"linear model: spectral radius {r:.6f}{where}, from modes that alternate in sign "
-            "every period only (w'2 below b: the bias weight over-correcting), which the "
-            "torque limits clip to a bounded chatter, and the start settles"
+            "every period only (w'2 below b: the bias weight over-correcting), and the start "
+            "settles: an empirical rule, not a bound (on the validation grids no run it calls "
+            "stable diverges, and most never reach a torque limit)"
         )
     if linear["w2_below_b"]:
         return "unknown", (
             f"linear model: spectral radius {r:.6f} > 1{where}, with w'2 below b on a joint: "
             "the growing mode is the bias weight over-correcting, and not a sign alternation "
-            "that the torque limits would clip"
+            "(the empirical rule's zone)"
         )
     return "unstable", f"linear model: spectral radius {r:.6f} > 1{where}"
 

@@ -45,6 +45,9 @@ SAMPLES = 24  # poses along the reference where the arm is linearized
 HORIZON = 200_000
 START_S = 1.0  # the start transient's span: the linear model covers the run after it
 PIECE = 20_000  # steps of the reference at a time, for the EKF's gains
+# the slopes between the two ends that the verdict models where both ends grow: a grid of 0.1,
+# the same slope on every joint
+BETWEEN = tuple(k / 10 for k in range(1, 10))
 
 
 def ekf_gain_path(
@@ -182,7 +185,14 @@ def ekf_gains(s: Scenario, ks: np.ndarray, fast=None) -> tuple[np.ndarray, np.nd
 
 
 def linear_part(
-    s: Scenario, ks: np.ndarray, maps: list, fast=None, sense=None, actuate=None
+    s: Scenario,
+    ks: np.ndarray,
+    maps: list,
+    fast=None,
+    sense=None,
+    actuate=None,
+    slopes: tuple[float, ...] = (0.0, 1.0),
+    between: bool = False,
 ) -> dict:
     """The linear model's figures for the neural loop, the arm's (A, B) ``maps`` at the steps
     ``ks`` and the chain's blocks (``sense_blocks``, ``actuate_blocks``; None: ideal).
@@ -191,8 +201,11 @@ def linear_part(
     slopes of the sigmoid terms: s = 0 (nothing learned) and s = 1 (the local slope learned).
     Where the sigmoid weights settle lies between; the loop is called stable when either end
     is: ``radius`` is the smaller of the two, ``slope`` its end, ``models`` each sample's
-    ``neural_map`` at both ends. Per joint: x, b/w'2, the EKF gains' range and resets.
-    ``fast``: the compiled EKF recursion (``ekf_gain_path``).
+    ``neural_map`` at both ends. ``between``: where both ends grow, the slopes BETWEEN too,
+    and ``slope`` the one with the smallest radius if that is below 1. Per joint: x, b/w'2, the
+    EKF gains' range and resets. ``fast``: the compiled EKF recursion (``ekf_gain_path``).
+    ``slopes``: the slopes modelled (both ends at least); ``radius_by_slope`` has the worst
+    radius at each.
     """
     idf, ctl = s.identifier, s.control
     T, n, steps = ctl.period, s.n_joints, s.steps
@@ -202,35 +215,37 @@ def linear_part(
     b12 = np.array([b[0, 1] for b in bars])
     b22 = np.array([b[1, 1] for b in bars])
     gain = LAW_GAINS[ctl.law]
-    models: dict = {0.0: [], 1.0: []}
-    radii: dict = {0.0: [], 1.0: []}
-    gains, alternating = [], True
-    for m, (A, B) in enumerate(maps):
-        for slope in models:
-            sl = np.full(n, slope)
-            got = neural_map(
-                A,
-                B,
-                T,
-                w[:, 0],
-                w[:, 1],
-                b12,
-                b22,
-                gain,
-                lam[0, :, m],
-                lam[1, :, m],
-                sl,
-                sl,
-                sense,
-                actuate,
-            )
-            models[slope].append(got)
-            ev = np.linalg.eigvals(got["M"])
-            radii[slope].append(float(np.max(np.abs(ev))))
+    models: dict = {}
+    worst: dict = {}
+    alternating = True
+
+    def model_at(slope: float) -> None:
+        nonlocal alternating
+        sl = np.full(n, slope)
+        got, radii = [], []
+        for m, (A, B) in enumerate(maps):
+            one = neural_map(
+                A, B, T, w[:, 0], w[:, 1], b12, b22, gain, lam[0, :, m], lam[1, :, m], sl, sl,
+                sense, actuate,
+            )  # fmt: skip
+            got.append(one)
+            ev = np.linalg.eigvals(one["M"])
+            radii.append(float(np.max(np.abs(ev))))
             if slope == 1.0:  # the learned slope, where the bias weight over-corrects
                 alternating &= alternates(ev)
-        gains.append(np.diag(B[n:]))
-    gains = np.array(gains)
+        models[slope], worst[slope] = got, max(radii)
+
+    for slope in slopes:
+        model_at(float(slope))
+    slope = min((0.0, 1.0), key=worst.get)  # the verdict's model: the better end
+    if between and worst[slope] >= 1.0:
+        for inner in BETWEEN:
+            if inner not in models:
+                model_at(inner)
+        inner = min(BETWEEN, key=worst.get)
+        if worst[inner] < 1.0:
+            slope = inner
+    gains = np.array([np.diag(B[n:]) for _, B in maps])
     joints = [
         {
             "joint": i,
@@ -241,14 +256,13 @@ def linear_part(
         }
         for i in range(n)
     ]
-    worst = {slope: float(max(r)) for slope, r in radii.items()}
-    slope = min(worst, key=worst.get)
     return {
         "span": max(steps - min(steps, int(round(START_S / T))), 1),
         "radius": worst[slope],
         "radius_unlearned": worst[0.0],
         "radius_learned": worst[1.0],
         "slope": slope,
+        "radius_by_slope": worst,
         "joints": joints,
         "w2_below_b": any(d["ratio"][1] > 1.0 for d in joints),
         "alternating": alternating,
