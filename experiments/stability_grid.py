@@ -11,6 +11,7 @@ The grids are studies/stability_grid.toml; the commands of docs/results/stabilit
     python experiments/stability_grid.py --arm vertical --runs 200 --seed 3 --twins --chain lab
     python experiments/stability_grid.py --arm two_link --runs 300 --seed 1 --twins
     python experiments/stability_grid.py --arm vertical --runs 200 --seed 1 --twins
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 1 --twins --chain lab
 
 ``--twins`` runs each configuration again on a perturbed plant (the study's [perturb] table):
 the verdict is taken on the plant each run simulates. Beside the confusion table the script

@@ -741,7 +741,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     chk = sub.add_parser(
         "check",
-        help="predict whether a scenario's loop is stable, without running it",
+        help="predict whether a scenario's loop is stable, before running it",
         description="The stability verdict (docs/guide/stability.md): stable, unstable or unknown, "
         "with its reason, and the RMS error it predicts when stable. It judges the plant the "
         "scenario states (perturbations, payload, friction, disturbance, events, signal "
