@@ -284,6 +284,34 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
     return out
 
 
+def dump_parser(doc: str) -> argparse.ArgumentParser:
+    """The options of a script that reads a grid's runs and verdicts (``--dump``)."""
+    p = argparse.ArgumentParser(description=doc.splitlines()[0])
+    p.add_argument("--arm", required=True)
+    p.add_argument("--runs", type=int, required=True)
+    p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--twins", action="store_true")
+    p.add_argument("--chain")
+    p.add_argument("--menagerie")
+    p.add_argument("--out", default=str(ROOT / "runs" / "stability_grid"))
+    return p
+
+
+def read_dump(args: argparse.Namespace) -> tuple:
+    """The grid's base scenario, its runs and their verdicts, as ``main --dump`` kept them."""
+    global MENAGERIE
+    MENAGERIE = Path(args.menagerie) if args.menagerie else None
+    study = load_study()
+    study["arms"][args.arm]["runs"] = args.runs
+    base, _ = grid(study, args.arm, args.seed, args.twins, args.chain)
+    tag = f"{args.arm}-seed{args.seed}-{args.runs}" + ("-twins" if args.twins else "")
+    tag += f"-{args.chain}" if args.chain else ""
+    lines = lambda name: (Path(args.out) / name).read_text().splitlines()  # noqa: E731
+    rows = [json.loads(x) for x in lines(f"{tag}.jsonl")]
+    judged = [json.loads(x) for x in lines(f"{tag}-verdicts.jsonl")]
+    return base, rows, judged
+
+
 def reason_key(reason: str) -> str:
     """The part of the verdict that made it: its reason's head, or the rule within it."""
     if "sit at the torque limits" in reason:

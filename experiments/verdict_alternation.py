@@ -15,8 +15,6 @@ never reach a limit.
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -30,24 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     from ioc_mujoco import api
     from ioc_mujoco import verdict as V
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--arm", required=True)
-    p.add_argument("--runs", type=int, required=True)
-    p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--twins", action="store_true")
-    p.add_argument("--chain")
-    p.add_argument("--menagerie")
-    p.add_argument("--out", default=str(grid.ROOT / "runs" / "stability_grid"))
+    p = grid.dump_parser(__doc__)
     args = p.parse_args(argv)
-    grid.MENAGERIE = Path(args.menagerie) if args.menagerie else None
-    study = grid.load_study()
-    study["arms"][args.arm]["runs"] = args.runs
-    base, _ = grid.grid(study, args.arm, args.seed, args.twins, args.chain)
-    tag = f"{args.arm}-seed{args.seed}-{args.runs}" + ("-twins" if args.twins else "")
-    tag += f"-{args.chain}" if args.chain else ""
-    lines = lambda name: (Path(args.out) / name).read_text().splitlines()  # noqa: E731
-    rows = [json.loads(x) for x in lines(f"{tag}.jsonl")]
-    judged = [json.loads(x) for x in lines(f"{tag}-verdicts.jsonl")]
+    base, rows, judged = grid.read_dump(args)
     heads = " | ".join(f"s = {sl:g}" for sl in SLOPES)
     print(f"| run | outcome | worst RMS (mrad) | at a limit | {heads} |")
     print("|---|---|---|---|" + "---|" * len(SLOPES))

@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -81,3 +82,9 @@ def rrd_rows(path, entity: str, column: str) -> list[tuple[int, object]]:
             continue
         rows += zip(rb.column("step").to_pylist(), rb.column(column).to_pylist(), strict=True)
     return rows
+
+
+def grid_config(name: str) -> dict:
+    """A configuration of a stability validation grid (tests/data/grid_configs.json): the
+    ``--set`` overrides of one run, kept where a test needs that run's behaviour."""
+    return json.loads((Path(DATA) / "grid_configs.json").read_text())[name]

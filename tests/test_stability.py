@@ -9,6 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import grid_config
 
 import ioc_mujoco
 from ioc_mujoco import api
@@ -219,29 +220,7 @@ def test_check_exit_codes_in_process(capsys):
 # A configuration of the two-link arm's validation grid (experiments/stability_grid.py --arm
 # two_link --seed 3 --twins, index 212): its linear model is stable, and its start still sits at
 # the torque limits at 4 s, which the model does not hold
-HELD_STABLE_MODEL = {
-    "identifier.w_fixed": [[0.001, 0.6255941669228055], [0.001, 0.10103236400581996]],
-    "control.P": [
-        [
-            [0.04747089704223208, 0.0051953948863390585],
-            [0.0051953948863390585, 0.04747089704223208],
-        ],
-        [[636.3569164809069, 553.8510427853257], [553.8510427853257, 636.3569164809069]],
-    ],
-    "control.K": [
-        [[1362.5675925013306, 0.0], [0.0, 2.151558507761108]],
-        [[872.0102710007578, 0.0], [0.0, 0.5810212363241978]],
-    ],
-    "control.law": "eq9",
-    "identifier.eta": [
-        [0.2021351299056244, 0.9886888606262343],
-        [0.8347264051121578, 0.9104071050945592],
-    ],
-    "identifier.P0": [173.05691490945205, 387.63893259706225],
-    "identifier.Q": [98.99883379718484, 0.007478585780367229],
-    "identifier.R": [4909.882786185955, 1.0789249669556722],
-    "identifier.beta": [2.191262412668128, 0.8710069905860048],
-}
+HELD_STABLE_MODEL = grid_config("two_link_held_stable_model")
 
 
 def test_an_unknown_configuration_gets_one_note_from_run(tmp_path):

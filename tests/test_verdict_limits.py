@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import grid_config
 
 from ioc_mujoco import api
 from ioc_mujoco.verdict import START_LONG_S, decide, verdict
@@ -13,28 +14,7 @@ VERTICAL = "tests/data/arms/vertical.xml"
 # A configuration of the vertical arm's validation grid (experiments/stability_grid.py --arm
 # vertical --seed 3 --twins, index 17): w'2 lies below b on joint 1, the linear model grows,
 # and the run's commands sit at the torque limit in about 70 % of the periods of [5, 20] s
-HELD = {
-    "identifier.w_fixed": [[0.001, 0.004339149563878861], [0.001, 0.13609345095044864]],
-    "control.P": [
-        [[104242.65167859234, 52121.32583929617], [52121.32583929617, 104242.65167859234]],
-        [[875.7234173192226, 437.8617086596113], [437.8617086596113, 875.7234173192226]],
-    ],
-    "control.K": [[[55.11639688959633, 0.0], [0.0, 1.0]], [[50.17839369317101, 0.0], [0.0, 1.0]]],
-    "control.law": "eq9",
-    "identifier.eta": [
-        [0.5345400602312194, 0.40748687235508885],
-        [0.62438761019783, 0.6401421002603149],
-    ],
-    "identifier.P0": [16385.558971438717, 990510.1603061197],
-    "identifier.Q": [0.31290888819283924, 0.009171443019432858],
-    "identifier.R": [0.21402196876792598, 0.02282845599903137],
-    "identifier.beta": [1.1855334072566768, 0.8647861075474322],
-    "plant.mass_scale": [1.0936391274232722, 0.7390792088728588],
-    "plant.inertia_scale": [1.3707655599598523, 0.8583238413153117],
-    "plant.damping_scale": [0.983129570092225, 0.6480639128300969],
-    "plant.payload_mass": 0.7754933481871256,
-    "plant.coulomb_friction": [2.5145897102060797, 1.3207625810318608],
-}
+HELD = grid_config("vertical_held_at_limits")
 
 
 def _held(duration: float, *extra: str):

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import grid_config
 
 from ioc_mujoco import api
 from ioc_mujoco.control.stability import BETWEEN
@@ -14,24 +15,7 @@ VERTICAL = "tests/data/arms/vertical.xml"
 # A configuration of the vertical arm's validation grid with the lab chain
 # (experiments/stability_grid.py --arm vertical --seed 3 --twins --chain lab, index 64): w'2
 # lies below b on both joints, the model grows at both slope ends, and the run tracks
-BOTH_ENDS_GROW = {
-    "identifier.w_fixed": [[0.001, 0.003357912595710231], [0.001, 0.02679218046479781]],
-    "control.P": [
-        [[34659.58126168688, 17329.79063084344], [17329.79063084344, 34659.58126168688]],
-        [[329.08436755782964, 164.54218377891482], [164.54218377891482, 329.08436755782964]],
-    ],
-    "control.K": [[[33.90420691262164, 0.0], [0.0, 1.0]], [[63.181729912275685, 0.0], [0.0, 1.0]]],
-    "control.law": "eq9",
-    "identifier.eta": [
-        [0.9825991045509628, 0.3912922850696283],
-        [0.5841164376995563, 0.7739722169300467],
-    ],
-    "identifier.P0": [81146.9529383858, 318495.1967275041],
-    "identifier.Q": [0.016238832150162395, 0.026204195902063653],
-    "identifier.R": [0.025429965475921176, 0.22390744263921303],
-    "identifier.beta": [1.5418522500967549, 1.5940041671620169],
-    "chain": "lab",
-}
+BOTH_ENDS_GROW = grid_config("vertical_lab_both_ends_grow")
 
 
 def _scenario():
