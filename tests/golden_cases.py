@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -106,6 +107,7 @@ FEATURES = {
 }
 TEST_ARMS = ("vertical", "reacher_gear", "tendon_gripper", "servo", "finger_slide", "included")
 MENAGERIE = ("panda", "xarm7", "wx250s", "ur5e", "iiwa14")
+MENAGERIE_ENV = "IOC_GOLDEN_MENAGERIE"  # the Menagerie checkout, for a tree away from it
 
 
 def _h(a) -> str:
@@ -353,8 +355,7 @@ def _mcap_log(scenario, sets=()):
     return case
 
 
-def menagerie_arms() -> dict[str, Path]:
-    """The prepared Menagerie copies (``scripts/menagerie_table.py``), or {} without them."""
+def _menagerie_table():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -362,10 +363,23 @@ def menagerie_arms() -> dict[str, Path]:
     )
     table = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(table)
-    if table.menagerie_dir() is None:
+    return table
+
+
+def menagerie_source() -> Path | None:
+    """The Menagerie checkout: ``$IOC_GOLDEN_MENAGERIE`` (how test_golden tells a tree it
+    extracted elsewhere), or ``../shared/menagerie`` beside this tree, or None."""
+    given = os.environ.get(MENAGERIE_ENV)
+    return Path(given) if given else _menagerie_table().menagerie_dir()
+
+
+def menagerie_arms() -> dict[str, Path]:
+    """The prepared Menagerie copies (``scripts/menagerie_table.py``), or {} without them."""
+    source = menagerie_source()
+    if source is None:
         return {}
     out = Path(tempfile.mkdtemp(prefix="golden-menagerie-"))
-    return table.prepare(out)
+    return _menagerie_table().prepare(out, source)
 
 
 def pusher() -> Path | None:

@@ -47,6 +47,9 @@ def _record_on_this_machine(tmp: Path, names: list[str]) -> dict:
     script = tree / "tests" / "golden_cases.py"
     script.write_text((Path(__file__).parent / "golden_cases.py").read_text())
     env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+    here = golden_cases.menagerie_source()
+    if here is not None:  # the extracted tree is not beside ../shared/menagerie
+        env[golden_cases.MENAGERIE_ENV] = str(here)
     out = tmp / "golden.json"
     subprocess.run(
         [sys.executable, str(script), "write", str(out), *names], cwd=tree, env=env, check=True
