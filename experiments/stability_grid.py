@@ -13,6 +13,16 @@ The grids are studies/stability_grid.toml; the commands of docs/results/stabilit
     python experiments/stability_grid.py --arm vertical --runs 200 --seed 1 --twins
     python experiments/stability_grid.py --arm vertical --runs 200 --seed 1 --twins --chain lab
 
+and seed 4, held out for the model's last two changes (the same seven grids as seed 3):
+
+    python experiments/stability_grid.py --arm two_link --runs 300 --seed 4 --twins
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 4 --twins
+    python experiments/stability_grid.py --arm seven_joint_design --runs 150 --seed 4 --twins
+    python experiments/stability_grid.py --arm lite6 --runs 100 --seed 4 --twins --menagerie DIR
+    python experiments/stability_grid.py --arm wx250s --runs 100 --seed 4 --twins --menagerie DIR
+    python experiments/stability_grid.py --arm two_link --runs 300 --seed 4 --twins --chain lab
+    python experiments/stability_grid.py --arm vertical --runs 200 --seed 4 --twins --chain lab
+
 ``--twins`` runs each configuration again on a perturbed plant (the study's [perturb] table):
 the verdict is taken on the plant each run simulates. Beside the confusion table the script
 prints how the predicted RMS error of the stable runs that track compares with the measured one.

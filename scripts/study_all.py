@@ -37,10 +37,9 @@ COMMANDS = {
     "iiwa14": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget small --out studies_out/iiwa14",  # noqa: E501
     # the full budget, three seeds: about 2 hours on 2 cores; its report gives the spread
     "iiwa14-full": "ioc-mujoco study --model MENAGERIE/kuka_iiwa_14/iiwa14.xml --budget full --seeds 3 --out studies_out/iiwa14-full",  # noqa: E501
-    "pelican-full": "ioc-mujoco study --budget full --seeds 3 --out studies_out/pelican-full",
 }
 # several seeds' studies: their own report.md gives medians and ranges, not one seed's table
-SEVERAL_SEEDS = ("iiwa14-full", "pelican-full")
+SEVERAL_SEEDS = ("iiwa14-full",)
 # the other published figures (docs/results/study_arms.md), printed after the studies
 FIGURES = [
     "python experiments/derived_design.py --menagerie MENAGERIE",
