@@ -294,6 +294,12 @@ def verdicts(study: dict, arm: str, rows: list[dict], dump: Path | None = None) 
     return out
 
 
+def grid_tag(arm: str, seed: int, runs: int, twins: bool, chain: str | None) -> str:
+    """The name of a grid's files in --out: <tag>.jsonl (its runs), <tag>-verdicts.jsonl."""
+    tag = f"{arm}-seed{seed}-{runs}" + ("-twins" if twins else "")
+    return tag + (f"-{chain}" if chain else "")
+
+
 def dump_parser(doc: str) -> argparse.ArgumentParser:
     """The options of a script that reads a grid's runs and verdicts (``--dump``)."""
     p = argparse.ArgumentParser(description=doc.splitlines()[0])
@@ -314,8 +320,7 @@ def read_dump(args: argparse.Namespace) -> tuple:
     study = load_study()
     study["arms"][args.arm]["runs"] = args.runs
     base, _ = grid(study, args.arm, args.seed, args.twins, args.chain)
-    tag = f"{args.arm}-seed{args.seed}-{args.runs}" + ("-twins" if args.twins else "")
-    tag += f"-{args.chain}" if args.chain else ""
+    tag = grid_tag(args.arm, args.seed, args.runs, args.twins, args.chain)
     lines = lambda name: (Path(args.out) / name).read_text().splitlines()  # noqa: E731
     rows = [json.loads(x) for x in lines(f"{tag}.jsonl")]
     judged = [json.loads(x) for x in lines(f"{tag}-verdicts.jsonl")]
@@ -413,10 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     seed = study["validate_seed"] if args.seed is None else args.seed
     if args.runs:
         study["arms"][args.arm]["runs"] = min(args.runs, study["arms"][args.arm]["runs"])
-    tag = f"{args.arm}-seed{seed}-{study['arms'][args.arm]['runs']}" + (
-        "-twins" if args.twins else ""
-    )
-    tag += f"-{args.chain}" if args.chain else ""
+    tag = grid_tag(args.arm, seed, study["arms"][args.arm]["runs"], args.twins, args.chain)
     rows = run_grid(study, args.arm, seed, Path(args.out) / f"{tag}.jsonl", args.twins, args.chain)
     start = time.perf_counter()
     dump = Path(args.out) / f"{tag}-verdicts.jsonl" if args.dump else None

@@ -366,20 +366,22 @@ def _menagerie_table():
     return table
 
 
-def menagerie_source() -> Path | None:
+def menagerie_source(table=None) -> Path | None:
     """The Menagerie checkout: ``$IOC_GOLDEN_MENAGERIE`` (how test_golden tells a tree it
-    extracted elsewhere), or ``../shared/menagerie`` beside this tree, or None."""
+    extracted elsewhere), or ``../shared/menagerie`` beside this tree (``table``: the loaded
+    scripts/menagerie_table.py), or None."""
     given = os.environ.get(MENAGERIE_ENV)
-    return Path(given) if given else _menagerie_table().menagerie_dir()
+    return Path(given) if given else (table or _menagerie_table()).menagerie_dir()
 
 
 def menagerie_arms() -> dict[str, Path]:
     """The prepared Menagerie copies (``scripts/menagerie_table.py``), or {} without them."""
-    source = menagerie_source()
+    table = _menagerie_table()
+    source = menagerie_source(table)
     if source is None:
         return {}
     out = Path(tempfile.mkdtemp(prefix="golden-menagerie-"))
-    return _menagerie_table().prepare(out, source)
+    return table.prepare(out, source)
 
 
 def pusher() -> Path | None:
